@@ -1,0 +1,297 @@
+"""The fixed integration grid over Q and the coverage weights of each step.
+
+The objective (eq. 13) is the integral of the joint detection probability against
+the aggregate target likelihood.  It is evaluated as a weighted sum over a fixed set
+of nodes ``q_k``:
+
+.. math:: \\bar H_t(p) \\approx \\sum_k W_{t,k}\\, \\mathcal{F}(q_k, p).
+
+The weights ``W_{t,k}`` are the only place where targets enter, so the optimisation
+costs the same for one target or a hundred.
+
+How a target's Gaussian becomes node weights depends on how wide it is:
+
+* **resolved** (every standard deviation at least one cell): the density is evaluated
+  at the nodes and multiplied by the rule's weight.  For a smooth density the midpoint
+  rule converges spectrally, so this is accurate to far below 1e-6.
+* **narrow or singular** (some standard deviation below a cell, down to a point mass
+  or a line): the density is integrated on a lattice in its own eigen-coordinates
+  (spacing at most half a cell in space, half a standard deviation in each direction,
+  a single point along directions without spread), and each lattice point's mass is
+  shared between the nearest nodes by tensor Lagrange (cubic) interpolation weights.
+  The sum then equals the integral of the piecewise-cubic interpolant of
+  ``F`` against the true density, whose error is ``O(h^4)`` however narrow the
+  density is, and the mass lands in the cells where it belongs.
+
+The midpoint rule carries end corrections (weights ``1 +- 1/24`` of a cell at the two
+outermost nodes of each axis), which cancel its ``O(h^2)`` error at the faces of Q.
+
+Mass outside Q is not counted (the integral is over Q).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scenario import Grid, Region, Scenario
+from .targets import all_target_moments, target_moments
+
+__all__ = [
+    "Quadrature",
+    "integration_grid",
+    "gaussian_node_masses",
+    "target_node_masses",
+    "aggregate_weights",
+    "step_weights",
+    "coverage_weights",
+]
+
+#: Half-width of the eigen-lattice, in standard deviations (mass beyond: < 1e-10).
+_Z_MAX = 6.5
+
+
+@dataclass(frozen=True)
+class Quadrature:
+    """A tensor-product rule over the box Q.
+
+    Attributes
+    ----------
+    axes
+        Node coordinates along each axis (sorted).
+    axis_weights
+        The rule's weights along each axis (they sum to the box's side).
+    cell_width
+        Width of one cell along each axis.
+    """
+
+    axes: tuple[np.ndarray, ...]
+    axis_weights: tuple[np.ndarray, ...]
+    cell_width: np.ndarray
+
+    @property
+    def dim(self) -> int:
+        return len(self.axes)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(a.size for a in self.axes)
+
+    @property
+    def size(self) -> int:
+        """Number of nodes ``K``."""
+        return int(np.prod(self.shape))
+
+    @property
+    def nodes(self) -> np.ndarray:
+        """Node coordinates, shape ``(K, m)``, in C order over ``shape``."""
+        mesh = np.meshgrid(*self.axes, indexing="ij")
+        return np.stack([g.ravel() for g in mesh], axis=-1)
+
+    @property
+    def weights(self) -> np.ndarray:
+        """The rule's weight of each node (its share of the volume), shape ``(K,)``."""
+        w = self.axis_weights[0]
+        for a in self.axis_weights[1:]:
+            w = np.multiply.outer(w, a)
+        return np.asarray(w, dtype=float).ravel()
+
+
+def integration_grid(region: Region, grid: Grid) -> Quadrature:
+    """The nodes and weights of ``grid.rule`` on ``grid.cells`` cells over ``region``."""
+    if grid.rule == "midpoint":
+        ref_x, ref_w = np.array([0.5]), np.array([1.0])
+    else:
+        x, w = np.polynomial.legendre.leggauss(grid.nodes_per_cell)
+        ref_x, ref_w = 0.5 * (x + 1.0), 0.5 * w
+    axes, weights, widths = [], [], []
+    for lo, hi, n in zip(region.lower, region.upper, grid.cells, strict=True):
+        h = (hi - lo) / n
+        left = lo + h * np.arange(n)
+        axes.append((left[:, None] + h * ref_x[None, :]).ravel())
+        w = np.tile(h * ref_w, n)
+        if grid.rule == "midpoint" and n >= 4:
+            # End corrections: the midpoint rule's error on [a, b] is
+            # -(h^2/24) (g'(b) - g'(a)); estimating g' from the two outer nodes
+            # removes it, leaving O(h^3) at the faces of Q (Euler-Maclaurin).
+            w[[0, -1]] += h / 24.0
+            w[[1, -2]] -= h / 24.0
+        weights.append(w)
+        widths.append(h)
+    return Quadrature(tuple(axes), tuple(weights), np.array(widths))
+
+
+def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """First node index and Lagrange weights of the ``order``-degree stencil around each ``y``."""
+    p = min(order, axis.size - 1)
+    if p == 0:
+        return np.zeros(y.size, dtype=np.intp), np.ones((y.size, 1))
+    cell = np.searchsorted(axis, y, side="right") - 1
+    start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
+    xs = axis[start[:, None] + np.arange(p + 1)[None, :]]          # (npts, p + 1)
+    L = np.ones_like(xs)
+    for j in range(p + 1):
+        for k in range(p + 1):
+            if k != j:
+                L[:, j] *= (y - xs[:, k]) / (xs[:, j] - xs[:, k])
+    return start, L
+
+
+def _deposit(quad: Quadrature, points: np.ndarray, mass: np.ndarray, order: int = 3) -> np.ndarray:
+    """Share each point's mass between nearby nodes by tensor Lagrange interpolation weights.
+
+    With these weights ``sum_k W_k g(q_k)`` equals the integral of the degree-``order``
+    interpolant of ``g`` through the nodes, which differs from ``g`` by ``O(h^(order+1))``.
+    """
+    out = np.zeros(quad.size)
+    if points.shape[0] == 0:
+        return out
+    stencils = [_lagrange_stencils(axis, points[:, a], order) for a, axis in enumerate(quad.axes)]
+    strides = [int(np.prod(quad.shape[a + 1 :])) for a in range(quad.dim)]
+    for offsets in itertools.product(*(range(L.shape[1]) for _, L in stencils)):
+        idx = np.zeros(points.shape[0], dtype=np.intp)
+        wgt = mass.copy()
+        for a, j in enumerate(offsets):
+            start, L = stencils[a]
+            idx += (start + j) * strides[a]
+            wgt *= L[:, j]
+        out += np.bincount(idx, weights=wgt, minlength=quad.size)
+    return out
+
+
+def gaussian_node_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """The mass of ``N(mean, cov)`` inside Q that each node carries, shape ``(K,)``.
+
+    ``cov`` may be singular.  See the module's docstring for the two regimes.
+    """
+    mean = np.asarray(mean, dtype=float)
+    s, V = np.linalg.eigh(np.asarray(cov, dtype=float))
+    sd = np.sqrt(np.clip(s, 0.0, None))
+    h = float(np.max(quad.cell_width))
+    if sd.min() >= h:
+        diff = quad.nodes - mean
+        z = diff @ V / sd
+        logdet = float(np.sum(np.log(s)))
+        dens = np.exp(-0.5 * np.sum(z * z, axis=1) - 0.5 * (logdet + quad.dim * np.log(2 * np.pi)))
+        return dens * quad.weights
+    return _lattice_masses(quad, region, mean, np.asarray(cov, dtype=float))
+
+
+_erfc = np.frompyfunc(math.erfc, 1, 1)
+
+
+def _ndtr(x: np.ndarray) -> np.ndarray:
+    """Standard normal CDF, accurate in both tails."""
+    return np.asarray(0.5 * _erfc(-np.asarray(x, dtype=float) / math.sqrt(2.0)), dtype=float)
+
+
+def _interval_pieces(lo: float, hi: float, step: float, mean: np.ndarray, sd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split ``[lo, hi]`` into pieces of width ``step`` and give, for each of a set of 1-D
+    Gaussians ``N(mean[j], sd[j]^2)``, the mass and the mean of every piece it reaches.
+
+    Returns the owner index ``j``, the piece's mass and the Gaussian's mean within the piece
+    (so that integrating a linear function is exact); point masses (``sd = 0``) give one
+    piece at ``mean`` when it lies in ``[lo, hi]``.
+    """
+    npieces = max(int(round((hi - lo) / step)), 1)
+    step = (hi - lo) / npieces
+    owners, masses, centres = [], [], []
+    point = sd <= 1e-12 * step
+    if np.any(point):
+        j = np.flatnonzero(point & (mean >= lo) & (mean <= hi))
+        owners.append(j)
+        masses.append(np.ones(j.size))
+        centres.append(mean[j])
+    j = np.flatnonzero(~point)
+    if j.size:
+        first = np.clip(np.floor((mean[j] - _Z_MAX * sd[j] - lo) / step), 0, npieces - 1).astype(np.intp)
+        last = np.clip(np.ceil((mean[j] + _Z_MAX * sd[j] - lo) / step), 1, npieces).astype(np.intp)
+        count = np.maximum(last - first, 0)
+        own = np.repeat(j, count)
+        k = np.repeat(first, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
+        mu, s = mean[own], sd[own]
+        a = (lo + step * k - mu) / s
+        b = (lo + step * (k + 1) - mu) / s
+        mass = _ndtr(b) - _ndtr(a)
+        # mean of the Gaussian restricted to the piece: mu + s (phi(a) - phi(b)) / mass
+        dens = (np.exp(-0.5 * a * a) - np.exp(-0.5 * b * b)) / math.sqrt(2 * math.pi)
+        ok = mass > 1e-300
+        centre = np.where(ok, mu + s * dens / np.where(ok, mass, 1.0), lo + step * (k + 0.5))
+        centre = np.clip(centre, lo + step * k, lo + step * (k + 1))
+        keep = mass > 0
+        owners.append(own[keep])
+        masses.append(mass[keep])
+        centres.append(centre[keep])
+    return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres)
+
+
+def _lattice_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Node masses of a narrow or singular Gaussian, by exact 1-D masses axis after axis.
+
+    The first axis is split into pieces of a quarter cell, each with its exact mass and
+    mean; given a point on the axes before it, the next axis is Gaussian again (the
+    conditional distribution), and is split the same way.  The points' masses are then
+    shared between nodes by :func:`_deposit`.  Truncation at the faces of Q is exact
+    along every axis.
+    """
+    m = quad.dim
+    points = np.zeros((1, 0))
+    mass = np.ones(1)
+    for a in range(m):
+        step = 0.25 * float(quad.cell_width[a])
+        if a == 0:
+            cmean = np.full(1, mean[0])
+            cvar = np.full(1, cov[0, 0])
+        else:
+            S = cov[:a, :a]
+            gain = np.linalg.lstsq(S, cov[:a, a], rcond=1e-12)[0]
+            cmean = mean[a] + (points - mean[:a]) @ gain
+            cvar = np.full(points.shape[0], cov[a, a] - cov[a, :a] @ gain)
+        sd = np.sqrt(np.clip(cvar, 0.0, None))
+        own, pmass, centre = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd)
+        points = np.column_stack([points[own], centre])
+        mass = mass[own] * pmass
+        if mass.size == 0:
+            break
+    if mass.size == 0:
+        return np.zeros(quad.size)
+    return _deposit(quad, points, mass)
+
+
+def target_node_masses(scenario: Scenario, quad: Quadrature, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """Node masses of every target: shape ``(N, K)`` from means ``(N, m)`` and covariances."""
+    return np.stack(
+        [gaussian_node_masses(quad, scenario.region, mu, cv) for mu, cv in zip(means, covs, strict=True)]
+    )
+
+
+def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
+    """Combine per-target node masses ``(N, K)`` into the coverage weights ``(K,)``.
+
+    ``sum`` is Boole's bound (eqs. 11-12); ``union`` is the probability that at
+    least one target lies in the node's cell, ``1 - prod_i (1 - m_i)``.
+    """
+    if aggregate == "sum":
+        return masses.sum(axis=0)
+    return 1.0 - np.prod(1.0 - np.clip(masses, 0.0, 1.0), axis=0)
+
+
+def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:
+    """Coverage weights ``W_{t,k}`` of one step ``t``, shape ``(K,)``."""
+    means, covs = target_moments(scenario, t)
+    return aggregate_weights(target_node_masses(scenario, quad, means, covs), scenario.aggregate)
+
+
+def coverage_weights(scenario: Scenario, quad: Quadrature | None = None) -> np.ndarray:
+    """Coverage weights ``W_{t,k}`` of every step ``t = 0 .. T``, shape ``(T+1, K)``."""
+    quad = quad or integration_grid(scenario.region, scenario.grid)
+    means, covs = all_target_moments(scenario)
+    return np.stack(
+        [
+            aggregate_weights(target_node_masses(scenario, quad, means[t], covs[t]), scenario.aggregate)
+            for t in range(scenario.steps + 1)
+        ]
+    )

@@ -1,0 +1,129 @@
+"""Target motion: the forward stochastic reach density (Lemma 2) and realised trajectories.
+
+Each target follows eq. 1, ``x_{t+1} = A x_t + B w_t`` with ``w_t ~ N(mu_w, Sigma_w)``
+i.i.d. and a known ``x_0``.  Its position at step ``t`` is Gaussian (eqs. 14-16):
+
+.. math::
+
+    \\mu_t = A^t x_0 + \\mathcal{C}_t (\\mathbf{1}_t \\otimes \\mu_w), \\qquad
+    \\Sigma_t = \\mathcal{C}_t (I_t \\otimes \\Sigma_w) \\mathcal{C}_t^\\top,
+    \\qquad \\mathcal{C}_t = [B, AB, \\dots, A^{t-1}B].
+
+:func:`reach_moments` evaluates the equivalent recursion
+``mu_{t+1} = A mu_t + B mu_w``, ``Sigma_{t+1} = A Sigma_t A^T + B Sigma_w B^T``;
+:func:`lemma2_moments` writes the closed form out, as a reference.
+``Sigma_t`` may be singular; that is valid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scenario import Scenario, Target
+
+__all__ = [
+    "reach_moments",
+    "lemma2_moments",
+    "target_moments",
+    "all_target_moments",
+    "sample_target_trajectories",
+    "psd_sqrt",
+]
+
+
+def reach_moments(target: Target, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means and covariances of one target at ``t = 0 .. steps`` (Lemma 2, by recursion).
+
+    Returns
+    -------
+    means : ndarray, shape (steps + 1, m)
+    covs : ndarray, shape (steps + 1, m, m)
+    """
+    A, B = target.A, target.B
+    m = A.shape[0]
+    drift = B @ target.w_mean
+    noise = B @ target.w_cov @ B.T
+    means = np.empty((steps + 1, m))
+    covs = np.empty((steps + 1, m, m))
+    means[0] = target.x0
+    covs[0] = 0.0
+    for t in range(steps):
+        means[t + 1] = A @ means[t] + drift
+        c = A @ covs[t] @ A.T + noise
+        covs[t + 1] = 0.5 * (c + c.T)
+    return means, covs
+
+
+def lemma2_moments(target: Target, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and covariance at step ``t`` by the closed form of eqs. 15-16 (the reference)."""
+    A, B = target.A, target.B
+    if t == 0:
+        return target.x0.copy(), np.zeros((A.shape[0], A.shape[0]))
+    Ct = np.hstack([np.linalg.matrix_power(A, k) @ B for k in range(t)])
+    mean = np.linalg.matrix_power(A, t) @ target.x0 + Ct @ np.kron(np.ones(t), target.w_mean)
+    cov = Ct @ np.kron(np.eye(t), target.w_cov) @ Ct.T
+    return mean, cov
+
+
+def all_target_moments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Moments of every target at every step: shapes ``(T+1, N, m)`` and ``(T+1, N, m, m)``."""
+    pairs = [reach_moments(tg, scenario.steps) for tg in scenario.targets]
+    means = np.stack([mu for mu, _ in pairs], axis=1)
+    covs = np.stack([cv for _, cv in pairs], axis=1)
+    return means, covs
+
+
+def target_moments(scenario: Scenario, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means ``(N, m)`` and covariances ``(N, m, m)`` of the targets at step ``t >= 0``.
+
+    Raises
+    ------
+    ValueError
+        If ``t`` is negative or not an integer.
+    """
+    if isinstance(t, bool) or not isinstance(t, (int, np.integer)) or t < 0:
+        raise ValueError(f"t: must be an integer >= 0, not {t!r}")
+    pairs = [reach_moments(tg, int(t)) for tg in scenario.targets]
+    return np.stack([mu[-1] for mu, _ in pairs]), np.stack([cv[-1] for _, cv in pairs])
+
+
+def psd_sqrt(cov: np.ndarray) -> np.ndarray:
+    """A square root ``L`` with ``L L^T = cov`` for a symmetric PSD matrix (singular allowed)."""
+    s, V = np.linalg.eigh(cov)
+    return V * np.sqrt(np.clip(s, 0.0, None))
+
+
+def sample_target_trajectories(
+    scenario: Scenario, runs: int, rng: np.random.Generator | int | None = None
+) -> np.ndarray:
+    """Realised target trajectories, simulated from eq. 1.
+
+    Parameters
+    ----------
+    scenario
+        The scenario whose targets move.
+    runs
+        Number of independent realisations.
+    rng
+        A generator or a seed (default: the scenario's seed).
+
+    Returns
+    -------
+    ndarray, shape (runs, T + 1, N, m)
+    """
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
+        scenario.seed if rng is None else rng
+    )
+    T, m = scenario.steps, scenario.dim
+    out = np.empty((runs, T + 1, scenario.n_targets, m))
+    for i, tg in enumerate(scenario.targets):
+        L = psd_sqrt(tg.w_cov)
+        z = gen.standard_normal((runs, T, L.shape[1]))
+        w = tg.w_mean + z @ L.T                      # (runs, T, p)
+        bw = w @ tg.B.T                              # (runs, T, m)
+        x = np.broadcast_to(tg.x0, (runs, m)).copy()
+        out[:, 0, i] = x
+        for t in range(T):
+            x = x @ tg.A.T + bw[:, t]
+            out[:, t + 1, i] = x
+    return out

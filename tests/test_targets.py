@@ -1,0 +1,96 @@
+"""Lemma 2: reach moments against the closed form and against Monte Carlo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pursuit_nlp as pn
+from pursuit_nlp.targets import lemma2_moments, reach_moments
+
+from factories import small_dict
+
+
+def _skewed_scenario() -> pn.Scenario:
+    """Non-symmetric, non-identity A; non-square (2 x 3) B; a singular-ish noise."""
+    d = small_dict()
+    d["targets"] = {
+        "list": [
+            {
+                "x0": [0.3, -0.2],
+                "A": [[0.95, 0.2], [-0.1, 0.9]],
+                "B": [[0.1, 0.0, 0.05], [0.0, 0.1, -0.02]],
+                "w_mean": [1.0, -0.5, 0.2],
+                "w_cov": [[1.0, 0.2, 0.0], [0.2, 0.5, 0.1], [0.0, 0.1, 0.3]],
+            }
+        ]
+    }
+    d["steps"] = 12
+    return pn.load_scenario(d)
+
+
+def test_recursion_equals_lemma2_closed_form() -> None:
+    sc = _skewed_scenario()
+    means, covs = reach_moments(sc.targets[0], sc.steps)
+    for t in range(sc.steps + 1):
+        mu, cov = lemma2_moments(sc.targets[0], t)
+        np.testing.assert_allclose(means[t], mu, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(covs[t], cov, rtol=1e-12, atol=1e-14)
+
+
+def test_moments_agree_with_monte_carlo() -> None:
+    sc = _skewed_scenario()
+    runs = 200_000
+    x = pn.sample_target_trajectories(sc, runs, rng=7)
+    assert x.shape == (runs, sc.steps + 1, 1, 2)
+    for t in (1, 5, 12):
+        mu, cov = pn.target_moments(sc, t)
+        sample = x[:, t, 0]
+        se = np.sqrt(np.diag(cov[0]) / runs)
+        assert np.all(np.abs(sample.mean(axis=0) - mu[0]) < 5 * se)
+        c = cov[0]
+        d = np.diag(c)
+        se_cov = np.sqrt((np.outer(d, d) + c**2) / runs)  # standard error of a sample covariance
+        assert np.all(np.abs(np.cov(sample.T) - c) < 5 * se_cov)
+
+
+def test_rank_deficient_noise_gives_singular_covariance() -> None:
+    d = small_dict()
+    d["targets"]["list"] = [{"x0": [0.0, 0.0], "B": [[0.1], [0.1]], "w_mean": [1.0], "w_cov": [[4.0]]}]
+    sc = pn.load_scenario(d)
+    _, cov = pn.target_moments(sc, 3)
+    assert np.linalg.matrix_rank(cov[0], tol=1e-12) == 1
+    np.testing.assert_allclose(cov[0], 3 * 0.04 * np.ones((2, 2)))
+    x = pn.sample_target_trajectories(sc, 1000, rng=0)
+    np.testing.assert_allclose(x[:, 3, 0, 0], x[:, 3, 0, 1])  # the mass lies on the line x = y
+
+
+def test_per_target_dynamics_override_defaults() -> None:
+    d = small_dict()
+    d["targets"]["list"][1]["A"] = [[0.5, 0.0], [0.0, 0.5]]
+    sc = pn.load_scenario(d)
+    mu, _ = pn.target_moments(sc, 1)
+    np.testing.assert_allclose(mu[1], 0.5 * np.array([1.0, 1.0]) + 0.1 * np.array([0.0, -1.0]))
+    np.testing.assert_allclose(mu[0], [-1.0 + 0.1, -1.0 + 0.1])
+
+
+@pytest.mark.parametrize("dim", [1, 3])
+def test_other_dimensions(dim: int) -> None:
+    d = small_dict()
+    d["region"] = {"lower": [-2.0] * dim, "upper": [2.0] * dim}
+    d["grid"] = {"cells": [8] * dim}
+    eye = np.eye(dim).tolist()
+    d["targets"] = {"dynamics": {"A": eye, "B": (0.1 * np.eye(dim)).tolist()},
+                    "list": [{"x0": [0.0] * dim, "w_mean": [1.0] * dim, "w_cov": eye}]}
+    d["pursuers"]["dynamics"] = {"A": eye, "B": (0.1 * np.eye(dim)).tolist(),
+                                 "u_lower": [-1.0] * dim, "u_upper": [1.0] * dim}
+    d["pursuers"]["list"] = [{"s0": [0.5] * dim}]
+    sc = pn.load_scenario(d)
+    mu, cov = pn.target_moments(sc, 4)
+    np.testing.assert_allclose(mu[0], [0.4] * dim)
+    np.testing.assert_allclose(cov[0], 0.04 * np.eye(dim))
+
+
+def test_target_moments_rejects_bad_step(small: pn.Scenario) -> None:
+    with pytest.raises(ValueError, match="t: must be an integer >= 0"):
+        pn.target_moments(small, -1)
