@@ -1,0 +1,105 @@
+"""The integration grid and the coverage weights: mass where it belongs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pursuit_nlp.quadrature import aggregate_weights, gaussian_node_masses, integration_grid
+from pursuit_nlp.scenario import Grid, Region
+
+REGION = Region(np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
+
+
+def _phi(x: float) -> float:
+    return 0.5 * math.erfc(-x / math.sqrt(2))
+
+
+@pytest.mark.parametrize("rule", ["midpoint", "gauss-legendre"])
+def test_rule_weights_sum_to_volume(rule: str) -> None:
+    quad = integration_grid(REGION, Grid((10, 7), rule))
+    assert quad.nodes.shape == (quad.size, 2)
+    assert quad.weights.sum() == pytest.approx(16.0, rel=1e-12)
+    assert quad.size == (70 if rule == "midpoint" else 280)
+
+
+@pytest.mark.parametrize("rule, rel", [("midpoint", 5e-5), ("gauss-legendre", 1e-7)])
+def test_rule_integrates_smooth_function(rule: str, rel: float) -> None:
+    """End-corrected midpoint is O(h^3) at the faces; 2-point Gauss-Legendre is O(h^4)."""
+    quad = integration_grid(REGION, Grid((40, 40), rule))
+    x, y = quad.nodes.T
+    approx = quad.weights @ (np.cos(x) * np.exp(y / 2))
+    exact = (2 * math.sin(2)) * (2 * (math.exp(1) - math.exp(-1)))
+    assert approx == pytest.approx(exact, rel=rel)
+
+
+@pytest.mark.parametrize(
+    "mean, cov",
+    [
+        ([0.03, -0.51], [[0.04, 0.01], [0.01, 0.09]]),     # resolved: density at the nodes
+        ([0.33, 0.71], [[1e-4, 2e-5], [2e-5, 4e-4]]),      # much narrower than a cell
+        ([-1.93, 0.2], [[9e-4, 0.0], [0.0, 0.02]]),        # narrow, straddling the face x = -2
+    ],
+)
+def test_axis_aligned_masses_match_exact_box_probabilities(mean: list[float], cov: list[list[float]]) -> None:
+    """Total mass inside Q equals the product of 1-D normal probabilities (diagonal covariances),
+    and the first moments are exact, so a linear function is integrated exactly."""
+    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
+    mu, C = np.array(mean), np.array(cov)
+    w = gaussian_node_masses(quad, REGION, mu, C)
+    sd = np.sqrt(np.diag(C))
+    if C[0, 1] == 0:
+        exact = np.prod([_phi((2 - mu[a]) / sd[a]) - _phi((-2 - mu[a]) / sd[a]) for a in range(2)])
+        assert w.sum() == pytest.approx(exact, rel=1e-6)
+    else:
+        assert w.sum() == pytest.approx(1.0, abs=1e-6)
+        np.testing.assert_allclose(w @ quad.nodes, mu, atol=1e-6)
+
+
+def test_point_mass_lands_in_its_cell() -> None:
+    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
+    w = gaussian_node_masses(quad, REGION, np.array([0.55, -0.55]), np.zeros((2, 2)))
+    assert w.sum() == pytest.approx(1.0)
+    # a point at a node carries all its mass there
+    k = int(np.argmax(w))
+    np.testing.assert_allclose(quad.nodes[k], [0.55, -0.55])
+    assert w[k] == pytest.approx(1.0)
+    # off a node: still total mass one, centred on the point (first moment exact)
+    w = gaussian_node_masses(quad, REGION, np.array([0.5312, 1.2]), np.zeros((2, 2)))
+    assert w.sum() == pytest.approx(1.0)
+    np.testing.assert_allclose(w @ quad.nodes, [0.5312, 1.2], atol=1e-12)
+
+
+def test_line_mass_lands_on_the_line() -> None:
+    """A rank-1 covariance along x = y: the mass sits at nodes on or beside the diagonal."""
+    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
+    w = gaussian_node_masses(quad, REGION, np.zeros(2), 0.5 * np.ones((2, 2)))
+    sd = math.sqrt(0.5)
+    b = 2 / sd
+    exact = _phi(b) - _phi(-b)
+    assert w.sum() == pytest.approx(exact, rel=1e-6)
+    x, y = quad.nodes.T
+    far = np.abs(x - y) > 0.45  # beyond the cubic stencil (4 nodes a side)
+    assert np.abs(w[far]).sum() < 1e-12
+    # E[x y; |x| < 2] for x = y ~ N(0, sd^2) is sd^2 (P(|z| < b) - 2 b phi(b)).  Each
+    # quarter-cell piece keeps its exact mass and mean but not its spread (delta^2 / 12):
+    # an O(h^2) error of ~1e-4 here.
+    second = sd**2 * (exact - 2 * b * math.exp(-0.5 * b * b) / math.sqrt(2 * math.pi))
+    assert w @ (x * y) == pytest.approx(second, rel=5e-4)
+
+
+def test_mass_outside_the_region_is_zero() -> None:
+    quad = integration_grid(REGION, Grid((20, 20), "midpoint"))
+    for cov in (np.zeros((2, 2)), 0.01 * np.eye(2), np.eye(2)):
+        w = gaussian_node_masses(quad, REGION, np.array([9.0, 9.0]), cov)
+        assert np.abs(w).sum() < 1e-12
+
+
+def test_union_aggregate_is_at_most_sum_and_at_least_max() -> None:
+    rng = np.random.default_rng(3)
+    m = rng.uniform(0, 0.4, (4, 50))
+    u, s = aggregate_weights(m, "union"), aggregate_weights(m, "sum")
+    assert np.all(u <= s + 1e-15) and np.all(u >= m.max(axis=0) - 1e-15)
+    np.testing.assert_allclose(u, 1 - np.prod(1 - m, axis=0))
