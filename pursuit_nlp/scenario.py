@@ -9,6 +9,8 @@ field's path (``targets.list[4].w_cov: ...``).  The file format is documented in
 
 from __future__ import annotations
 
+import datetime
+import difflib
 import math
 import os
 import re
@@ -49,7 +51,12 @@ GAUSS_LEGENDRE_ORDER = 2
 MAX_GRID_BYTES = 2 * 1024**3
 #: Tolerance of the symmetry check (relative to the matrix's largest entry).
 _SYM_TOL = 1e-9
-_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+#: Longest text quoted back in an error message.
+_SHOW_MAX = 40
+#: Numbers such as ``1e-3`` that YAML 1.1 (PyYAML) reads as strings.
+_YAML11_EXP_RE = re.compile(r"[-+]?[0-9]+[eE][-+]?[0-9]+")
+_TAG_RE = re.compile(r"constructor for the tag '(?:tag:yaml\.org,2002:)?([^']*)'")
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -91,7 +98,8 @@ class Grid:
     @property
     def n_nodes(self) -> int:
         """Total number of quadrature nodes."""
-        return int(np.prod(self.cells)) * self.nodes_per_cell ** len(self.cells)
+        # math.prod: exact for any size (np.prod wraps around silently past int64).
+        return math.prod(self.cells) * self.nodes_per_cell ** len(self.cells)
 
 
 @dataclass(frozen=True)
@@ -245,6 +253,7 @@ def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any]) -> Scenari
     ----------
     source
         Path of a YAML file (read with ``yaml.safe_load``), or an already parsed mapping.
+        Anything else (a list, ``None``, ...) is a ``ScenarioError`` like a file holding it.
 
     Returns
     -------
@@ -259,11 +268,15 @@ def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any]) -> Scenari
     path: str | None = None
     if isinstance(source, Mapping):
         data: Any = source
-    else:
+    elif isinstance(source, (str, os.PathLike)):
         path = os.fspath(source)
         data = _read_yaml(path)
+    else:
+        raise ScenarioError(
+            "", f"the scenario must be a mapping of keys to values (or a file path), not {_kind(source)}"
+        )
     if not isinstance(data, Mapping):
-        kind = "empty" if data is None else type(data).__name__
+        kind = "nothing (the file is empty)" if data is None else _kind(data)
         raise ScenarioError("", f"the scenario must be a mapping of keys to values, not {kind}")
     default_name = Path(path).stem if path else "scenario"
     return _scenario(data, default_name, path)
@@ -278,25 +291,47 @@ def _read_yaml(path: str) -> Any:
         raise ScenarioError("", "is a directory, not a scenario file") from None
     except OSError as exc:
         raise ScenarioError("", f"cannot be read ({exc.strerror})") from None
+    if b"\x00" in raw:
+        raise ScenarioError("", "is not a text file (it contains NUL bytes)")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ScenarioError("", "is not a UTF-8 text file") from None
-    if "\x00" in text:
-        raise ScenarioError("", "is not a text file (it contains NUL bytes)")
     try:
         return yaml.safe_load(text)
     except yaml.constructor.ConstructorError as exc:
-        mark = exc.problem_mark
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        raise ScenarioError(
-            "", f"{where}YAML tag not allowed ({exc.problem or 'unknown tag'})"
-        ) from None
+        where = _where(exc, column=False)
+        tag = _TAG_RE.search(exc.problem or "")
+        if tag is not None:
+            raise ScenarioError(
+                "", f"{where}YAML tag !!{tag.group(1).lstrip('!')} not allowed (only plain YAML is read)"
+            ) from None
+        raise ScenarioError("", f"YAML error: {where}{_one_line(exc.problem or str(exc))}") from None
+    except yaml.reader.ReaderError as exc:
+        line = text.count("\n", 0, exc.position) + 1
+        raise ScenarioError("", f"YAML syntax error: line {line}: {_one_line(str(exc).splitlines()[0])}") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ScenarioError("", f"YAML syntax error: {where}{problem}") from None
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise ScenarioError("", f"YAML syntax error: {_where(exc)}{_one_line(problem)}") from None
+    except (ValueError, TypeError, LookupError, AttributeError) as exc:
+        # PyYAML's own constructors fail like this on explicit tags such as ``!!int abc``,
+        # ``!!float x``, ``!!bool maybe`` or ``!!timestamp foo``.
+        raise ScenarioError("", f"YAML error: a tagged value cannot be read ({type(exc).__name__})") from None
+    except RecursionError:
+        raise ScenarioError("", "YAML error: the document is nested too deeply") from None
+
+
+def _where(exc: yaml.YAMLError, column: bool = True) -> str:
+    """``"line L, column C: "`` of a PyYAML error, or ``""`` when it has no position."""
+    mark = getattr(exc, "problem_mark", None)
+    if mark is None:
+        return ""
+    return f"line {mark.line + 1}, column {mark.column + 1}: " if column else f"line {mark.line + 1}: "
+
+
+def _one_line(text: str) -> str:
+    """Text on one line, its runs of white space collapsed."""
+    return " ".join(str(text).split())
 
 
 # ---------------------------------------------------------------------------
@@ -306,12 +341,16 @@ def _read_yaml(path: str) -> Any:
 def _keys(data: Any, path: str, required: tuple[str, ...], optional: tuple[str, ...]) -> Mapping[str, Any]:
     if not isinstance(data, Mapping):
         raise ScenarioError(path, f"must be a mapping, not {_kind(data)}")
+    valid = required + optional
     for key in data:
         if not isinstance(key, str):
-            raise ScenarioError(path, f"keys must be strings, not {key!r}")
-        if key not in required and key not in optional:
-            valid = ", ".join(sorted(required + optional))
-            raise ScenarioError(_join(path, key), f"unknown key (valid keys: {valid})")
+            what = "keys" if path else "top-level keys"
+            raise ScenarioError(path, f"{what} must be strings, not {_show(key)}")
+        if key not in valid:
+            listed = ", ".join(sorted(valid)) if valid else "none"
+            close = difflib.get_close_matches(key, valid, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise ScenarioError(_join(path, _one_line(key)[:_SHOW_MAX]), f"unknown key ({hint}valid keys: {listed})")
     for key in required:
         if key not in data:
             raise ScenarioError(_join(path, key), "is required")
@@ -325,75 +364,145 @@ def _join(path: str, key: str | int) -> str:
 
 
 def _kind(value: Any) -> str:
+    """What a value is, in words (``"a string"``, ``"a list"``, ``"null"``)."""
     if value is None:
         return "null"
-    return {bool: "a boolean", str: "a string", list: "a list", dict: "a mapping"}.get(
-        type(value), type(value).__name__
-    )
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return "a number"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, (list, tuple)):
+        return "a list"
+    if isinstance(value, Mapping):
+        return "a mapping"
+    if isinstance(value, (bytes, bytearray)):
+        return "binary data"
+    if isinstance(value, (datetime.date, datetime.datetime)):
+        return "a date"
+    return type(value).__name__
+
+
+def _show(value: Any) -> str:
+    """A value quoted back in a message: scalars as written (shortened), others by kind."""
+    if isinstance(value, str):
+        text = value if len(value) <= _SHOW_MAX else value[: _SHOW_MAX - 3] + "..."
+        return repr(text)
+    if isinstance(value, bool) or value is None:
+        return _kind(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, int):
+        text = str(value)
+        return text if len(text) <= _SHOW_MAX else f"an integer of {len(text.lstrip('-'))} digits"
+    return _kind(value)
 
 
 def _number(value: Any, path: str) -> float:
+    if isinstance(value, str) and _looks_numeric(value):
+        if _YAML11_EXP_RE.fullmatch(value.strip()):
+            hint = "YAML reads an exponent without a '.', such as 1e-3, as text: write 1.0e-3"
+        else:
+            hint = "remove the quotes"
+        raise ScenarioError(path, f"must be a number, not the string {_show(value)} ({hint})")
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(path, f"must be a number, not {_kind(value)}")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:
+        raise ScenarioError(path, f"must be finite, not {_show(value)}") from None
     if not math.isfinite(x):
         raise ScenarioError(path, f"must be finite, not {x}")
     return x
 
 
+def _looks_numeric(text: str) -> bool:
+    """Whether a string spells a finite number (the user quoted it, or YAML 1.1 read it as text)."""
+    try:
+        x = float(text)
+    except ValueError:
+        return False
+    return math.isfinite(x)
+
+
 def _integer(value: Any, path: str, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ScenarioError(path, f"must be an integer, not {_kind(value) if not isinstance(value, float) else value}")
+        shown = _show(value) if isinstance(value, float) else _kind(value)
+        raise ScenarioError(path, f"must be an integer, not {shown}")
     if value < minimum:
-        raise ScenarioError(path, f"must be at least {minimum}, not {value}")
+        raise ScenarioError(path, f"must be at least {minimum}, not {_show(value)}")
     return int(value)
 
 
 def _choice(value: Any, path: str, choices: tuple[str, ...]) -> str:
-    if value not in choices:
-        raise ScenarioError(path, f"must be one of {', '.join(choices)}, not {value!r}")
-    return str(value)
+    if not isinstance(value, str) or value not in choices:
+        raise ScenarioError(path, f"must be one of {', '.join(choices)}, not {_show(value)}")
+    return value
 
 
-def _vector(value: Any, path: str, length: int | None = None) -> np.ndarray:
+def _vector(value: Any, path: str, length: int | None = None, why: str = "") -> np.ndarray:
     if not isinstance(value, (list, tuple)):
         raise ScenarioError(path, f"must be a list of numbers, not {_kind(value)}")
     if not value:
         raise ScenarioError(path, "must not be empty")
     v = np.array([_number(x, f"{path}[{i}]") for i, x in enumerate(value)])
     if length is not None and v.size != length:
-        raise ScenarioError(path, f"must have length {length}, not {v.size}")
+        because = f" ({why})" if why else ""
+        raise ScenarioError(path, f"must have length {length}{because}, not {v.size}")
     return _frozen(v)
 
 
-def _matrix(value: Any, path: str, shape: tuple[int | None, int | None] = (None, None)) -> np.ndarray:
-    if not isinstance(value, (list, tuple)) or not value:
-        raise ScenarioError(path, f"must be a non-empty list of rows, not {_kind(value)}")
+def _matrix(
+    value: Any, path: str, shape: tuple[int | None, int | None] = (None, None), why: str = ""
+) -> np.ndarray:
+    if not isinstance(value, (list, tuple)):
+        raise ScenarioError(path, f"must be a matrix (a list of rows), not {_kind(value)}")
+    if not value:
+        raise ScenarioError(path, "must not be empty")
     rows = []
     for i, row in enumerate(value):
         if not isinstance(row, (list, tuple)):
             raise ScenarioError(f"{path}[{i}]", f"must be a row (a list of numbers), not {_kind(row)}")
+        if not row:
+            raise ScenarioError(f"{path}[{i}]", "must not be empty")
         rows.append([_number(x, f"{path}[{i}][{j}]") for j, x in enumerate(row)])
-    widths = {len(r) for r in rows}
-    if len(widths) != 1 or 0 in widths:
-        raise ScenarioError(path, "rows must be non-empty and all of the same length")
+        if len(rows[i]) != len(rows[0]):
+            raise ScenarioError(
+                f"{path}[{i}]", f"has {len(rows[i])} entries but row 0 has {len(rows[0])} (rows must be of one length)"
+            )
     M = np.array(rows)
+    because = f" ({why})" if why else ""
+    n_rows, n_cols = shape
+    if n_cols is None and n_rows is not None and M.shape[0] != n_rows:
+        raise ScenarioError(path, f"must have {n_rows} rows{because}, not {M.shape[0]}")
     want = tuple(M.shape[k] if s is None else s for k, s in enumerate(shape))
     if M.shape != want:
-        raise ScenarioError(path, f"must be {want[0]} x {want[1]}, not {M.shape[0]} x {M.shape[1]}")
+        raise ScenarioError(
+            path, f"must be {want[0]} x {want[1]}{because}, not {M.shape[0]} x {M.shape[1]}"
+        )
     return _frozen(M)
 
 
-def _psd(value: Any, path: str, size: int) -> np.ndarray:
-    M = _matrix(value, path, (size, size))
+def _psd(value: Any, path: str, size: int, why: str = "") -> np.ndarray:
+    M = _matrix(value, path, (size, size), why)
+    # Work on M / scale: its entries lie in [-1, 1], so nothing overflows however large M is.
     scale = max(1.0, float(np.max(np.abs(M))))
-    if not np.allclose(M, M.T, rtol=0.0, atol=_SYM_TOL * scale):
-        raise ScenarioError(path, "not symmetric")
-    eig = np.linalg.eigvalsh(M)
-    if eig[0] < -1e-9 * scale:
-        shown = ", ".join(f"{e:.3g}" for e in eig)
+    S = M / scale
+    if not np.allclose(S, S.T, rtol=0.0, atol=_SYM_TOL):
+        i, j = np.unravel_index(int(np.argmax(np.abs(S - S.T))), S.shape)
+        raise ScenarioError(
+            path, f"not symmetric (entry [{i}][{j}] is {M[i, j]:g} but [{j}][{i}] is {M[j, i]:g})"
+        )
+    S = 0.5 * (S + S.T)
+    try:
+        eig = np.linalg.eigvalsh(S)
+    except np.linalg.LinAlgError:
+        raise ScenarioError(path, "eigenvalues cannot be computed") from None
+    if eig[0] < -1e-9:
+        shown = ", ".join(f"{e * scale:.3g}" for e in eig)
         raise ScenarioError(path, f"not positive semidefinite (eigenvalues {shown})")
-    return _frozen(0.5 * (M + M.T))
+    return _frozen(0.5 * M + 0.5 * M.T)
 
 
 # ---------------------------------------------------------------------------
@@ -408,8 +517,13 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         ("name", "description", "aggregate", "planner", "control", "seed"),
     )
     name = data.get("name", default_name)
-    if not isinstance(name, str) or not _NAME_RE.match(name):
-        raise ScenarioError("name", "must be a word of letters, digits, '.', '_' or '-' (it names the output folder)")
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+        rule = "a word of letters, digits, '.', '_' or '-' (it names the output folder)"
+        if "name" not in data:
+            raise ScenarioError(
+                "name", f"is not given, and the file name {_show(name)} cannot stand in for it: set name to {rule}"
+            )
+        raise ScenarioError("name", f"must be {rule}, not {_show(name)}")
     description = data.get("description", "")
     if not isinstance(description, str):
         raise ScenarioError("description", f"must be a string, not {_kind(description)}")
@@ -448,7 +562,7 @@ def _region(data: Any) -> Region:
     lower = _vector(data["lower"], "region.lower")
     if lower.size > 3:
         raise ScenarioError("region.lower", f"the region has dimension 1, 2 or 3, not {lower.size}")
-    upper = _vector(data["upper"], "region.upper", lower.size)
+    upper = _vector(data["upper"], "region.upper", lower.size, "the length of region.lower")
     bad = np.flatnonzero(upper <= lower)
     if bad.size:
         i = int(bad[0])
@@ -460,21 +574,28 @@ def _grid(data: Any, m: int, steps: int) -> Grid:
     data = _keys(data, "grid", ("cells",), ("rule",))
     cells = data["cells"]
     if isinstance(cells, int) and not isinstance(cells, bool):
-        cells = [cells] * m
-    if not isinstance(cells, (list, tuple)):
-        raise ScenarioError("grid.cells", f"must be a list of {m} integers, not {_kind(cells)}")
-    if len(cells) != m:
-        raise ScenarioError("grid.cells", f"must have one entry per dimension ({m}), not {len(cells)}")
-    counts = tuple(_integer(c, f"grid.cells[{i}]", 1) for i, c in enumerate(cells))
+        counts = (_integer(cells, "grid.cells", 1),) * m
+    else:
+        if not isinstance(cells, (list, tuple)):
+            raise ScenarioError("grid.cells", f"must be a list of {m} integers, not {_kind(cells)}")
+        if len(cells) != m:
+            raise ScenarioError("grid.cells", f"must have one entry per dimension ({m}), not {len(cells)}")
+        counts = tuple(_integer(c, f"grid.cells[{i}]", 1) for i, c in enumerate(cells))
     grid = Grid(counts, _choice(data.get("rule", "midpoint"), "grid.rule", RULES))
-    need = 8 * grid.n_nodes * (steps + m + 4)
+    need = 8 * grid.n_nodes * (steps + m + 4)  # exact integers: no overflow, nothing allocated
     if need > MAX_GRID_BYTES:
+        gib = f"{need / 1024**3:.1f}" if need < 10**18 else _big(need // 1024**3)
         raise ScenarioError(
             "grid.cells",
-            f"{grid.n_nodes:,} nodes over {steps} steps need about {need / 1024**3:.1f} GiB "
-            f"(limit {MAX_GRID_BYTES / 1024**3:.0f} GiB); use fewer cells",
+            f"{_big(grid.n_nodes)} nodes over {_big(steps)} steps need about {gib} GiB "
+            f"(limit {MAX_GRID_BYTES / 1024**3:.0f} GiB); use fewer cells or steps",
         )
     return grid
+
+
+def _big(n: int) -> str:
+    """A count for a message: ``1,234,567``, or ``1e+42`` past fifteen digits."""
+    return f"{n:,}" if n < 10**15 else f"1e+{len(str(n)) - 1}"
 
 
 def _targets(data: Any, m: int) -> tuple[Target, ...]:
@@ -484,27 +605,28 @@ def _targets(data: Any, m: int) -> tuple[Target, ...]:
     if "dynamics" in data:
         dyn = _keys(data["dynamics"], "targets.dynamics", (), ("A", "B"))
         if "A" in dyn:
-            default_A = _matrix(dyn["A"], "targets.dynamics.A", (m, m))
+            default_A = _matrix(dyn["A"], "targets.dynamics.A", (m, m), "the region's dimension")
         if "B" in dyn:
-            default_B = _matrix(dyn["B"], "targets.dynamics.B", (m, None))
+            default_B = _matrix(dyn["B"], "targets.dynamics.B", (m, None), "the region's dimension")
     items = data["list"]
     if not isinstance(items, list) or not items:
-        raise ScenarioError("targets.list", "must be a non-empty list of targets")
+        got = "an empty list" if isinstance(items, list) else _kind(items)
+        raise ScenarioError("targets.list", f"must be a non-empty list of targets, not {got}")
     targets = []
     for i, item in enumerate(items):
         path = f"targets.list[{i}]"
         item = _keys(item, path, ("x0", "w_mean", "w_cov"), ("A", "B"))
-        A = _matrix(item["A"], f"{path}.A", (m, m)) if "A" in item else default_A
+        A = _matrix(item["A"], f"{path}.A", (m, m), "the region's dimension") if "A" in item else default_A
         if "B" in item:
-            B = _matrix(item["B"], f"{path}.B", (m, None))
+            B = _matrix(item["B"], f"{path}.B", (m, None), "the region's dimension")
         elif default_B is not None:
             B = default_B
         else:
             raise ScenarioError(f"{path}.B", "is required when targets.dynamics.B is not given")
         p = B.shape[1]
-        x0 = _vector(item["x0"], f"{path}.x0", m)
-        w_mean = _vector(item["w_mean"], f"{path}.w_mean", p)
-        w_cov = _psd(item["w_cov"], f"{path}.w_cov", p)
+        x0 = _vector(item["x0"], f"{path}.x0", m, "the region's dimension")
+        w_mean = _vector(item["w_mean"], f"{path}.w_mean", p, "the columns of B")
+        w_cov = _psd(item["w_cov"], f"{path}.w_cov", p, "the columns of B")
         targets.append(Target(x0=x0, w_mean=w_mean, w_cov=w_cov, A=A, B=B))
     return tuple(targets)
 
@@ -532,10 +654,10 @@ def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], 
     d = A.shape[0]
     if A.shape[1] != d:
         raise ScenarioError("pursuers.dynamics.A", f"must be square, not {A.shape[0]} x {A.shape[1]}")
-    B = _matrix(dyn["B"], "pursuers.dynamics.B", (d, None))
+    B = _matrix(dyn["B"], "pursuers.dynamics.B", (d, None), "the rows of A")
     r = B.shape[1]
-    lo = _vector(dyn["u_lower"], "pursuers.dynamics.u_lower", r)
-    hi = _vector(dyn["u_upper"], "pursuers.dynamics.u_upper", r)
+    lo = _vector(dyn["u_lower"], "pursuers.dynamics.u_lower", r, "the columns of B")
+    hi = _vector(dyn["u_upper"], "pursuers.dynamics.u_upper", r, "the columns of B")
     bad = np.flatnonzero(hi < lo)
     if bad.size:
         i = int(bad[0])
@@ -550,20 +672,21 @@ def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], 
             )
         C = _frozen(np.eye(m))
     else:
-        C = _matrix(dyn["position"], "pursuers.dynamics.position", (m, d))
+        C = _matrix(dyn["position"], "pursuers.dynamics.position", (m, d), "region dimension x state dimension")
     dynamics = PursuerDynamics(A=A, B=B, u_lower=lo, u_upper=hi, C=C)
-    default = _sensing(data.get("sensing", {}), "pursuers.sensing", None) if "sensing" in data else None
+    default = _sensing(data["sensing"], "pursuers.sensing", None) if "sensing" in data else None
     radius = _number(data.get("collision_radius", 0.0), "pursuers.collision_radius")
     if radius < 0:
         raise ScenarioError("pursuers.collision_radius", f"must be at least 0, not {radius:g}")
     items = data["list"]
     if not isinstance(items, list) or not items:
-        raise ScenarioError("pursuers.list", "must be a non-empty list of pursuers")
+        got = "an empty list" if isinstance(items, list) else _kind(items)
+        raise ScenarioError("pursuers.list", f"must be a non-empty list of pursuers, not {got}")
     pursuers = []
     for i, item in enumerate(items):
         path = f"pursuers.list[{i}]"
         item = _keys(item, path, ("s0",), ("sensing",))
-        s0 = _vector(item["s0"], f"{path}.s0", d)
+        s0 = _vector(item["s0"], f"{path}.s0", d, "the state dimension")
         if "sensing" in item:
             sensing = _sensing(item["sensing"], f"{path}.sensing", default)
         elif default is not None:
@@ -577,7 +700,8 @@ def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], 
 def _check_start(sc: Scenario) -> None:
     """Initial positions must lie in Q and keep the collision radius (a planned
     trajectory could not otherwise satisfy the constraints from the start)."""
-    pos = sc.initial_positions
+    with np.errstate(over="ignore", invalid="ignore"):  # huge finite entries give inf or nan: outside
+        pos = sc.initial_positions
     for i, p in enumerate(pos):
         if not sc.region.contains(p, tol=1e-12):
             shown = ", ".join(f"{x:g}" for x in p)
@@ -585,7 +709,8 @@ def _check_start(sc: Scenario) -> None:
     r = sc.collision_radius
     for i in range(len(pos)):
         for j in range(i):
-            dist = float(np.linalg.norm(pos[i] - pos[j]))
+            with np.errstate(over="ignore"):
+                dist = float(np.linalg.norm(pos[i] - pos[j]))
             if dist < r - 1e-12:
                 raise ScenarioError(
                     f"pursuers.list[{i}].s0",
@@ -598,14 +723,17 @@ def _planner(data: Any, steps: int) -> Planner:
     strategy = _choice(data.get("strategy", "greedy"), "planner.strategy", STRATEGIES)
     horizon = _integer(data.get("horizon", 1), "planner.horizon", 1)
     if horizon > steps:
-        raise ScenarioError("planner.horizon", f"must not exceed steps ({steps}), not {horizon}")
+        raise ScenarioError("planner.horizon", f"must not exceed steps ({steps}), not {_show(horizon)}")
     solver = _choice(data.get("solver", "ipopt"), "planner.solver", SOLVERS)
     max_iter = _integer(data.get("max_iter", 200), "planner.max_iter", 1)
     options = data.get("options", {})
     if options is None:
         options = {}
-    if not isinstance(options, Mapping) or not all(isinstance(k, str) for k in options):
-        raise ScenarioError("planner.options", "must be a mapping of option names to values")
+    if not isinstance(options, Mapping):
+        raise ScenarioError("planner.options", f"must be a mapping of option names to values, not {_kind(options)}")
+    for key in options:
+        if not isinstance(key, str):
+            raise ScenarioError("planner.options", f"option names must be strings, not {_show(key)}")
     return Planner(strategy, horizon, solver, max_iter, dict(options))
 
 
@@ -613,7 +741,7 @@ def _control(data: Any, r: int) -> np.ndarray:
     data = _keys(data, "control", (), ("weight",))
     w = data.get("weight", 1.0)
     if isinstance(w, (list, tuple)):
-        W = _psd(w, "control.weight", r)
+        W = _psd(w, "control.weight", r, "the input dimension")
     else:
         x = _number(w, "control.weight")
         if x < 0:

@@ -1,0 +1,68 @@
+"""The constraints of P1, checked in NumPy, independently of any solver.
+
+Used by the planner to decide whether a solver's answer may be applied, and by
+:func:`pursuit_nlp.results.verify` to re-check a finished result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scenario import Scenario
+
+__all__ = ["step_violation", "trajectory_violations", "TOL"]
+
+#: Default tolerance of the checks.
+TOL = 1e-6
+
+
+def step_violation(scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray) -> dict[str, float]:
+    """Largest violation of each constraint for one step of the fleet.
+
+    Parameters
+    ----------
+    s_prev, s
+        States before and after the step, shape ``(n, d)``.
+    u
+        Inputs of the step, shape ``(n, r)``.
+
+    Returns
+    -------
+    dict
+        ``dynamics``, ``input``, ``region`` and ``collision``: the largest violation of
+        each (0 when satisfied); collision in distance units.
+    """
+    dyn = scenario.dynamics
+    pred = s_prev @ dyn.A.T + u @ dyn.B.T
+    p = s @ dyn.C.T
+    lo, hi = scenario.region.lower, scenario.region.upper
+    out = {
+        "dynamics": float(np.max(np.abs(pred - s), initial=0.0)),
+        "input": float(max(np.max(dyn.u_lower - u, initial=0.0), np.max(u - dyn.u_upper, initial=0.0), 0.0)),
+        "region": float(max(np.max(lo - p, initial=0.0), np.max(p - hi, initial=0.0), 0.0)),
+        "collision": 0.0,
+    }
+    r = scenario.collision_radius
+    n = p.shape[0]
+    if r > 0 and n > 1:
+        i, j = np.triu_indices(n, 1)
+        dist = np.linalg.norm(p[i] - p[j], axis=1)
+        out["collision"] = float(max(np.max(r - dist), 0.0))
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(u))):
+        out = {k: float("inf") for k in out}
+    return out
+
+
+def trajectory_violations(scenario: Scenario, states: np.ndarray, controls: np.ndarray) -> dict[str, float]:
+    """Largest violation of each constraint over a whole trajectory.
+
+    ``states`` has shape ``(T+1, n, d)`` (row 0 the initial states), ``controls``
+    ``(T, n, r)``.  The initial states must equal the scenario's.
+    """
+    worst = {"dynamics": 0.0, "input": 0.0, "region": 0.0, "collision": 0.0}
+    worst["initial"] = float(np.max(np.abs(states[0] - scenario.initial_states)))
+    for t in range(controls.shape[0]):
+        v = step_violation(scenario, states[t], states[t + 1], controls[t])
+        for k, x in v.items():
+            worst[k] = max(worst[k], x)
+    return worst

@@ -1,0 +1,72 @@
+"""P2: the least-effort inputs that realise a planned trajectory.
+
+.. math::
+
+    \\min_{u} \\sum_t u_t^\\top P_t u_t \\quad \\text{s.t.} \\quad
+    B_p u_t = s_t - A_p s_{t-1}, \\qquad u_t \\in \\mathcal{U}^n
+
+with ``P_t = I_n kron W`` (``W`` the scenario's ``control.weight``).  One sparse QP over
+every step and pursuer, solved by OSQP through :func:`qpsolvers.solve_problem`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import qpsolvers
+import scipy.sparse as sp  # qpsolvers depends on scipy; OSQP takes sparse matrices
+
+from .scenario import Scenario
+
+__all__ = ["ControlSolution", "synthesize_controls"]
+
+
+@dataclass
+class ControlSolution:
+    """P2's answer: the inputs and how well they reproduce the trajectory."""
+
+    controls: np.ndarray     # (T, n, r)
+    found: bool
+    residual: float          # max |B u_t - (s_t - A s_{t-1})|
+    effort: np.ndarray       # (n,) 2-norm of each pursuer's input sequence
+    solve_s: float
+
+
+def synthesize_controls(scenario: Scenario, states: np.ndarray) -> ControlSolution:
+    """Solve P2 for states ``(T+1, n, d)``.
+
+    Returns
+    -------
+    ControlSolution
+        ``found`` is False (and the controls NaN) when OSQP fails.
+    """
+    dyn = scenario.dynamics
+    T, n = states.shape[0] - 1, states.shape[1]
+    d, r = dyn.state_dim, dyn.input_dim
+    blocks = T * n
+    delta = (states[1:] - states[:-1] @ dyn.A.T).reshape(blocks * d)
+    P = sp.kron(sp.identity(blocks), sp.csc_matrix(2.0 * scenario.control_weight), format="csc")
+    # a tiny ridge keeps the QP strictly convex when the weight is only semidefinite
+    P = P + 1e-12 * sp.identity(blocks * r, format="csc")
+    A = sp.kron(sp.identity(blocks), sp.csc_matrix(dyn.B), format="csc")
+    # bounds widened by a hair, so that round-off in the states cannot make the QP infeasible;
+    # the answer is clipped back into U and the residual reports what that costs
+    slack = 1e-9 * np.maximum(1.0, np.abs(np.concatenate([dyn.u_lower, dyn.u_upper])).max())
+    problem = qpsolvers.Problem(
+        P, np.zeros(blocks * r), A=A, b=delta,
+        lb=np.tile(dyn.u_lower - slack, blocks), ub=np.tile(dyn.u_upper + slack, blocks),
+    )
+    t0 = time.perf_counter()
+    sol = qpsolvers.solve_problem(
+        problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polish=True, max_iter=50000, verbose=False,
+    )
+    elapsed = time.perf_counter() - t0
+    if not sol.found or sol.x is None:
+        u = np.full((T, n, r), np.nan)
+        return ControlSolution(u, False, float("inf"), np.full(n, np.nan), elapsed)
+    u = np.clip(sol.x.reshape(T, n, r), dyn.u_lower, dyn.u_upper)
+    residual = float(np.max(np.abs(u @ dyn.B.T - (states[1:] - states[:-1] @ dyn.A.T)), initial=0.0))
+    effort = np.linalg.norm(u.transpose(1, 0, 2).reshape(n, -1), axis=1)
+    return ControlSolution(u, True, residual, effort, elapsed)

@@ -1,0 +1,347 @@
+"""P1: pursuer trajectories that maximise expected coverage, as a parametric CasADi NLP.
+
+Over a window of ``L`` steps the decision variables are every pursuer's states and
+inputs; the constraints are the dynamics ``s_{t+1} = A s_t + B u_t`` with
+``u in [u_lower, u_upper]`` (this is the one-step reach set of eq. 5), positions
+``C s`` inside Q, and ``||p_i - p_j||^2 >= r_min^2`` for every pair and step.  The
+objective is ``-sum_t H_t(C s_t)`` (eq. 13).
+
+The NLP is built once per window length; the current states, the coverage weights
+of the window and the warm start change from solve to solve as parameters and
+initial guesses, never by rebuilding.  Steps of a window that lie beyond the last
+step (``receding`` near the end) get zero weights and relaxed bounds, so one NLP
+serves every window.
+
+Strategies (see :func:`plan`): ``greedy`` (window 1, as in the paper), ``receding``
+(window ``horizon``, apply the first step, re-solve) and ``full`` (one window of all
+steps).  Solvers: ``ipopt`` and ``sqpmethod``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from . import status as st
+from .constraints import TOL, step_violation
+from .exceptions import ScenarioError, SolverWarning
+from .objective import CoverageObjective
+from .scenario import Scenario
+
+__all__ = ["WindowProblem", "Plan", "StepRecord", "plan", "solver_defaults"]
+
+
+def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
+    """CasADi options used unless the scenario's ``planner.options`` overrides them."""
+    if solver == "ipopt":
+        return {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": max_iter,
+            "ipopt.tol": 1e-10,
+            "ipopt.acceptable_tol": 1e-6,
+        }
+    return {
+        "print_time": False,
+        "print_header": False,
+        "print_iteration": False,
+        "print_status": False,
+        "max_iter": max_iter,
+        "tol_pr": 1e-10,
+        "tol_du": 1e-10,
+        "hessian_approximation": "exact",
+        "convexify_strategy": "eigen-clip",
+        "qpsol": "qrqp",
+        "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
+        "error_on_fail": False,
+    }
+
+
+@dataclass
+class StepRecord:
+    """What happened in one solve (and, for applied steps, which fallback if any)."""
+
+    status: str
+    raw_status: str
+    iterations: int
+    solve_s: float
+    fallback: str | None = None
+
+
+@dataclass
+class WindowSolution:
+    states: np.ndarray   # (L, n, d)
+    inputs: np.ndarray   # (L, n, r)
+    record: StepRecord
+    x: np.ndarray
+
+
+class WindowProblem:
+    """P1 over a window of ``length`` steps, built once and re-solved with parameters.
+
+    Parameters
+    ----------
+    scenario
+        The scenario.
+    objective
+        Its coverage objective (shared by every window).
+    length
+        Number of steps ``L`` in the window.
+    """
+
+    def __init__(self, scenario: Scenario, objective: CoverageObjective, length: int) -> None:
+        t0 = time.perf_counter()
+        self.scenario = scenario
+        self.length = L = length
+        dyn = scenario.dynamics
+        n, d, r, m = scenario.n_pursuers, dyn.state_dim, dyn.input_dim, scenario.dim
+        K = objective.quad.size
+        self.n, self.d, self.r = n, d, r
+        self.identity_position = d == m and np.array_equal(dyn.C, np.eye(m))
+        A, B, C = ca.DM(dyn.A), ca.DM(dyn.B), ca.DM(dyn.C)
+
+        S = [[ca.MX.sym(f"s_{t}_{i}", d) for i in range(n)] for t in range(L)]
+        U = [[ca.MX.sym(f"u_{t}_{i}", r) for i in range(n)] for t in range(L)]
+        s_prev = ca.MX.sym("s_prev", n * d)
+        W = ca.MX.sym("W", K, L)
+        self._nx_states = L * n * d
+        x = ca.vertcat(*[S[t][i] for t in range(L) for i in range(n)], *[U[t][i] for t in range(L) for i in range(n)])
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)] if scenario.collision_radius > 0 else []
+        self.pairs = pairs
+
+        g, f = [], 0
+        for t in range(L):
+            prev = [s_prev[i * d : (i + 1) * d] for i in range(n)] if t == 0 else S[t - 1]
+            g += [S[t][i] - ca.mtimes(A, prev[i]) - ca.mtimes(B, U[t][i]) for i in range(n)]
+            pos = [ca.mtimes(C, S[t][i]) for i in range(n)]
+            if not self.identity_position:
+                g += pos
+            g += [ca.sumsqr(pos[i] - pos[j]) for i, j in pairs]
+            f = f - objective.function(ca.horzcat(*pos), W[:, t])
+        self._g_per_step = n * d + (0 if self.identity_position else n * m) + len(pairs)
+        nlp = {"x": x, "p": ca.vertcat(s_prev, ca.vec(W)), "f": f, "g": ca.vertcat(*g)}
+
+        pl = scenario.planner
+        opts = solver_defaults(pl.solver, pl.max_iter)
+        opts.update(pl.options)
+        try:
+            self.solver = ca.nlpsol(f"p1_window{L}", pl.solver, nlp, opts)
+        except RuntimeError as exc:
+            msg = str(exc).strip().splitlines()
+            detail = next((s for s in reversed(msg) if s.strip()), "rejected by CasADi")
+            raise ScenarioError("planner.options", f"rejected by CasADi {pl.solver}: {detail.strip()[:200]}") from None
+        self.build_s = time.perf_counter() - t0
+
+    def _bounds(self, active: int) -> tuple[np.ndarray, ...]:
+        sc, L, n, d, r = self.scenario, self.length, self.n, self.d, self.r
+        lo, hi = sc.region.lower, sc.region.upper
+        s_lo = np.full((L, n, d), -np.inf)
+        s_hi = np.full((L, n, d), np.inf)
+        if self.identity_position:
+            s_lo[:active] = lo
+            s_hi[:active] = hi
+        u_lo = np.broadcast_to(sc.dynamics.u_lower, (L, n, r))
+        u_hi = np.broadcast_to(sc.dynamics.u_upper, (L, n, r))
+        lbx = np.concatenate([s_lo.ravel(), u_lo.ravel()])
+        ubx = np.concatenate([s_hi.ravel(), u_hi.ravel()])
+        lbg, ubg = [], []
+        for t in range(L):
+            on = t < active
+            lbg.append(np.zeros(n * d))
+            ubg.append(np.zeros(n * d))
+            if not self.identity_position:
+                lbg.append(np.tile(lo, n) if on else np.full(n * sc.dim, -np.inf))
+                ubg.append(np.tile(hi, n) if on else np.full(n * sc.dim, np.inf))
+            rr = sc.collision_radius**2
+            lbg.append(np.full(len(self.pairs), rr if on else -np.inf))
+            ubg.append(np.full(len(self.pairs), np.inf))
+        return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+
+    def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Decision vector from states ``(L, n, d)`` and inputs ``(L, n, r)``."""
+        return np.concatenate([np.ravel(states), np.ravel(inputs)])
+
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k = self._nx_states
+        return x[:k].reshape(self.length, self.n, self.d), x[k:].reshape(self.length, self.n, self.r)
+
+    def solve(self, s_prev: np.ndarray, weights: np.ndarray, active: int, x0: np.ndarray) -> WindowSolution:
+        """Solve the window from states ``s_prev`` ``(n, d)`` with weights ``(L, K)``.
+
+        Only the first ``active`` steps carry weight and constraints.
+        """
+        lbx, ubx, lbg, ubg = self._bounds(active)
+        W = np.zeros((self.length, weights.shape[1]))
+        W[:active] = weights[:active]
+        p = np.concatenate([np.ravel(s_prev), W.ravel()])  # vec of (K, L) = rows of (L, K)
+        x0 = np.clip(x0, lbx, ubx)
+        t0 = time.perf_counter()
+        try:
+            sol = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+            x = np.asarray(sol["x"]).ravel()
+            stats = self.solver.stats()
+        except RuntimeError as exc:  # a solver that throws instead of returning a status
+            x, stats = x0, {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False}
+        elapsed = time.perf_counter() - t0
+        status, raw = st.classify(stats)
+        states, inputs = self.unpack(x)
+        record = StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed)
+        return WindowSolution(states, inputs, record, x)
+
+
+@dataclass
+class Plan:
+    """The outcome of P1 over all steps."""
+
+    states: np.ndarray                 # (T+1, n, d)
+    inputs: np.ndarray                 # (T, n, r)
+    records: list[StepRecord] = field(default_factory=list)
+    build_s: float = 0.0
+    solve_s: float = 0.0
+
+
+def _shift(states: np.ndarray, inputs: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The previous window moved one step on: drop the first step, coast at the end."""
+    s = np.concatenate([states[1:], (states[-1] @ A.T)[None]], axis=0)
+    u = np.concatenate([inputs[1:], np.zeros_like(inputs[-1:])], axis=0)
+    return s, u
+
+
+class _Repair:
+    """Feasible fallbacks for a step whose solve failed (built lazily, only when needed)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self._nlp: Any = None
+
+    def feasible(self, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray) -> bool:
+        return max(step_violation(self.scenario, s_prev, s, u).values()) <= TOL
+
+    def least_motion(self, s_prev: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """Closest feasible step to ``target`` positions (an NLP with the same constraints)."""
+        sc = self.scenario
+        dyn = sc.dynamics
+        n, d, r = sc.n_pursuers, dyn.state_dim, dyn.input_dim
+        if self._nlp is None:
+            u = ca.MX.sym("u", n * r)
+            sp = ca.MX.sym("sp", n * d)
+            tgt = ca.MX.sym("tgt", n * sc.dim)
+            s = [ca.mtimes(ca.DM(dyn.A), sp[i * d : (i + 1) * d]) + ca.mtimes(ca.DM(dyn.B), u[i * r : (i + 1) * r]) for i in range(n)]
+            pos = [ca.mtimes(ca.DM(dyn.C), s[i]) for i in range(n)]
+            f = sum(ca.sumsqr(pos[i] - tgt[i * sc.dim : (i + 1) * sc.dim]) for i in range(n)) + 1e-6 * ca.sumsqr(u)
+            g = pos + [ca.sumsqr(pos[i] - pos[j]) for i in range(n) for j in range(i + 1, n)]
+            self._nlp = ca.nlpsol("p1_repair", "ipopt", {"x": u, "p": ca.vertcat(sp, tgt), "f": f, "g": ca.vertcat(*g)},
+                                  {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 500})
+        npairs = n * (n - 1) // 2
+        lbg = np.concatenate([np.tile(sc.region.lower, n), np.full(npairs, sc.collision_radius**2)])
+        ubg = np.concatenate([np.tile(sc.region.upper, n), np.full(npairs, np.inf)])
+        lbx, ubx = np.tile(dyn.u_lower, n), np.tile(dyn.u_upper, n)
+        sol = self._nlp(x0=np.clip(0.0, lbx, ubx), p=np.concatenate([s_prev.ravel(), target.ravel()]),
+                        lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        u_opt = np.asarray(sol["x"]).ravel().reshape(n, r)
+        s_new = s_prev @ dyn.A.T + u_opt @ dyn.B.T
+        return (s_new, u_opt) if self.feasible(s_prev, s_new, u_opt) else None
+
+    def step(self, s_prev: np.ndarray, candidates: list[tuple[str, np.ndarray, np.ndarray]],
+             target: np.ndarray) -> tuple[str, np.ndarray, np.ndarray]:
+        """The first feasible candidate, else the closest feasible step to ``target``."""
+        dyn = self.scenario.dynamics
+        for name, s, u in candidates:
+            if self.feasible(s_prev, s, u):
+                return name, s, u
+        u0 = np.clip(np.zeros((s_prev.shape[0], dyn.input_dim)), dyn.u_lower, dyn.u_upper)
+        s0 = s_prev @ dyn.A.T + u0 @ dyn.B.T
+        if self.feasible(s_prev, s0, u0):
+            return "hold", s0, u0
+        fixed = self.least_motion(s_prev, target)
+        if fixed is not None:
+            return "repair", fixed[0], fixed[1]
+        name, s, u = candidates[0]
+        return "none_feasible", s, u
+
+
+def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
+         progress: Any = None) -> Plan:
+    """Solve P1 with the scenario's planner settings.
+
+    Parameters
+    ----------
+    scenario
+        The scenario (its ``planner`` section picks strategy, horizon and solver).
+    objective
+        The coverage objective.
+    weights
+        Coverage weights of every step, shape ``(T+1, K)``.
+    progress
+        Optional callable ``progress(n_steps_done)`` called after each applied step.
+
+    Returns
+    -------
+    Plan
+        States ``(T+1, n, d)``, inputs ``(T, n, r)`` and one record per applied step.
+    """
+    sc = scenario
+    T = sc.steps
+    pl = sc.planner
+    L = {"greedy": 1, "receding": pl.horizon, "full": T}[pl.strategy]
+    problem = WindowProblem(sc, objective, L)
+    dyn = sc.dynamics
+    n, d, r = sc.n_pursuers, dyn.state_dim, dyn.input_dim
+    repair = _Repair(sc)
+    states = np.empty((T + 1, n, d))
+    inputs = np.empty((T, n, r))
+    states[0] = sc.initial_states
+    records: list[StepRecord] = []
+    # initial guess: coast (zero input, clipped into U) over the window
+    u_guess = np.broadcast_to(np.clip(0.0, dyn.u_lower, dyn.u_upper), (L, n, r)).copy()
+    s_guess = np.empty((L, n, d))
+    s = states[0]
+    for k in range(L):
+        s = s @ dyn.A.T + u_guess[k] @ dyn.B.T
+        s_guess[k] = s
+    solve_s = 0.0
+    t = 0
+    while t < T:
+        active = min(L, T - t)
+        Wwin = np.zeros((L, weights.shape[1]))
+        Wwin[:active] = weights[t + 1 : t + 1 + active]
+        sol = problem.solve(states[t], Wwin, active, problem.pack(s_guess, u_guess))
+        solve_s += sol.record.solve_s
+        apply = active if pl.strategy == "full" else 1
+        good = sol.record.status in st.CONVERGED
+        prev_s, prev_u = s_guess, u_guess
+        for k in range(apply):
+            cands = [("iterate", sol.states[k], sol.inputs[k])]
+            if not good and pl.strategy != "full" and t > 0:
+                cands.append(("previous_plan", prev_s[k], prev_u[k]))
+            if good and repair.feasible(states[t], sol.states[k], sol.inputs[k]):
+                name, s_new, u_new = None, sol.states[k], sol.inputs[k]
+            else:
+                name, s_new, u_new = repair.step(states[t], cands, sol.states[k] @ dyn.C.T)
+                if name == "iterate" and not good:
+                    name = "iterate_feasible"
+            # apply exactly what the pursuers can do: inputs inside U, states from the dynamics
+            u_new = np.clip(u_new, dyn.u_lower, dyn.u_upper)
+            s_new = states[t] @ dyn.A.T + u_new @ dyn.B.T
+            rec = sol.record if k == 0 else StepRecord(sol.record.status, sol.record.raw_status, 0, 0.0)
+            records.append(StepRecord(rec.status, rec.raw_status, rec.iterations, rec.solve_s, name))
+            if name is not None:
+                good = False  # later steps of a full plan no longer match the dynamics
+            states[t + 1] = s_new
+            inputs[t] = u_new
+            t += 1
+            if progress is not None:
+                progress(t)
+        if t < T:
+            s_guess, u_guess = _shift(sol.states, sol.inputs, dyn.A)
+    failed = [i + 1 for i, rec in enumerate(records) if rec.status not in st.CONVERGED]
+    if failed:
+        shown = ", ".join(map(str, failed[:10])) + (" ..." if len(failed) > 10 else "")
+        warnings.warn(f"{len(failed)} of {len(records)} steps did not converge (steps {shown})", SolverWarning, stacklevel=2)
+    return Plan(states, inputs, records, problem.build_s, solve_s)

@@ -1,0 +1,210 @@
+"""The one result type, :class:`RunResult`, and its files (JSON and NPZ, never pickle)."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import status as st
+from .constraints import trajectory_violations
+from .exceptions import ResultError
+from .scenario import Scenario
+
+__all__ = ["RunResult", "atomic_write", "verify"]
+
+_ARRAYS = ("states", "positions", "controls", "plan_controls", "objective", "iterations")
+_LISTS = ("solver_status", "status", "fallback")
+
+
+@dataclass
+class RunResult:
+    """Everything one planning run produced.
+
+    Attributes
+    ----------
+    scenario, strategy, solver, horizon
+        What was solved and how.
+    states : ndarray (T+1, n, d)
+        Pursuer states, row 0 the initial states.
+    positions : ndarray (T+1, n, m)
+        Pursuer positions ``C s``.
+    controls : ndarray (T, n, r)
+        Inputs from P2 (the control QP).
+    plan_controls : ndarray (T, n, r)
+        Inputs found by P1 (they agree with ``controls`` when P2 has a unique answer).
+    objective : ndarray (T,)
+        ``H_bar_t(p_t)`` for ``t = 1..T`` on the scenario's grid.
+    solver_status : list of str
+        The solver's own return code of each applied step.
+    status : list of str
+        The same in pursuit-nlp's vocabulary (:mod:`pursuit_nlp.status`).
+    fallback : list of str
+        ``""`` when the solver's step was applied, else which feasible fallback was used.
+    iterations : ndarray (T,)
+        Solver iterations of each applied step (0 for steps of a ``full`` plan after the first).
+    control_residual : float
+        ``max |B u_t - (s_t - A s_{t-1})|`` of P2's inputs.
+    control_found : bool
+        Whether P2's QP was solved.
+    timings : dict
+        Seconds spent: ``weights_s``, ``build_s``, ``solve_s``, ``control_s``, ``total_s``.
+    versions : dict
+        Versions of pursuit-nlp, CasADi, NumPy and Python.
+    """
+
+    scenario: str
+    strategy: str
+    solver: str
+    horizon: int
+    states: np.ndarray
+    positions: np.ndarray
+    controls: np.ndarray
+    plan_controls: np.ndarray
+    objective: np.ndarray
+    solver_status: list[str]
+    status: list[str]
+    fallback: list[str]
+    iterations: np.ndarray
+    control_residual: float = 0.0
+    control_found: bool = True
+    timings: dict[str, float] = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        """True when every solve converged and P2 was solved."""
+        return self.control_found and all(s in st.CONVERGED for s in self.status)
+
+    @property
+    def objective_total(self) -> float:
+        """``sum_t H_bar_t(p_t)``."""
+        return float(np.sum(self.objective))
+
+    @property
+    def failed_steps(self) -> list[int]:
+        """Steps (1-based) whose solve did not converge."""
+        return [t + 1 for t, s in enumerate(self.status) if s not in st.CONVERGED]
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dictionary (arrays as nested lists)."""
+        out: dict[str, Any] = {
+            "scenario": self.scenario,
+            "strategy": self.strategy,
+            "solver": self.solver,
+            "horizon": self.horizon,
+        }
+        for name in _ARRAYS:
+            out[name] = np.asarray(getattr(self, name)).tolist()
+        out["objective_total"] = self.objective_total
+        for name in _LISTS:
+            out[name] = list(getattr(self, name))
+        out.update(
+            success=self.success,
+            failed_steps=self.failed_steps,
+            control_residual=self.control_residual,
+            control_found=self.control_found,
+            timings=dict(self.timings),
+            versions=dict(self.versions),
+        )
+        return out
+
+    def to_json(self, path: str | os.PathLike[str]) -> None:
+        """Write ``result.json`` (atomically)."""
+        text = json.dumps(self.to_dict(), indent=1, allow_nan=True)
+        atomic_write(path, lambda f: f.write(text.encode()))
+
+    def to_npz(self, path: str | os.PathLike[str]) -> None:
+        """Write the arrays and metadata to an ``.npz`` file (atomically, no pickle)."""
+        meta = {k: v for k, v in self.to_dict().items() if k not in _ARRAYS}
+        arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
+        atomic_write(path, lambda f: np.savez(f, meta=np.array(json.dumps(meta)), **arrays))
+
+    @classmethod
+    def from_npz(cls, path: str | os.PathLike[str]) -> RunResult:
+        """Read a result written by :meth:`to_npz`.
+
+        Raises
+        ------
+        ResultError
+            If the file is not a pursuit-nlp result.
+        """
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {name: np.array(data[name]) for name in _ARRAYS}
+        except (OSError, KeyError, ValueError) as exc:
+            raise ResultError(f"{path}: not a pursuit-nlp result ({exc})") from None
+        return cls._from_parts(meta, arrays)
+
+    @classmethod
+    def from_json(cls, path: str | os.PathLike[str]) -> RunResult:
+        """Read a ``result.json`` written by :meth:`to_json`."""
+        try:
+            meta = json.loads(Path(path).read_text())
+            arrays = {name: np.array(meta[name], dtype=float) for name in _ARRAYS}
+        except (OSError, KeyError, ValueError, TypeError) as exc:
+            raise ResultError(f"{path}: not a pursuit-nlp result ({exc})") from None
+        return cls._from_parts(meta, arrays)
+
+    @classmethod
+    def _from_parts(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> RunResult:
+        try:
+            return cls(
+                scenario=str(meta["scenario"]),
+                strategy=str(meta["strategy"]),
+                solver=str(meta["solver"]),
+                horizon=int(meta["horizon"]),
+                solver_status=[str(s) for s in meta["solver_status"]],
+                status=[str(s) for s in meta["status"]],
+                fallback=[str(s) for s in meta["fallback"]],
+                control_residual=float(meta.get("control_residual", 0.0)),
+                control_found=bool(meta.get("control_found", True)),
+                timings={k: float(v) for k, v in meta.get("timings", {}).items()},
+                versions={k: str(v) for k, v in meta.get("versions", {}).items()},
+                **{k: arrays[k] for k in _ARRAYS if k != "iterations"},
+                iterations=arrays["iterations"].astype(int),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ResultError(f"not a pursuit-nlp result (missing or bad field: {exc})") from None
+
+
+def atomic_write(path: str | os.PathLike[str], write: Callable[[Any], Any]) -> None:
+    """Write a file through a temporary sibling and rename it into place.
+
+    A failure (or an interrupt) leaves either the old file or none, never half a file.
+    """
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def verify(scenario: Scenario, result: RunResult) -> dict[str, float]:
+    """Re-check a result against its scenario, independently of the planner.
+
+    Returns the largest violation of each constraint (``initial``, ``dynamics``
+    of the planned inputs, ``input``, ``region``, ``collision``), plus
+    ``control_dynamics`` for P2's inputs and ``positions`` (``C s`` against the
+    stored positions).  A result is feasible when every value is at most
+    :data:`pursuit_nlp.constraints.TOL`.
+    """
+    viol = trajectory_violations(scenario, result.states, result.plan_controls)
+    ctrl = trajectory_violations(scenario, result.states, result.controls)
+    viol["control_dynamics"] = ctrl["dynamics"]
+    viol["control_input"] = ctrl["input"]
+    viol["positions"] = float(np.max(np.abs(result.states @ scenario.dynamics.C.T - result.positions)))
+    return viol

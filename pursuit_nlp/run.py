@@ -1,0 +1,94 @@
+"""``solve``: scenario in, :class:`~pursuit_nlp.results.RunResult` out (P1, then P2)."""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from .control import synthesize_controls
+from .objective import CoverageObjective
+from .planner import plan
+from .results import RunResult
+from .scenario import Scenario
+
+__all__ = ["solve", "versions"]
+
+
+def versions() -> dict[str, str]:
+    """Versions of the software that produced a result."""
+    from . import __version__
+
+    return {"pursuit_nlp": __version__, "casadi": ca.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def solve(
+    scenario: Scenario,
+    *,
+    strategy: str | None = None,
+    horizon: int | None = None,
+    solver: str | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> RunResult:
+    """Plan the pursuers' trajectories (P1) and their controls (P2).
+
+    Parameters
+    ----------
+    scenario
+        A scenario from :func:`~pursuit_nlp.scenario.load_scenario`.
+    strategy, horizon, solver
+        Override the scenario's ``planner`` settings (validated the same way).
+    progress
+        Called with the number of steps done after each step.
+
+    Returns
+    -------
+    RunResult
+        ``success`` is False when some solve did not converge; the trajectory is still
+        feasible (a fallback step was applied, see ``fallback``) and a
+        :class:`~pursuit_nlp.exceptions.SolverWarning` is issued.
+
+    Raises
+    ------
+    ScenarioError
+        For invalid overrides, or solver options that CasADi rejects.
+    """
+    t_start = time.perf_counter()
+    if strategy is not None or horizon is not None or solver is not None:
+        changes: dict[str, object] = {"strategy": strategy, "horizon": horizon, "solver": solver}
+        if strategy == "greedy" and horizon is None:
+            changes["horizon"] = 1
+        scenario = scenario.with_planner(**changes)
+    t0 = time.perf_counter()
+    objective = CoverageObjective(scenario)
+    weights = objective.weights()
+    t_weights = time.perf_counter() - t0
+    p1 = plan(scenario, objective, weights, progress=progress)
+    p2 = synthesize_controls(scenario, p1.states)
+    positions = p1.states @ scenario.dynamics.C.T
+    values = np.array([objective.value(weights[t], positions[t]) for t in range(1, scenario.steps + 1)])
+    pl = scenario.planner
+    return RunResult(
+        scenario=scenario.name,
+        strategy=pl.strategy,
+        solver=pl.solver,
+        horizon={"greedy": 1, "receding": pl.horizon, "full": scenario.steps}[pl.strategy],
+        states=p1.states,
+        positions=positions,
+        controls=p2.controls,
+        plan_controls=p1.inputs,
+        objective=values,
+        solver_status=[r.raw_status for r in p1.records],
+        status=[r.status for r in p1.records],
+        fallback=[r.fallback or "" for r in p1.records],
+        iterations=np.array([r.iterations for r in p1.records]),
+        control_residual=p2.residual,
+        control_found=p2.found,
+        timings={"weights_s": t_weights, "build_s": p1.build_s, "solve_s": p1.solve_s,
+                 "control_s": p2.solve_s, "total_s": time.perf_counter() - t_start},
+        versions=versions(),
+    )
