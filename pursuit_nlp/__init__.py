@@ -13,7 +13,10 @@ from importlib.metadata import PackageNotFoundError, version
 from .exceptions import PursuitError, ResultError, ScenarioError, SolverWarning
 from .objective import CoverageObjective, expected_coverage
 from .quadrature import coverage_weights, integration_grid
+from .results import RunResult, verify
+from .run import solve
 from .scenario import Scenario, load_scenario
+from .simulation import Evaluation, evaluate
 from .targets import sample_target_trajectories, target_moments
 
 try:
@@ -35,4 +38,9 @@ __all__ = [
     "coverage_weights",
     "CoverageObjective",
     "expected_coverage",
+    "solve",
+    "RunResult",
+    "verify",
+    "evaluate",
+    "Evaluation",
 ]

@@ -60,7 +60,8 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray) -> ControlSoluti
     )
     t0 = time.perf_counter()
     sol = qpsolvers.solve_problem(
-        problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polish=True, max_iter=50000, verbose=False,
+        problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=50000, verbose=False,
+        raise_error=False,
     )
     elapsed = time.perf_counter() - t0
     if not sol.found or sol.x is None:

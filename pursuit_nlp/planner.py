@@ -9,8 +9,8 @@ objective is ``-sum_t H_t(C s_t)`` (eq. 13).
 The NLP is built once per window length; the current states, the coverage weights
 of the window and the warm start change from solve to solve as parameters and
 initial guesses, never by rebuilding.  Steps of a window that lie beyond the last
-step (``receding`` near the end) get zero weights and relaxed bounds, so one NLP
-serves every window.
+step (``receding`` near the end) get zero weights, fixed (coasting) inputs and no
+region or collision constraints, so one NLP serves every window.
 
 Strategies (see :func:`plan`): ``greedy`` (window 1, as in the paper), ``receding``
 (window ``horizon``, apply the first step, re-solve) and ``full`` (one window of all
@@ -53,8 +53,8 @@ def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
         "print_iteration": False,
         "print_status": False,
         "max_iter": max_iter,
-        "tol_pr": 1e-10,
-        "tol_du": 1e-10,
+        "tol_pr": 1e-8,
+        "tol_du": 1e-8,
         "hessian_approximation": "exact",
         "convexify_strategy": "eigen-clip",
         "qpsol": "qrqp",
@@ -146,8 +146,12 @@ class WindowProblem:
         if self.identity_position:
             s_lo[:active] = lo
             s_hi[:active] = hi
-        u_lo = np.broadcast_to(sc.dynamics.u_lower, (L, n, r))
-        u_hi = np.broadcast_to(sc.dynamics.u_upper, (L, n, r))
+        u_lo = np.broadcast_to(sc.dynamics.u_lower, (L, n, r)).copy()
+        u_hi = np.broadcast_to(sc.dynamics.u_upper, (L, n, r)).copy()
+        # steps past the end: inputs fixed (coasting), so those variables are determined
+        coast = np.clip(0.0, sc.dynamics.u_lower, sc.dynamics.u_upper)
+        u_lo[active:] = coast
+        u_hi[active:] = coast
         lbx = np.concatenate([s_lo.ravel(), u_lo.ravel()])
         ubx = np.concatenate([s_hi.ravel(), u_hi.ravel()])
         lbg, ubg = [], []
@@ -211,6 +215,18 @@ def _shift(states: np.ndarray, inputs: np.ndarray, A: np.ndarray) -> tuple[np.nd
     s = np.concatenate([states[1:], (states[-1] @ A.T)[None]], axis=0)
     u = np.concatenate([inputs[1:], np.zeros_like(inputs[-1:])], axis=0)
     return s, u
+
+
+def _coast(scenario: Scenario, s0: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+    """States and inputs of ``length`` steps with zero input (clipped into U) from ``s0``."""
+    dyn = scenario.dynamics
+    u = np.broadcast_to(np.clip(0.0, dyn.u_lower, dyn.u_upper), (length, s0.shape[0], dyn.input_dim)).copy()
+    states = np.empty((length,) + s0.shape)
+    s = s0
+    for k in range(length):
+        s = s @ dyn.A.T + u[k] @ dyn.B.T
+        states[k] = s
+    return states, u
 
 
 class _Repair:
@@ -298,14 +314,18 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
     inputs = np.empty((T, n, r))
     states[0] = sc.initial_states
     records: list[StepRecord] = []
-    # initial guess: coast (zero input, clipped into U) over the window
-    u_guess = np.broadcast_to(np.clip(0.0, dyn.u_lower, dyn.u_upper), (L, n, r)).copy()
-    s_guess = np.empty((L, n, d))
-    s = states[0]
-    for k in range(L):
-        s = s @ dyn.A.T + u_guess[k] @ dyn.B.T
-        s_guess[k] = s
-    solve_s = 0.0
+    s_guess: np.ndarray
+    u_guess: np.ndarray
+    if pl.strategy == "full" and T > 1:
+        # one NLP over all steps, started from the greedy plan: a feasible trajectory that
+        # already follows the targets (from a coasting start sqpmethod stalls far away)
+        warm = plan(sc.with_planner(strategy="greedy", horizon=1), objective, weights)
+        s_guess, u_guess = warm.states[1:].copy(), warm.inputs.copy()
+        warm_s = warm.build_s + warm.solve_s
+    else:
+        s_guess, u_guess = _coast(sc, states[0], L)
+        warm_s = 0.0
+    solve_s = warm_s
     t = 0
     while t < T:
         active = min(L, T - t)
@@ -313,6 +333,13 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
         Wwin[:active] = weights[t + 1 : t + 1 + active]
         sol = problem.solve(states[t], Wwin, active, problem.pack(s_guess, u_guess))
         solve_s += sol.record.solve_s
+        if sol.record.status not in st.CONVERGED and t > 0:
+            # a warm start can leave an SQP stuck; try once more from coasting
+            retry = problem.solve(states[t], Wwin, active, problem.pack(*_coast(sc, states[t], L)))
+            solve_s += retry.record.solve_s
+            retry.record.iterations += sol.record.iterations
+            if retry.record.status in st.CONVERGED:
+                sol = retry
         apply = active if pl.strategy == "full" else 1
         good = sol.record.status in st.CONVERGED
         prev_s, prev_u = s_guess, u_guess

@@ -56,7 +56,7 @@ _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 _SHOW_MAX = 40
 #: Numbers such as ``1e-3`` that YAML 1.1 (PyYAML) reads as strings.
 _YAML11_EXP_RE = re.compile(r"[-+]?[0-9]+[eE][-+]?[0-9]+")
-_TAG_RE = re.compile(r"constructor for the tag '(?:tag:yaml\.org,2002:)?([^']*)'")
+_TAG_RE = re.compile(r"constructor for the tag '([^']*)'")
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -99,7 +99,7 @@ class Grid:
     def n_nodes(self) -> int:
         """Total number of quadrature nodes."""
         # math.prod: exact for any size (np.prod wraps around silently past int64).
-        return math.prod(self.cells) * self.nodes_per_cell ** len(self.cells)
+        return int(math.prod(self.cells) * self.nodes_per_cell ** len(self.cells))
 
 
 @dataclass(frozen=True)
@@ -273,7 +273,8 @@ def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any]) -> Scenari
         data = _read_yaml(path)
     else:
         raise ScenarioError(
-            "", f"the scenario must be a mapping of keys to values (or a file path), not {_kind(source)}"
+            "",
+            f"the scenario must be a mapping of keys to values (or a file path), not {_kind(source)}",
         )
     if not isinstance(data, Mapping):
         kind = "nothing (the file is empty)" if data is None else _kind(data)
@@ -303,20 +304,30 @@ def _read_yaml(path: str) -> Any:
         where = _where(exc, column=False)
         tag = _TAG_RE.search(exc.problem or "")
         if tag is not None:
+            shown = re.sub(r"^tag:yaml\.org,2002:", "!!", tag.group(1))
             raise ScenarioError(
-                "", f"{where}YAML tag !!{tag.group(1).lstrip('!')} not allowed (only plain YAML is read)"
+                "", f"{where}YAML tag {shown} not allowed (only plain YAML is read)"
             ) from None
-        raise ScenarioError("", f"YAML error: {where}{_one_line(exc.problem or str(exc))}") from None
+        raise ScenarioError(
+            "", f"YAML error: {where}{_one_line(exc.problem or str(exc))}"
+        ) from None
     except yaml.reader.ReaderError as exc:
         line = text.count("\n", 0, exc.position) + 1
-        raise ScenarioError("", f"YAML syntax error: line {line}: {_one_line(str(exc).splitlines()[0])}") from None
+        raise ScenarioError(
+            "", f"YAML syntax error: line {line}: {_one_line(str(exc).splitlines()[0])}"
+        ) from None
     except yaml.YAMLError as exc:
         problem = getattr(exc, "problem", None) or str(exc)
         raise ScenarioError("", f"YAML syntax error: {_where(exc)}{_one_line(problem)}") from None
-    except (ValueError, TypeError, LookupError, AttributeError) as exc:
+    except (ValueError, TypeError, LookupError, AttributeError):
         # PyYAML's own constructors fail like this on explicit tags such as ``!!int abc``,
-        # ``!!float x``, ``!!bool maybe`` or ``!!timestamp foo``.
-        raise ScenarioError("", f"YAML error: a tagged value cannot be read ({type(exc).__name__})") from None
+        # ``!!float x``, ``!!bool maybe`` or ``!!timestamp foo``, and on integers that
+        # Python refuses to convert (more than 4300 digits).
+        raise ScenarioError(
+            "",
+            "YAML error: a value cannot be converted (a number of more than 4300 digits, "
+            "or a value that does not fit its tag such as !!int, !!float, !!bool or !!timestamp)",
+        ) from None
     except RecursionError:
         raise ScenarioError("", "YAML error: the document is nested too deeply") from None
 
@@ -326,7 +337,9 @@ def _where(exc: yaml.YAMLError, column: bool = True) -> str:
     mark = getattr(exc, "problem_mark", None)
     if mark is None:
         return ""
-    return f"line {mark.line + 1}, column {mark.column + 1}: " if column else f"line {mark.line + 1}: "
+    return (
+        f"line {mark.line + 1}, column {mark.column + 1}: " if column else f"line {mark.line + 1}: "
+    )
 
 
 def _one_line(text: str) -> str:
@@ -338,7 +351,9 @@ def _one_line(text: str) -> str:
 # Field readers: each takes the raw value and its path, and returns a checked value.
 
 
-def _keys(data: Any, path: str, required: tuple[str, ...], optional: tuple[str, ...]) -> Mapping[str, Any]:
+def _keys(
+    data: Any, path: str, required: tuple[str, ...], optional: tuple[str, ...]
+) -> Mapping[str, Any]:
     if not isinstance(data, Mapping):
         raise ScenarioError(path, f"must be a mapping, not {_kind(data)}")
     valid = required + optional
@@ -350,7 +365,9 @@ def _keys(data: Any, path: str, required: tuple[str, ...], optional: tuple[str, 
             listed = ", ".join(sorted(valid)) if valid else "none"
             close = difflib.get_close_matches(key, valid, n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
-            raise ScenarioError(_join(path, _one_line(key)[:_SHOW_MAX]), f"unknown key ({hint}valid keys: {listed})")
+            raise ScenarioError(
+                _join(path, _one_line(key)[:_SHOW_MAX]), f"unknown key ({hint}valid keys: {listed})"
+            )
     for key in required:
         if key not in data:
             raise ScenarioError(_join(path, key), "is required")
@@ -394,9 +411,18 @@ def _show(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, int):
-        text = str(value)
-        return text if len(text) <= _SHOW_MAX else f"an integer of {len(text.lstrip('-'))} digits"
+        digits = _digits(value)
+        return str(value) if digits <= _SHOW_MAX else f"an integer of {digits} digits"
     return _kind(value)
+
+
+def _digits(n: int) -> int:
+    """Decimal digits of ``n`` without ``str(n)``, which Python refuses past 4300 digits."""
+    n = abs(n)
+    if n < 10**_SHOW_MAX:
+        return len(str(n))
+    estimate = int(n.bit_length() * math.log10(2))  # the digit count is estimate or estimate + 1
+    return estimate + 1 if n >= 10**estimate else estimate
 
 
 def _number(value: Any, path: str) -> float:
@@ -463,13 +489,16 @@ def _matrix(
     rows = []
     for i, row in enumerate(value):
         if not isinstance(row, (list, tuple)):
-            raise ScenarioError(f"{path}[{i}]", f"must be a row (a list of numbers), not {_kind(row)}")
+            raise ScenarioError(
+                f"{path}[{i}]", f"must be a row (a list of numbers), not {_kind(row)}"
+            )
         if not row:
             raise ScenarioError(f"{path}[{i}]", "must not be empty")
         rows.append([_number(x, f"{path}[{i}][{j}]") for j, x in enumerate(row)])
         if len(rows[i]) != len(rows[0]):
             raise ScenarioError(
-                f"{path}[{i}]", f"has {len(rows[i])} entries but row 0 has {len(rows[0])} (rows must be of one length)"
+                f"{path}[{i}]",
+                f"has {len(rows[i])} entries but row 0 has {len(rows[0])} (rows must be of one length)",
             )
     M = np.array(rows)
     because = f" ({why})" if why else ""
@@ -521,7 +550,8 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         rule = "a word of letters, digits, '.', '_' or '-' (it names the output folder)"
         if "name" not in data:
             raise ScenarioError(
-                "name", f"is not given, and the file name {_show(name)} cannot stand in for it: set name to {rule}"
+                "name",
+                f"is not given, and the file name {_show(name)} cannot stand in for it: set name to {rule}",
             )
         raise ScenarioError("name", f"must be {rule}, not {_show(name)}")
     description = data.get("description", "")
@@ -566,7 +596,9 @@ def _region(data: Any) -> Region:
     bad = np.flatnonzero(upper <= lower)
     if bad.size:
         i = int(bad[0])
-        raise ScenarioError(f"region.upper[{i}]", f"must exceed region.lower[{i}] ({upper[i]:g} <= {lower[i]:g})")
+        raise ScenarioError(
+            f"region.upper[{i}]", f"must exceed region.lower[{i}] ({upper[i]:g} <= {lower[i]:g})"
+        )
     return Region(lower, upper)
 
 
@@ -579,7 +611,9 @@ def _grid(data: Any, m: int, steps: int) -> Grid:
         if not isinstance(cells, (list, tuple)):
             raise ScenarioError("grid.cells", f"must be a list of {m} integers, not {_kind(cells)}")
         if len(cells) != m:
-            raise ScenarioError("grid.cells", f"must have one entry per dimension ({m}), not {len(cells)}")
+            raise ScenarioError(
+                "grid.cells", f"must have one entry per dimension ({m}), not {len(cells)}"
+            )
         counts = tuple(_integer(c, f"grid.cells[{i}]", 1) for i, c in enumerate(cells))
     grid = Grid(counts, _choice(data.get("rule", "midpoint"), "grid.rule", RULES))
     need = 8 * grid.n_nodes * (steps + m + 4)  # exact integers: no overflow, nothing allocated
@@ -595,7 +629,7 @@ def _grid(data: Any, m: int, steps: int) -> Grid:
 
 def _big(n: int) -> str:
     """A count for a message: ``1,234,567``, or ``1e+42`` past fifteen digits."""
-    return f"{n:,}" if n < 10**15 else f"1e+{len(str(n)) - 1}"
+    return f"{n:,}" if n < 10**15 else f"1e+{_digits(n) - 1}"
 
 
 def _targets(data: Any, m: int) -> tuple[Target, ...]:
@@ -616,7 +650,11 @@ def _targets(data: Any, m: int) -> tuple[Target, ...]:
     for i, item in enumerate(items):
         path = f"targets.list[{i}]"
         item = _keys(item, path, ("x0", "w_mean", "w_cov"), ("A", "B"))
-        A = _matrix(item["A"], f"{path}.A", (m, m), "the region's dimension") if "A" in item else default_A
+        A = (
+            _matrix(item["A"], f"{path}.A", (m, m), "the region's dimension")
+            if "A" in item
+            else default_A
+        )
         if "B" in item:
             B = _matrix(item["B"], f"{path}.B", (m, None), "the region's dimension")
         elif default_B is not None:
@@ -649,11 +687,15 @@ def _sensing(data: Any, path: str, default: Sensing | None) -> Sensing:
 
 def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], float]:
     data = _keys(data, "pursuers", ("dynamics", "list"), ("sensing", "collision_radius"))
-    dyn = _keys(data["dynamics"], "pursuers.dynamics", ("A", "B", "u_lower", "u_upper"), ("position",))
+    dyn = _keys(
+        data["dynamics"], "pursuers.dynamics", ("A", "B", "u_lower", "u_upper"), ("position",)
+    )
     A = _matrix(dyn["A"], "pursuers.dynamics.A")
     d = A.shape[0]
     if A.shape[1] != d:
-        raise ScenarioError("pursuers.dynamics.A", f"must be square, not {A.shape[0]} x {A.shape[1]}")
+        raise ScenarioError(
+            "pursuers.dynamics.A", f"must be square, not {A.shape[0]} x {A.shape[1]}"
+        )
     B = _matrix(dyn["B"], "pursuers.dynamics.B", (d, None), "the rows of A")
     r = B.shape[1]
     lo = _vector(dyn["u_lower"], "pursuers.dynamics.u_lower", r, "the columns of B")
@@ -662,7 +704,8 @@ def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], 
     if bad.size:
         i = int(bad[0])
         raise ScenarioError(
-            f"pursuers.dynamics.u_upper[{i}]", f"must not be below u_lower[{i}] ({hi[i]:g} < {lo[i]:g})"
+            f"pursuers.dynamics.u_upper[{i}]",
+            f"must not be below u_lower[{i}] ({hi[i]:g} < {lo[i]:g})",
         )
     if dyn.get("position") is None:
         if d != m:
@@ -672,7 +715,12 @@ def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], 
             )
         C = _frozen(np.eye(m))
     else:
-        C = _matrix(dyn["position"], "pursuers.dynamics.position", (m, d), "region dimension x state dimension")
+        C = _matrix(
+            dyn["position"],
+            "pursuers.dynamics.position",
+            (m, d),
+            "region dimension x state dimension",
+        )
     dynamics = PursuerDynamics(A=A, B=B, u_lower=lo, u_upper=hi, C=C)
     default = _sensing(data["sensing"], "pursuers.sensing", None) if "sensing" in data else None
     radius = _number(data.get("collision_radius", 0.0), "pursuers.collision_radius")
@@ -700,12 +748,16 @@ def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], 
 def _check_start(sc: Scenario) -> None:
     """Initial positions must lie in Q and keep the collision radius (a planned
     trajectory could not otherwise satisfy the constraints from the start)."""
-    with np.errstate(over="ignore", invalid="ignore"):  # huge finite entries give inf or nan: outside
+    with np.errstate(
+        over="ignore", invalid="ignore"
+    ):  # huge finite entries give inf or nan: outside
         pos = sc.initial_positions
     for i, p in enumerate(pos):
         if not sc.region.contains(p, tol=1e-12):
             shown = ", ".join(f"{x:g}" for x in p)
-            raise ScenarioError(f"pursuers.list[{i}].s0", f"starts outside the region (position {shown})")
+            raise ScenarioError(
+                f"pursuers.list[{i}].s0", f"starts outside the region (position {shown})"
+            )
     r = sc.collision_radius
     for i in range(len(pos)):
         for j in range(i):
@@ -723,17 +775,23 @@ def _planner(data: Any, steps: int) -> Planner:
     strategy = _choice(data.get("strategy", "greedy"), "planner.strategy", STRATEGIES)
     horizon = _integer(data.get("horizon", 1), "planner.horizon", 1)
     if horizon > steps:
-        raise ScenarioError("planner.horizon", f"must not exceed steps ({steps}), not {_show(horizon)}")
+        raise ScenarioError(
+            "planner.horizon", f"must not exceed steps ({steps}), not {_show(horizon)}"
+        )
     solver = _choice(data.get("solver", "ipopt"), "planner.solver", SOLVERS)
     max_iter = _integer(data.get("max_iter", 200), "planner.max_iter", 1)
     options = data.get("options", {})
     if options is None:
         options = {}
     if not isinstance(options, Mapping):
-        raise ScenarioError("planner.options", f"must be a mapping of option names to values, not {_kind(options)}")
+        raise ScenarioError(
+            "planner.options", f"must be a mapping of option names to values, not {_kind(options)}"
+        )
     for key in options:
         if not isinstance(key, str):
-            raise ScenarioError("planner.options", f"option names must be strings, not {_show(key)}")
+            raise ScenarioError(
+                "planner.options", f"option names must be strings, not {_show(key)}"
+            )
     return Planner(strategy, horizon, solver, max_iter, dict(options))
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import random
 import re
 import time
@@ -13,15 +14,17 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from factories import SCENARIOS, small_dict
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import pursuit_nlp as pn
 from pursuit_nlp.scenario import MAX_GRID_BYTES
 
-from factories import SCENARIOS, small_dict
-
-TOP_KEYS = "aggregate, control, description, grid, name, planner, pursuers, region, seed, steps, targets"
+YAML11_HINT = "(YAML reads an exponent without a '.', such as 1e-3, as text: write 1.0e-3)"
+TOP_KEYS = (
+    "aggregate, control, description, grid, name, planner, pursuers, region, seed, steps, targets"
+)
 
 # ---------------------------------------------------------------------------
 # Helpers
@@ -88,7 +91,10 @@ def one_dimensional() -> dict[str, Any]:
         "region": {"lower": [-2.0], "upper": [2.0]},
         "steps": 4,
         "grid": {"cells": [32]},
-        "targets": {"dynamics": {"B": [[0.1]]}, "list": [{"x0": [0.0], "w_mean": [1.0], "w_cov": [[1.0]]}]},
+        "targets": {
+            "dynamics": {"B": [[0.1]]},
+            "list": [{"x0": [0.0], "w_mean": [1.0], "w_cov": [[1.0]]}],
+        },
         "pursuers": {
             "dynamics": {"A": [[1.0]], "B": [[0.1]], "u_lower": [-1.0], "u_upper": [1.0]},
             "sensing": {"lambda": 1.0},
@@ -163,8 +169,13 @@ def test_every_optional_key_given() -> None:
     d = small_dict(
         description="all the keys",
         aggregate="union",
-        planner={"strategy": "receding", "horizon": 6, "solver": "sqpmethod", "max_iter": 5,
-                 "options": {"ipopt": {"tol": 1e-6}, "print_time": False}},
+        planner={
+            "strategy": "receding",
+            "horizon": 6,
+            "solver": "sqpmethod",
+            "max_iter": 5,
+            "options": {"ipopt": {"tol": 1e-6}, "print_time": False},
+        },
         control={"weight": [[2.0, 0.5], [0.5, 1.0]]},
         seed=12345678901234567890,
     )
@@ -227,11 +238,11 @@ def test_scalar_grid_cells_repeat_per_axis() -> None:
 def test_boundary_values_are_accepted() -> None:
     d = small_dict(steps=1, seed=0)
     put(d, "planner", {"horizon": 1, "max_iter": 1})
-    put(d, "pursuers.sensing.f0", 1)                   # f0 = 1 is inside (0, 1]
-    put(d, "pursuers.collision_radius", 2.0)           # the two pursuers are exactly 2 apart
-    put(d, "pursuers.list[0].s0", [2.0, 1.0])          # on the boundary of Q
+    put(d, "pursuers.sensing.f0", 1)  # f0 = 1 is inside (0, 1]
+    put(d, "pursuers.collision_radius", 2.0)  # the two pursuers are exactly 2 apart
+    put(d, "pursuers.list[0].s0", [2.0, 1.0])  # on the boundary of Q
     put(d, "pursuers.list[1].s0", [2.0, -1.0])
-    put(d, "pursuers.dynamics.u_lower", [0.5, -1.0])   # u_lower == u_upper is allowed
+    put(d, "pursuers.dynamics.u_lower", [0.5, -1.0])  # u_lower == u_upper is allowed
     put(d, "pursuers.dynamics.u_upper", [0.5, 1.0])
     put(d, "control.weight", 0)
     put(d, "grid.cells", [1, 1])
@@ -266,9 +277,9 @@ def test_loading_does_not_alias_the_input() -> None:
 @pytest.mark.parametrize(
     "cov",
     [
-        [[0.0, 0.0], [0.0, 0.0]],        # no noise at all
-        [[1.0, 2.0], [2.0, 4.0]],        # rank 1
-        [[0.0, 0.0], [0.0, 3.0]],        # noise along one axis only
+        [[0.0, 0.0], [0.0, 0.0]],  # no noise at all
+        [[1.0, 2.0], [2.0, 4.0]],  # rank 1
+        [[0.0, 0.0], [0.0, 3.0]],  # noise along one axis only
     ],
 )
 def test_singular_psd_covariance_is_accepted(cov: list[list[float]]) -> None:
@@ -337,7 +348,9 @@ def test_table1_literal_sigma5_in_the_shipped_file_is_rejected(tmp_path: Path) -
     text = (SCENARIOS / "paper_fig4.yaml").read_text()
     bad = text.replace("w_cov: [[4.0, 6.0], [6.0, 12.0]]", "w_cov: [[4, 6], [6, 3]]")
     assert bad != text
-    with pytest.raises(pn.ScenarioError, match=re.escape("targets.list[4].w_cov: not positive semidefinite")):
+    with pytest.raises(
+        pn.ScenarioError, match=re.escape("targets.list[4].w_cov: not positive semidefinite")
+    ):
         pn.load_scenario(write(tmp_path, bad))
 
 
@@ -350,22 +363,42 @@ def test_table1_literal_sigma5_in_the_shipped_file_is_rejected(tmp_path: Path) -
     [
         ("stpes", f"stpes: unknown key (did you mean 'steps'? valid keys: {TOP_KEYS})"),
         ("colour", f"colour: unknown key (valid keys: {TOP_KEYS})"),
-        ("pursuers.sensing.lamda", "pursuers.sensing.lamda: unknown key (did you mean 'lambda'? valid keys: f0, lambda)"),
-        ("pursuers.list[1].sensing.lamda",
-         "pursuers.list[1].sensing.lamda: unknown key (did you mean 'lambda'? valid keys: f0, lambda)"),
-        ("region.lowr", "region.lowr: unknown key (did you mean 'lower'? valid keys: lower, upper)"),
+        (
+            "pursuers.sensing.lamda",
+            "pursuers.sensing.lamda: unknown key (did you mean 'lambda'? valid keys: f0, lambda)",
+        ),
+        (
+            "pursuers.list[1].sensing.lamda",
+            "pursuers.list[1].sensing.lamda: unknown key (did you mean 'lambda'? valid keys: f0, lambda)",
+        ),
+        (
+            "region.lowr",
+            "region.lowr: unknown key (did you mean 'lower'? valid keys: lower, upper)",
+        ),
         ("grid.rules", "grid.rules: unknown key (did you mean 'rule'? valid keys: cells, rule)"),
         ("targets.dynamics.C", "targets.dynamics.C: unknown key (valid keys: A, B)"),
-        ("targets.list[1].x_0",
-         "targets.list[1].x_0: unknown key (did you mean 'x0'? valid keys: A, B, w_cov, w_mean, x0)"),
+        (
+            "targets.list[1].x_0",
+            "targets.list[1].x_0: unknown key (did you mean 'x0'? valid keys: A, B, w_cov, w_mean, x0)",
+        ),
         ("targets.mean", "targets.mean: unknown key (valid keys: dynamics, list)"),
-        ("pursuers.radius", "pursuers.radius: unknown key (valid keys: collision_radius, dynamics, list, sensing)"),
-        ("pursuers.dynamics.C",
-         "pursuers.dynamics.C: unknown key (valid keys: A, B, position, u_lower, u_upper)"),
+        (
+            "pursuers.radius",
+            "pursuers.radius: unknown key (valid keys: collision_radius, dynamics, list, sensing)",
+        ),
+        (
+            "pursuers.dynamics.C",
+            "pursuers.dynamics.C: unknown key (valid keys: A, B, position, u_lower, u_upper)",
+        ),
         ("pursuers.list[0].x0", "pursuers.list[0].x0: unknown key (valid keys: s0, sensing)"),
-        ("planner.stratgy",
-         "planner.stratgy: unknown key (did you mean 'strategy'? valid keys: horizon, max_iter, options, solver, strategy)"),
-        ("control.weights", "control.weights: unknown key (did you mean 'weight'? valid keys: weight)"),
+        (
+            "planner.stratgy",
+            "planner.stratgy: unknown key (did you mean 'strategy'? valid keys: horizon, max_iter, options, solver, strategy)",
+        ),
+        (
+            "control.weights",
+            "control.weights: unknown key (did you mean 'weight'? valid keys: weight)",
+        ),
     ],
 )
 def test_unknown_key(path: str, message: str) -> None:
@@ -384,11 +417,24 @@ def test_non_string_keys() -> None:
 @pytest.mark.parametrize(
     "path",
     [
-        "region", "steps", "grid", "targets", "pursuers",
-        "region.lower", "region.upper", "grid.cells", "targets.list",
-        "targets.list[0].x0", "targets.list[1].w_mean", "targets.list[1].w_cov",
-        "pursuers.dynamics", "pursuers.list",
-        "pursuers.dynamics.A", "pursuers.dynamics.B", "pursuers.dynamics.u_lower", "pursuers.dynamics.u_upper",
+        "region",
+        "steps",
+        "grid",
+        "targets",
+        "pursuers",
+        "region.lower",
+        "region.upper",
+        "grid.cells",
+        "targets.list",
+        "targets.list[0].x0",
+        "targets.list[1].w_mean",
+        "targets.list[1].w_cov",
+        "pursuers.dynamics",
+        "pursuers.list",
+        "pursuers.dynamics.A",
+        "pursuers.dynamics.B",
+        "pursuers.dynamics.u_lower",
+        "pursuers.dynamics.u_upper",
         "pursuers.list[1].s0",
     ],
 )
@@ -397,7 +443,10 @@ def test_missing_required_key(path: str) -> None:
 
 
 def test_missing_B_without_a_default() -> None:
-    fails(drop(small_dict(), "targets.dynamics.B"), "targets.list[0].B: is required when targets.dynamics.B is not given")
+    fails(
+        drop(small_dict(), "targets.dynamics.B"),
+        "targets.list[0].B: is required when targets.dynamics.B is not given",
+    )
 
 
 def test_missing_sensing_without_a_default() -> None:
@@ -406,8 +455,10 @@ def test_missing_sensing_without_a_default() -> None:
     fails(d, "pursuers.list[1].sensing: is required when pursuers.sensing is not given")
     d["pursuers"]["list"][1]["sensing"] = {"f0": 0.5}
     fails(d, "pursuers.list[1].sensing.lambda: is required")
-    fails(put(drop(small_dict(), "pursuers.sensing.lambda"), "pursuers.sensing.f0", 0.5),
-          "pursuers.sensing.lambda: is required")
+    fails(
+        put(drop(small_dict(), "pursuers.sensing.lambda"), "pursuers.sensing.f0", 0.5),
+        "pursuers.sensing.lambda: is required",
+    )
 
 
 @pytest.mark.parametrize(
@@ -417,17 +468,37 @@ def test_missing_sensing_without_a_default() -> None:
         ("grid", None, "grid: must be a mapping, not null"),
         ("targets", "many", "targets: must be a mapping, not a string"),
         ("targets.dynamics", None, "targets.dynamics: must be a mapping, not null"),
-        ("targets.list", [], "targets.list: must be a non-empty list of targets, not an empty list"),
-        ("targets.list", {"x0": [0, 0]}, "targets.list: must be a non-empty list of targets, not a mapping"),
+        (
+            "targets.list",
+            [],
+            "targets.list: must be a non-empty list of targets, not an empty list",
+        ),
+        (
+            "targets.list",
+            {"x0": [0, 0]},
+            "targets.list: must be a non-empty list of targets, not a mapping",
+        ),
         ("targets.list[1]", 5, "targets.list[1]: must be a mapping, not a number"),
         ("pursuers.dynamics", [], "pursuers.dynamics: must be a mapping, not a list"),
         ("pursuers.sensing", None, "pursuers.sensing: must be a mapping, not null"),
-        ("pursuers.list", [], "pursuers.list: must be a non-empty list of pursuers, not an empty list"),
+        (
+            "pursuers.list",
+            [],
+            "pursuers.list: must be a non-empty list of pursuers, not an empty list",
+        ),
         ("pursuers.list", None, "pursuers.list: must be a non-empty list of pursuers, not null"),
         ("pursuers.list[0]", [0.0, 1.0], "pursuers.list[0]: must be a mapping, not a list"),
-        ("pursuers.list[0].sensing", 0.5, "pursuers.list[0].sensing: must be a mapping, not a number"),
+        (
+            "pursuers.list[0].sensing",
+            0.5,
+            "pursuers.list[0].sensing: must be a mapping, not a number",
+        ),
         ("planner", "greedy", "planner: must be a mapping, not a string"),
-        ("planner.options", ["tol"], "planner.options: must be a mapping of option names to values, not a list"),
+        (
+            "planner.options",
+            ["tol"],
+            "planner.options: must be a mapping of option names to values, not a list",
+        ),
         ("planner.options", {3: 1}, "planner.options: option names must be strings, not 3"),
         ("control", 1.0, "control: must be a mapping, not a number"),
         ("description", 5, "description: must be a string, not a number"),
@@ -450,28 +521,89 @@ DI = "pursuers.dynamics"
 @pytest.mark.parametrize(
     ("path", "value", "message"),
     [
-        ("targets.dynamics.A", np.eye(3).tolist(), "targets.dynamics.A: must be 2 x 2 (the region's dimension), not 3 x 3"),
-        ("targets.list[1].A", [[1.0]], "targets.list[1].A: must be 2 x 2 (the region's dimension), not 1 x 1"),
-        ("targets.dynamics.B", [[0.1, 0], [0, 0.1], [0, 0]],
-         "targets.dynamics.B: must have 2 rows (the region's dimension), not 3"),
-        ("targets.list[0].B", [[0.1, 0.0]], "targets.list[0].B: must have 2 rows (the region's dimension), not 1"),
-        ("targets.list[0].x0", [0.0, 0.0, 0.0], "targets.list[0].x0: must have length 2 (the region's dimension), not 3"),
-        ("targets.list[1].w_mean", [1.0], "targets.list[1].w_mean: must have length 2 (the columns of B), not 1"),
-        ("targets.list[1].w_cov", np.eye(3).tolist(), "targets.list[1].w_cov: must be 2 x 2 (the columns of B), not 3 x 3"),
-        ("targets.list[1].w_cov", [[1.0, 0.0]], "targets.list[1].w_cov: must be 2 x 2 (the columns of B), not 1 x 2"),
-        ("pursuers.dynamics.A", [[1, 0, 0], [0, 1, 0]], "pursuers.dynamics.A: must be square, not 2 x 3"),
-        ("pursuers.dynamics.B", [[0.1, 0], [0, 0.1], [0, 0]], "pursuers.dynamics.B: must have 2 rows (the rows of A), not 3"),
-        ("pursuers.dynamics.u_lower", [-1.0, -1.0, -1.0],
-         "pursuers.dynamics.u_lower: must have length 2 (the columns of B), not 3"),
-        ("pursuers.dynamics.u_upper", [1.0], "pursuers.dynamics.u_upper: must have length 2 (the columns of B), not 1"),
-        ("pursuers.dynamics.position", [[1.0, 0.0]],
-         "pursuers.dynamics.position: must be 2 x 2 (region dimension x state dimension), not 1 x 2"),
-        ("pursuers.list[1].s0", [0.0, -1.0, 0.0], "pursuers.list[1].s0: must have length 2 (the state dimension), not 3"),
-        ("region.upper", [2.0, 2.0, 2.0], "region.upper: must have length 2 (the length of region.lower), not 3"),
+        (
+            "targets.dynamics.A",
+            np.eye(3).tolist(),
+            "targets.dynamics.A: must be 2 x 2 (the region's dimension), not 3 x 3",
+        ),
+        (
+            "targets.list[1].A",
+            [[1.0]],
+            "targets.list[1].A: must be 2 x 2 (the region's dimension), not 1 x 1",
+        ),
+        (
+            "targets.dynamics.B",
+            [[0.1, 0], [0, 0.1], [0, 0]],
+            "targets.dynamics.B: must have 2 rows (the region's dimension), not 3",
+        ),
+        (
+            "targets.list[0].B",
+            [[0.1, 0.0]],
+            "targets.list[0].B: must have 2 rows (the region's dimension), not 1",
+        ),
+        (
+            "targets.list[0].x0",
+            [0.0, 0.0, 0.0],
+            "targets.list[0].x0: must have length 2 (the region's dimension), not 3",
+        ),
+        (
+            "targets.list[1].w_mean",
+            [1.0],
+            "targets.list[1].w_mean: must have length 2 (the columns of B), not 1",
+        ),
+        (
+            "targets.list[1].w_cov",
+            np.eye(3).tolist(),
+            "targets.list[1].w_cov: must be 2 x 2 (the columns of B), not 3 x 3",
+        ),
+        (
+            "targets.list[1].w_cov",
+            [[1.0, 0.0]],
+            "targets.list[1].w_cov: must be 2 x 2 (the columns of B), not 1 x 2",
+        ),
+        (
+            "pursuers.dynamics.A",
+            [[1, 0, 0], [0, 1, 0]],
+            "pursuers.dynamics.A: must be square, not 2 x 3",
+        ),
+        (
+            "pursuers.dynamics.B",
+            [[0.1, 0], [0, 0.1], [0, 0]],
+            "pursuers.dynamics.B: must have 2 rows (the rows of A), not 3",
+        ),
+        (
+            "pursuers.dynamics.u_lower",
+            [-1.0, -1.0, -1.0],
+            "pursuers.dynamics.u_lower: must have length 2 (the columns of B), not 3",
+        ),
+        (
+            "pursuers.dynamics.u_upper",
+            [1.0],
+            "pursuers.dynamics.u_upper: must have length 2 (the columns of B), not 1",
+        ),
+        (
+            "pursuers.dynamics.position",
+            [[1.0, 0.0]],
+            "pursuers.dynamics.position: must be 2 x 2 (region dimension x state dimension), not 1 x 2",
+        ),
+        (
+            "pursuers.list[1].s0",
+            [0.0, -1.0, 0.0],
+            "pursuers.list[1].s0: must have length 2 (the state dimension), not 3",
+        ),
+        (
+            "region.upper",
+            [2.0, 2.0, 2.0],
+            "region.upper: must have length 2 (the length of region.lower), not 3",
+        ),
         ("grid.cells", [16, 16, 16], "grid.cells: must have one entry per dimension (2), not 3"),
         ("grid.cells", [16], "grid.cells: must have one entry per dimension (2), not 1"),
         ("grid.cells", "16x16", "grid.cells: must be a list of 2 integers, not a string"),
-        ("control.weight", np.eye(3).tolist(), "control.weight: must be 2 x 2 (the input dimension), not 3 x 3"),
+        (
+            "control.weight",
+            np.eye(3).tolist(),
+            "control.weight: must be 2 x 2 (the input dimension), not 3 x 3",
+        ),
     ],
 )
 def test_shape_mismatch(path: str, value: Any, message: str) -> None:
@@ -490,15 +622,23 @@ def test_input_bounds_follow_the_columns_of_B() -> None:
     fails(d, "pursuers.dynamics.u_lower: must have length 1 (the columns of B), not 2")
     put(d, "pursuers.dynamics.u_lower", [-1.0])
     put(d, "pursuers.dynamics.u_upper", [1.0])
-    fails(put(d, "control.weight", [[1.0, 0.0], [0.0, 1.0]]),
-          "control.weight: must be 1 x 1 (the input dimension), not 2 x 2")
+    fails(
+        put(d, "control.weight", [[1.0, 0.0], [0.0, 1.0]]),
+        "control.weight: must be 1 x 1 (the input dimension), not 2 x 2",
+    )
 
 
 def test_position_matrix_shape_with_a_larger_state() -> None:
     d = put(double_integrator(), "pursuers.dynamics.position", [[1, 0, 0], [0, 1, 0]])
-    fails(d, "pursuers.dynamics.position: must be 2 x 4 (region dimension x state dimension), not 2 x 3")
+    fails(
+        d,
+        "pursuers.dynamics.position: must be 2 x 4 (region dimension x state dimension), not 2 x 3",
+    )
     d = put(double_integrator(), "pursuers.dynamics.position", [[1, 0, 0, 0]])
-    fails(d, "pursuers.dynamics.position: must be 2 x 4 (region dimension x state dimension), not 1 x 4")
+    fails(
+        d,
+        "pursuers.dynamics.position: must be 2 x 4 (region dimension x state dimension), not 1 x 4",
+    )
 
 
 def test_s0_length_is_the_state_dimension() -> None:
@@ -513,7 +653,10 @@ def test_position_required_when_state_is_not_the_position(position: str | None) 
         d["pursuers"]["dynamics"]["position"] = None
     else:
         del d["pursuers"]["dynamics"]["position"]
-    fails(d, "pursuers.dynamics.position: is required when the state dimension (4) differs from the region's (2)")
+    fails(
+        d,
+        "pursuers.dynamics.position: is required when the state dimension (4) differs from the region's (2)",
+    )
 
 
 @pytest.mark.parametrize(
@@ -522,7 +665,10 @@ def test_position_required_when_state_is_not_the_position(position: str | None) 
         ([], "pursuers.dynamics.A: must not be empty"),
         ([[]], "pursuers.dynamics.A[0]: must not be empty"),
         ([[1.0, 0.0], []], "pursuers.dynamics.A[1]: must not be empty"),
-        ([[1.0, 0.0], [1.0]], "pursuers.dynamics.A[1]: has 1 entries but row 0 has 2 (rows must be of one length)"),
+        (
+            [[1.0, 0.0], [1.0]],
+            "pursuers.dynamics.A[1]: has 1 entries but row 0 has 2 (rows must be of one length)",
+        ),
         ([1.0, 0.0], "pursuers.dynamics.A[0]: must be a row (a list of numbers), not a number"),
         (1.0, "pursuers.dynamics.A: must be a matrix (a list of rows), not a number"),
         ({"a": 1}, "pursuers.dynamics.A: must be a matrix (a list of rows), not a mapping"),
@@ -559,13 +705,37 @@ def test_malformed_vector(value: Any, message: str) -> None:
         ("region.lower[0]", float("nan"), "region.lower[0]: must be finite, not nan"),
         ("region.upper[1]", float("inf"), "region.upper[1]: must be finite, not inf"),
         ("targets.list[0].x0[1]", float("-inf"), "targets.list[0].x0[1]: must be finite, not -inf"),
-        ("targets.list[1].w_cov[0][1]", float("nan"), "targets.list[1].w_cov[0][1]: must be finite, not nan"),
-        ("pursuers.dynamics.B[1][1]", float("inf"), "pursuers.dynamics.B[1][1]: must be finite, not inf"),
-        ("pursuers.sensing.lambda", float("inf"), "pursuers.sensing.lambda: must be finite, not inf"),
-        ("pursuers.collision_radius", float("nan"), "pursuers.collision_radius: must be finite, not nan"),
+        (
+            "targets.list[1].w_cov[0][1]",
+            float("nan"),
+            "targets.list[1].w_cov[0][1]: must be finite, not nan",
+        ),
+        (
+            "pursuers.dynamics.B[1][1]",
+            float("inf"),
+            "pursuers.dynamics.B[1][1]: must be finite, not inf",
+        ),
+        (
+            "pursuers.sensing.lambda",
+            float("inf"),
+            "pursuers.sensing.lambda: must be finite, not inf",
+        ),
+        (
+            "pursuers.collision_radius",
+            float("nan"),
+            "pursuers.collision_radius: must be finite, not nan",
+        ),
         ("control.weight", float("inf"), "control.weight: must be finite, not inf"),
-        ("region.lower[1]", 10**400, "region.lower[1]: must be finite, not an integer of 401 digits"),
-        ("region.lower[1]", -(10**400), "region.lower[1]: must be finite, not an integer of 401 digits"),
+        (
+            "region.lower[1]",
+            10**400,
+            "region.lower[1]: must be finite, not an integer of 401 digits",
+        ),
+        (
+            "region.lower[1]",
+            -(10**400),
+            "region.lower[1]: must be finite, not an integer of 401 digits",
+        ),
     ],
 )
 def test_non_finite_numbers(path: str, value: Any, message: str) -> None:
@@ -589,17 +759,43 @@ def test_non_finite_numbers_from_yaml(tmp_path: Path) -> None:
     ("path", "value", "message"),
     [
         ("region.lower[1]", True, "region.lower[1]: must be a number, not a boolean"),
-        ("pursuers.sensing.lambda", False, "pursuers.sensing.lambda: must be a number, not a boolean"),
-        ("pursuers.collision_radius", None, "pursuers.collision_radius: must be a number, not null"),
+        (
+            "pursuers.sensing.lambda",
+            False,
+            "pursuers.sensing.lambda: must be a number, not a boolean",
+        ),
+        (
+            "pursuers.collision_radius",
+            None,
+            "pursuers.collision_radius: must be a number, not null",
+        ),
         ("pursuers.sensing.f0", "high", "pursuers.sensing.f0: must be a number, not a string"),
-        ("pursuers.sensing.f0", "0.5", "pursuers.sensing.f0: must be a number, not the string '0.5' (remove the quotes)"),
-        ("pursuers.sensing.lambda", "1e-3",
-         "pursuers.sensing.lambda: must be a number, not the string '1e-3' "
-         "(YAML reads an exponent without a '.', such as 1e-3, as text: write 1.0e-3)"),
-        ("pursuers.sensing.lambda", "nan", "pursuers.sensing.lambda: must be a number, not a string"),
-        ("control.weight", "1", "control.weight: must be a number, not the string '1' (remove the quotes)"),
+        (
+            "pursuers.sensing.f0",
+            "0.5",
+            "pursuers.sensing.f0: must be a number, not the string '0.5' (remove the quotes)",
+        ),
+        (
+            "pursuers.sensing.lambda",
+            "1e-3",
+            "pursuers.sensing.lambda: must be a number, not the string '1e-3' " + YAML11_HINT,
+        ),
+        (
+            "pursuers.sensing.lambda",
+            "nan",
+            "pursuers.sensing.lambda: must be a number, not a string",
+        ),
+        (
+            "control.weight",
+            "1",
+            "control.weight: must be a number, not the string '1' (remove the quotes)",
+        ),
         ("control.weight", None, "control.weight: must be a number, not null"),
-        ("targets.list[0].w_cov[0][0]", True, "targets.list[0].w_cov[0][0]: must be a number, not a boolean"),
+        (
+            "targets.list[0].w_cov[0][0]",
+            True,
+            "targets.list[0].w_cov[0][0]: must be a number, not a boolean",
+        ),
         ("steps", True, "steps: must be an integer, not a boolean"),
         ("steps", "6", "steps: must be an integer, not a string"),
         ("seed", False, "seed: must be an integer, not a boolean"),
@@ -617,8 +813,7 @@ def test_yaml_exponent_without_dot_is_explained(tmp_path: Path) -> None:
     d = small_dict()
     d["pursuers"]["sensing"]["lambda"] = "@@"
     path = write(tmp_path, yaml.safe_dump(d).replace("'@@'", "25e-2"))
-    fails(path, "pursuers.sensing.lambda: must be a number, not the string '25e-2' "
-                "(YAML reads an exponent without a '.', such as 1e-3, as text: write 1.0e-3)")
+    fails(path, "pursuers.sensing.lambda: must be a number, not the string '25e-2' " + YAML11_HINT)
     path = write(tmp_path, yaml.safe_dump(d).replace("'@@'", "2.5e-1"))
     assert pn.load_scenario(path).lambdas.tolist() == [0.25, 0.25]
 
@@ -649,10 +844,27 @@ def test_bad_integer(path: str, value: Any, message: str) -> None:
     fails(put(small_dict(), path, value), message)
 
 
+def test_integers_too_long_for_str() -> None:
+    # Python refuses str() of an integer past 4300 digits: the messages must not need it.
+    fails(small_dict(seed=-(10**5000)), "seed: must be at least 0, not an integer of 5001 digits")
+    fails(
+        put(small_dict(), "region.lower[0]", 10**5000),
+        "region.lower[0]: must be finite, not an integer of 5001 digits",
+    )
+    with pytest.raises(pn.ScenarioError, match=r"^grid\.cells: 256 nodes over 1e\+5000 steps"):
+        pn.load_scenario(small_dict(steps=10**5000))
+
+
+def test_integer_too_long_in_yaml(tmp_path: Path) -> None:
+    fails(write(tmp_path, "steps: " + "9" * 5000 + "\n"), TAG_MISFIT)
+
+
 def test_horizon_longer_than_steps() -> None:
     fails(small_dict(planner={"horizon": 7}), "planner.horizon: must not exceed steps (6), not 7")
-    fails(small_dict(planner={"horizon": 10**50}),
-          "planner.horizon: must not exceed steps (6), not an integer of 51 digits")
+    fails(
+        small_dict(planner={"horizon": 10**50}),
+        "planner.horizon: must not exceed steps (6), not an integer of 51 digits",
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -687,7 +899,10 @@ def test_non_psd_3x3_covariance() -> None:
         (-1, "control.weight: must be at least 0, not -1"),
         (-0.5, "control.weight: must be at least 0, not -0.5"),
         ([[1.0, 2.0], [2.0, 1.0]], "control.weight: not positive semidefinite (eigenvalues -1, 3)"),
-        ([[1.0, 0.1], [0.0, 1.0]], "control.weight: not symmetric (entry [0][1] is 0.1 but [1][0] is 0)"),
+        (
+            [[1.0, 0.1], [0.0, 1.0]],
+            "control.weight: not symmetric (entry [0][1] is 0.1 but [1][0] is 0)",
+        ),
         ([[1.0]], "control.weight: must be 2 x 2 (the input dimension), not 1 x 1"),
         ("heavy", "control.weight: must be a number, not a string"),
         (True, "control.weight: must be a number, not a boolean"),
@@ -699,7 +914,9 @@ def test_bad_control_weight(weight: Any, message: str) -> None:
 
 def test_control_weight_matrix_and_scalar() -> None:
     W = [[2.0, 0.0], [0.0, 0.0]]  # PSD, singular: allowed
-    np.testing.assert_array_equal(pn.load_scenario(small_dict(control={"weight": W})).control_weight, W)
+    np.testing.assert_array_equal(
+        pn.load_scenario(small_dict(control={"weight": W})).control_weight, W
+    )
     np.testing.assert_array_equal(
         pn.load_scenario(small_dict(control={"weight": 2.5})).control_weight, 2.5 * np.eye(2)
     )
@@ -714,7 +931,11 @@ def test_control_weight_matrix_and_scalar() -> None:
     [
         ([-2.0, 2.0], [2.0, -3.0], "region.upper[1]: must exceed region.lower[1] (-3 <= 2)"),
         ([1.0, -2.0], [1.0, 2.0], "region.upper[0]: must exceed region.lower[0] (1 <= 1)"),
-        ([-2.0, -2.0, -2.0, -2.0], [2.0, 2.0, 2.0, 2.0], "region.lower: the region has dimension 1, 2 or 3, not 4"),
+        (
+            [-2.0, -2.0, -2.0, -2.0],
+            [2.0, 2.0, 2.0, 2.0],
+            "region.lower: the region has dimension 1, 2 or 3, not 4",
+        ),
         ([], [2.0], "region.lower: must not be empty"),
     ],
 )
@@ -749,7 +970,9 @@ def test_pursuer_starts_outside_through_position_matrix() -> None:
     d = put(double_integrator(), "pursuers.list[0].s0", [0.0, 2.5, 0.0, 0.0])
     fails(d, "pursuers.list[0].s0: starts outside the region (position 0, 2.5)")
     # the velocity part of the state is free
-    assert pn.load_scenario(put(double_integrator(), "pursuers.list[0].s0", [0.0, 1.0, 50.0, -50.0]))
+    assert pn.load_scenario(
+        put(double_integrator(), "pursuers.list[0].s0", [0.0, 1.0, 50.0, -50.0])
+    )
 
 
 def test_pursuer_with_huge_state_is_outside_not_a_crash() -> None:
@@ -769,7 +992,10 @@ def test_pursuers_closer_than_collision_radius() -> None:
 
 
 def test_negative_collision_radius() -> None:
-    fails(put(small_dict(), "pursuers.collision_radius", -0.1), "pursuers.collision_radius: must be at least 0, not -0.1")
+    fails(
+        put(small_dict(), "pursuers.collision_radius", -0.1),
+        "pursuers.collision_radius: must be at least 0, not -0.1",
+    )
 
 
 # ---------------------------------------------------------------------------
@@ -793,15 +1019,24 @@ def test_grid_too_large_is_refused_before_allocating() -> None:
 def test_grid_limit_counts_nodes_and_steps() -> None:
     # 96 bytes per node at 6 steps in 2-D: 4000 x 4000 midpoint cells fit (1.4 GiB) ...
     assert 8 * 4000**2 * (6 + 2 + 4) < MAX_GRID_BYTES
-    assert pn.load_scenario(put(small_dict(), "grid.cells", [4000, 4000])).grid.n_nodes == 16_000_000
+    assert (
+        pn.load_scenario(put(small_dict(), "grid.cells", [4000, 4000])).grid.n_nodes == 16_000_000
+    )
     # ... but not with 2 x 2 Gauss-Legendre nodes per cell, nor over many more steps
     d = put(small_dict(), "grid", {"cells": [4000, 4000], "rule": "gauss-legendre"})
-    with pytest.raises(pn.ScenarioError, match=r"^grid\.cells: 64,000,000 nodes over 6 steps need about 5\.7 GiB"):
+    with pytest.raises(
+        pn.ScenarioError, match=r"^grid\.cells: 64,000,000 nodes over 6 steps need about 5\.7 GiB"
+    ):
         pn.load_scenario(d)
     d = put(small_dict(steps=100), "grid.cells", [4000, 4000])
-    with pytest.raises(pn.ScenarioError, match=r"^grid\.cells: 16,000,000 nodes over 100 steps need about 12\.6 GiB"):
+    with pytest.raises(
+        pn.ScenarioError,
+        match=r"^grid\.cells: 16,000,000 nodes over 100 steps need about 12\.6 GiB",
+    ):
         pn.load_scenario(d)
-    with pytest.raises(pn.ScenarioError, match=r"^grid\.cells: 256 nodes over 1e\+99 steps need about 1e\+\d+ GiB"):
+    with pytest.raises(
+        pn.ScenarioError, match=r"^grid\.cells: 256 nodes over 1e\+99 steps need about 1e\+\d+ GiB"
+    ):
         pn.load_scenario(small_dict(steps=10**99))
 
 
@@ -812,14 +1047,34 @@ def test_grid_limit_counts_nodes_and_steps() -> None:
 @pytest.mark.parametrize(
     ("path", "value", "message"),
     [
-        ("planner.strategy", "bogus", "planner.strategy: must be one of greedy, receding, full, not 'bogus'"),
+        (
+            "planner.strategy",
+            "bogus",
+            "planner.strategy: must be one of greedy, receding, full, not 'bogus'",
+        ),
         ("planner.strategy", 5, "planner.strategy: must be one of greedy, receding, full, not 5"),
-        ("planner.strategy", ["greedy"], "planner.strategy: must be one of greedy, receding, full, not a list"),
-        ("planner.strategy", None, "planner.strategy: must be one of greedy, receding, full, not null"),
+        (
+            "planner.strategy",
+            ["greedy"],
+            "planner.strategy: must be one of greedy, receding, full, not a list",
+        ),
+        (
+            "planner.strategy",
+            None,
+            "planner.strategy: must be one of greedy, receding, full, not null",
+        ),
         ("planner.solver", "IPOPT", "planner.solver: must be one of ipopt, sqpmethod, not 'IPOPT'"),
         ("planner.solver", "snopt", "planner.solver: must be one of ipopt, sqpmethod, not 'snopt'"),
-        ("grid.rule", "simpson", "grid.rule: must be one of midpoint, gauss-legendre, not 'simpson'"),
-        ("grid.rule", "gauss_legendre", "grid.rule: must be one of midpoint, gauss-legendre, not 'gauss_legendre'"),
+        (
+            "grid.rule",
+            "simpson",
+            "grid.rule: must be one of midpoint, gauss-legendre, not 'simpson'",
+        ),
+        (
+            "grid.rule",
+            "gauss_legendre",
+            "grid.rule: must be one of midpoint, gauss-legendre, not 'gauss_legendre'",
+        ),
         ("aggregate", "max", "aggregate: must be one of sum, union, not 'max'"),
         ("aggregate", "x" * 100, "aggregate: must be one of sum, union, not '" + "x" * 37 + "...'"),
         ("aggregate", "a\nb", "aggregate: must be one of sum, union, not 'a\\nb'"),
@@ -859,8 +1114,10 @@ def test_name_defaults_to_the_file_stem(tmp_path: Path) -> None:
     d = small_dict()
     del d["name"]
     assert pn.load_scenario(write(tmp_path, yaml.safe_dump(d), "my_case.yaml")).name == "my_case"
-    fails(write(tmp_path, yaml.safe_dump(d), "my case.yaml"),
-          f"name: is not given, and the file name 'my case' cannot stand in for it: set name to {RULE}")
+    fails(
+        write(tmp_path, yaml.safe_dump(d), "my case.yaml"),
+        f"name: is not given, and the file name 'my case' cannot stand in for it: set name to {RULE}",
+    )
 
 
 @pytest.mark.parametrize(
@@ -871,8 +1128,16 @@ def test_name_defaults_to_the_file_stem(tmp_path: Path) -> None:
         ("pursuers.sensing.f0", 0, "pursuers.sensing.f0: must lie in (0, 1], not 0"),
         ("pursuers.sensing.f0", -0.5, "pursuers.sensing.f0: must lie in (0, 1], not -0.5"),
         ("pursuers.sensing.f0", 1.5, "pursuers.sensing.f0: must lie in (0, 1], not 1.5"),
-        ("pursuers.list[1].sensing", {"lambda": 0.0}, "pursuers.list[1].sensing.lambda: must be positive, not 0"),
-        ("pursuers.list[0].sensing", {"f0": 1.0000001}, "pursuers.list[0].sensing.f0: must lie in (0, 1], not 1"),
+        (
+            "pursuers.list[1].sensing",
+            {"lambda": 0.0},
+            "pursuers.list[1].sensing.lambda: must be positive, not 0",
+        ),
+        (
+            "pursuers.list[0].sensing",
+            {"f0": 1.0000001},
+            "pursuers.list[0].sensing.f0: must lie in (0, 1], not 1",
+        ),
     ],
 )
 def test_bad_sensing(path: str, value: Any, message: str) -> None:
@@ -910,37 +1175,72 @@ def test_directory_instead_of_file(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("text", ["", "\n\n", "# only a comment\n", "---\n", "~\n"])
 def test_empty_file(tmp_path: Path, text: str) -> None:
-    fails(write(tmp_path, text), "the scenario must be a mapping of keys to values, not nothing (the file is empty)")
+    fails(
+        write(tmp_path, text),
+        "the scenario must be a mapping of keys to values, not nothing (the file is empty)",
+    )
 
 
 @pytest.mark.parametrize(
     ("text", "kind"),
-    [("- name: a\n- name: b\n", "a list"), ("42\n", "a number"), ("just words\n", "a string"), ("true\n", "a boolean")],
+    [
+        ("- name: a\n- name: b\n", "a list"),
+        ("42\n", "a number"),
+        ("just words\n", "a string"),
+        ("true\n", "a boolean"),
+    ],
 )
 def test_top_level_not_a_mapping(tmp_path: Path, text: str, kind: str) -> None:
     fails(write(tmp_path, text), f"the scenario must be a mapping of keys to values, not {kind}")
 
 
-@pytest.mark.parametrize(("source", "kind"), [([{"name": "x"}], "a list"), (None, "null"), (3, "a number")])
+@pytest.mark.parametrize(
+    ("source", "kind"), [([{"name": "x"}], "a list"), (None, "null"), (3, "a number")]
+)
 def test_source_neither_mapping_nor_path(source: Any, kind: str) -> None:
     fails(source, f"the scenario must be a mapping of keys to values (or a file path), not {kind}")
+
+
+TAG_MISFIT = (
+    "YAML error: a value cannot be converted (a number of more than 4300 digits, "
+    "or a value that does not fit its tag such as !!int, !!float, !!bool or !!timestamp)"
+)
 
 
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("name: x\nsteps: 3\nregion: {lower: [1, 2\ngrid: 4\n",
-         "YAML syntax error: line 4, column 5: expected ',' or ']', but got ':'"),
-        ("name: x\n steps: 3\n", "YAML syntax error: line 2, column 7: mapping values are not allowed here"),
-        ("name: x\nsteps:\n\t- 1\n", "YAML syntax error: line 3, column 1: found character '\\t' that cannot start any token"),
+        (
+            "name: x\nsteps: 3\nregion: {lower: [1, 2\ngrid: 4\n",
+            "YAML syntax error: line 4, column 5: expected ',' or ']', but got ':'",
+        ),
+        (
+            "name: x\n steps: 3\n",
+            "YAML syntax error: line 2, column 7: mapping values are not allowed here",
+        ),
+        (
+            "name: x\nsteps:\n\t- 1\n",
+            "YAML syntax error: line 3, column 1: found character '\\t' that cannot start any token",
+        ),
         ("name: *nope\n", "YAML syntax error: line 1, column 7: found undefined alias 'nope'"),
-        ("name: x\nsteps: \x01\n", "YAML syntax error: line 2: unacceptable character #x0001: special characters are not allowed"),
+        (
+            "name: x\nsteps: \x01\n",
+            "YAML syntax error: line 2: unacceptable character #x0001: special characters are not allowed",
+        ),
         ("? [1, 2]\n: x\n", "YAML error: line 1: found unhashable key"),
-        ("steps: !!int six\n", "YAML error: a tagged value cannot be read (ValueError)"),
-        ("steps: !!bool maybe\n", "YAML error: a tagged value cannot be read (KeyError)"),
-        ("seed: !!timestamp soon\n", "YAML error: a tagged value cannot be read (AttributeError)"),
-        ("<<: 5\n", "YAML error: line 1: expected a mapping or list of mappings for merging, but found scalar"),
-        ("steps: !six 6\n", "line 1: YAML tag !!six not allowed (only plain YAML is read)"),
+        ("steps: !!int six\n", TAG_MISFIT),
+        ("steps: !!float six\n", TAG_MISFIT),
+        ("steps: !!bool maybe\n", TAG_MISFIT),
+        ("seed: !!timestamp soon\n", TAG_MISFIT),
+        (
+            "<<: 5\n",
+            "YAML error: line 1: expected a mapping or list of mappings for merging, but found scalar",
+        ),
+        ("steps: !six 6\n", "line 1: YAML tag !six not allowed (only plain YAML is read)"),
+        (
+            "steps: !<tag:example.com,2024:six> 6\n",
+            "line 1: YAML tag tag:example.com,2024:six not allowed (only plain YAML is read)",
+        ),
     ],
 )
 def test_yaml_errors(tmp_path: Path, text: str, message: str) -> None:
@@ -948,7 +1248,10 @@ def test_yaml_errors(tmp_path: Path, text: str, message: str) -> None:
 
 
 def test_deeply_nested_yaml(tmp_path: Path) -> None:
-    fails(write(tmp_path, "steps: " + "[" * 3000 + "]" * 3000 + "\n"), "YAML error: the document is nested too deeply")
+    fails(
+        write(tmp_path, "steps: " + "[" * 3000 + "]" * 3000 + "\n"),
+        "YAML error: the document is nested too deeply",
+    )
 
 
 @pytest.mark.parametrize(
@@ -964,7 +1267,9 @@ def test_deeply_nested_yaml(tmp_path: Path) -> None:
 def test_python_tags_are_rejected_and_never_run(tmp_path: Path, text: str) -> None:
     marker = tmp_path / "executed"
     path = write(tmp_path, text.format(marker=marker))
-    with pytest.raises(pn.ScenarioError, match=r"^line 1: YAML tag !!python/[a-z/]+:[a-z_.]+ not allowed") as info:
+    with pytest.raises(
+        pn.ScenarioError, match=r"^line 1: YAML tag !!python/[a-z/]+:[a-z_.]+ not allowed"
+    ) as info:
         pn.load_scenario(path)
     assert "\n" not in str(info.value)
     assert not marker.exists()
@@ -972,12 +1277,18 @@ def test_python_tags_are_rejected_and_never_run(tmp_path: Path, text: str) -> No
 
 def test_python_tag_message_in_full(tmp_path: Path) -> None:
     path = write(tmp_path, 'name: ok\nsteps: !!python/object/apply:os.system ["echo hi"]\n')
-    fails(path, "line 2: YAML tag !!python/object/apply:os.system not allowed (only plain YAML is read)")
+    fails(
+        path,
+        "line 2: YAML tag !!python/object/apply:os.system not allowed (only plain YAML is read)",
+    )
 
 
 def test_binary_garbage(tmp_path: Path) -> None:
     fails(write(tmp_path, bytes(range(256)) * 4), "is not a text file (it contains NUL bytes)")
-    fails(write(tmp_path, b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR"), "is not a text file (it contains NUL bytes)")
+    fails(
+        write(tmp_path, b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR"),
+        "is not a text file (it contains NUL bytes)",
+    )
     fails(write(tmp_path, b"name: \xff\xfe\xfa\n"), "is not a UTF-8 text file")
     rng = random.Random(0)
     for _ in range(20):
@@ -1029,15 +1340,24 @@ def test_arrays_are_read_only(small: pn.Scenario) -> None:
 
 
 def test_with_planner_validates(small: pn.Scenario) -> None:
-    with pytest.raises(pn.ScenarioError, match=r"^planner\.strategy: must be one of greedy, receding, full, not 'bogus'$"):
+    with pytest.raises(
+        pn.ScenarioError,
+        match=r"^planner\.strategy: must be one of greedy, receding, full, not 'bogus'$",
+    ):
         small.with_planner(strategy="bogus")
-    with pytest.raises(pn.ScenarioError, match=r"^planner\.solver: must be one of ipopt, sqpmethod, not 'knitro'$"):
+    with pytest.raises(
+        pn.ScenarioError, match=r"^planner\.solver: must be one of ipopt, sqpmethod, not 'knitro'$"
+    ):
         small.with_planner(solver="knitro")
-    with pytest.raises(pn.ScenarioError, match=r"^planner\.horizon: must not exceed steps \(6\), not 7$"):
+    with pytest.raises(
+        pn.ScenarioError, match=r"^planner\.horizon: must not exceed steps \(6\), not 7$"
+    ):
         small.with_planner(strategy="receding", horizon=7)
     with pytest.raises(pn.ScenarioError, match=r"^planner\.horizon: must be at least 1, not 0$"):
         small.with_planner(horizon=0)
-    with pytest.raises(pn.ScenarioError, match=r"^planner\.strategie: unknown key \(did you mean 'strategy'\?"):
+    with pytest.raises(
+        pn.ScenarioError, match=r"^planner\.strategie: unknown key \(did you mean 'strategy'\?"
+    ):
         small.with_planner(strategie="full")
 
 
@@ -1055,17 +1375,23 @@ def test_with_targets_and_with_pursuers(small: pn.Scenario) -> None:
     with pytest.raises(pn.ScenarioError, match=r"^pursuers\.list: must hold at least one pursuer$"):
         small.with_pursuers(())
     p = small.pursuers[0]
-    with pytest.raises(pn.ScenarioError, match=re.escape("pursuers.list[1].s0: starts 0 from pursuer 0")):
+    with pytest.raises(
+        pn.ScenarioError, match=re.escape("pursuers.list[1].s0: starts 0 from pursuer 0")
+    ):
         small.with_pursuers((p, p))
     far = dataclasses.replace(p, s0=np.array([5.0, 0.0]))
-    with pytest.raises(pn.ScenarioError, match=re.escape("pursuers.list[1].s0: starts outside the region")):
+    with pytest.raises(
+        pn.ScenarioError, match=re.escape("pursuers.list[1].s0: starts outside the region")
+    ):
         small.with_pursuers((p, far))
     assert small.with_pursuers((p,)).n_pursuers == 1
 
 
 def test_scenario_error_is_a_value_error() -> None:
-    err = fails(put(small_dict(), "pursuers.sensing.lamda", 1.0),
-                "pursuers.sensing.lamda: unknown key (did you mean 'lambda'? valid keys: f0, lambda)")
+    err = fails(
+        put(small_dict(), "pursuers.sensing.lamda", 1.0),
+        "pursuers.sensing.lamda: unknown key (did you mean 'lambda'? valid keys: f0, lambda)",
+    )
     assert isinstance(err, ValueError) and isinstance(err, pn.PursuitError)
     assert err.path == "pursuers.sensing.lamda"
     assert err.message.startswith("unknown key")
@@ -1075,28 +1401,102 @@ def test_scenario_error_is_a_value_error() -> None:
 # Property: whatever the input, a Scenario or a ScenarioError, never anything else.
 
 KNOWN_KEYS = [
-    "name", "description", "region", "lower", "upper", "steps", "grid", "cells", "rule", "aggregate",
-    "targets", "dynamics", "A", "B", "list", "x0", "w_mean", "w_cov", "pursuers", "u_lower", "u_upper",
-    "position", "sensing", "lambda", "f0", "collision_radius", "s0", "planner", "strategy", "horizon",
-    "solver", "max_iter", "options", "control", "weight", "seed",
+    "name",
+    "description",
+    "region",
+    "lower",
+    "upper",
+    "steps",
+    "grid",
+    "cells",
+    "rule",
+    "aggregate",
+    "targets",
+    "dynamics",
+    "A",
+    "B",
+    "list",
+    "x0",
+    "w_mean",
+    "w_cov",
+    "pursuers",
+    "u_lower",
+    "u_upper",
+    "position",
+    "sensing",
+    "lambda",
+    "f0",
+    "collision_radius",
+    "s0",
+    "planner",
+    "strategy",
+    "horizon",
+    "solver",
+    "max_iter",
+    "options",
+    "control",
+    "weight",
+    "seed",
 ]
 
+#: Values that have broken validators before: huge integers (float() overflows), the largest
+#: floats (matrix arithmetic overflows), non-finite floats, booleans, numeric strings, empties.
+EDGE_VALUES: list[Any] = [
+    None,
+    True,
+    False,
+    0,
+    -1,
+    1,
+    2,
+    3,
+    2**31,
+    2**63,
+    2**64,
+    10**30,
+    10**400,
+    -(10**400),
+    float("nan"),
+    float("inf"),
+    float("-inf"),
+    1e308,
+    -1e308,
+    5e-324,
+    -0.0,
+    0.5,
+    1e-12,
+    "",
+    "1e-3",
+    "0.5",
+    "greedy",
+    "sum",
+    [],
+    {},
+    [[]],
+    [1e308],
+    [[1e308, -1e308], [-1e308, 1e308]],
+]
+#: Drawn as fresh copies: the mutations edit drawn lists and dicts in place.
+_edges = st.sampled_from(EDGE_VALUES).map(copy.deepcopy)
 _scalars = st.one_of(
-    st.none(),
-    st.booleans(),
+    _edges,
     st.integers(),
-    st.sampled_from([0, 1, -1, 2, 40, 2**31, 2**63, 2**64, 10**30, 10**400, -(10**400)]),
     st.floats(allow_nan=True, allow_infinity=True),
-    st.sampled_from([1e308, -1e308, 5e-324, 0.0, -0.0, 0.5, 1.0]),
     st.text(max_size=8),
-    st.sampled_from(["greedy", "sum", "union", "ipopt", "midpoint", "1e-3", "0.5", "nan"]),
 )
 _values = st.recursive(
     _scalars,
     lambda inner: st.one_of(
         st.lists(inner, max_size=4),
-        st.lists(st.lists(st.floats(allow_nan=True, allow_infinity=True) | st.integers(-3, 3), max_size=4), max_size=4),
-        st.dictionaries(st.sampled_from(KNOWN_KEYS) | st.text(max_size=5) | st.integers(), inner, max_size=4),
+        st.lists(
+            st.lists(
+                st.floats(allow_nan=True, allow_infinity=True) | st.integers(-3, 3), max_size=4
+            ),
+            max_size=4,
+        ),
+        st.dictionaries(
+            st.sampled_from(KNOWN_KEYS) | st.text(max_size=5) | st.integers(), inner, max_size=4
+        ),
     ),
     max_leaves=12,
 )
@@ -1105,7 +1505,9 @@ _values = st.recursive(
 def _nodes(obj: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
     """Paths to every node below ``obj`` (not ``obj`` itself)."""
     out: list[tuple[Any, ...]] = []
-    items = obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ()
+    items = (
+        obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ()
+    )
     for k, v in items:
         out.append(prefix + (k,))
         out.extend(_nodes(v, prefix + (k,)))
@@ -1118,20 +1520,42 @@ def _get(obj: Any, path: tuple[Any, ...]) -> Any:
     return obj
 
 
+def _scaled(obj: Any, factor: float) -> Any:
+    """``obj`` with every float and every integer below 2**53 multiplied by ``factor``."""
+    if isinstance(obj, dict):
+        return {k: _scaled(v, factor) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_scaled(v, factor) for v in obj]
+    if isinstance(obj, float) or (
+        isinstance(obj, int) and not isinstance(obj, bool) and abs(obj) < 2**53
+    ):
+        return obj * factor
+    return obj
+
+
 def _mutate(d: dict[str, Any], data: st.DataObject) -> None:
-    op = data.draw(st.sampled_from(["replace", "delete", "add"]))
+    """One random edit of ``d``: a leaf set to an edge value, a subtree replaced or scaled by
+    a huge (or tiny) factor, a key (or list item) deleted, or a key added."""
+    op = data.draw(st.sampled_from(["edge", "replace", "scale", "delete", "add"]))
     paths = _nodes(d)
-    if op == "add":
+    if op == "add" or not paths:
         containers = [()] + [p for p in paths if isinstance(_get(d, p), dict)]
         where = _get(d, data.draw(st.sampled_from(containers)))
         key = data.draw(st.sampled_from(KNOWN_KEYS) | st.text(max_size=6))
         where[key] = data.draw(_values)
         return
-    if not paths:
+    if op == "edge":
+        leaves = [p for p in paths if not isinstance(_get(d, p), (dict, list))] or paths
+        path = data.draw(st.sampled_from(leaves))
+        _get(d, path[:-1])[path[-1]] = data.draw(_edges)
         return
     path = data.draw(st.sampled_from(paths))
     parent = _get(d, path[:-1])
-    if op == "delete":
+    if op == "scale":
+        parent[path[-1]] = _scaled(
+            parent[path[-1]], data.draw(st.sampled_from([1e308, -1e308, 1e200, 1e-320]))
+        )
+    elif op == "delete":
         del parent[path[-1]]
     else:
         parent[path[-1]] = data.draw(_values)
@@ -1140,8 +1564,10 @@ def _mutate(d: dict[str, Any], data: st.DataObject) -> None:
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_property_mutated_scenarios_load_or_raise_scenario_error(data: st.DataObject) -> None:
-    base = data.draw(st.sampled_from([small_dict, double_integrator, one_dimensional, three_dimensional]))()
-    for _ in range(data.draw(st.integers(1, 3))):
+    base = data.draw(
+        st.sampled_from([small_dict, double_integrator, one_dimensional, three_dimensional])
+    )()
+    for _ in range(data.draw(st.sampled_from([1, 1, 1, 2, 3]))):
         _mutate(base, data)
     try:
         sc = pn.load_scenario(base)
@@ -1154,17 +1580,45 @@ def test_property_mutated_scenarios_load_or_raise_scenario_error(data: st.DataOb
         for a in _arrays(sc):
             assert np.all(np.isfinite(a)) and not a.flags.writeable
         assert sc.region.contains(sc.initial_positions, tol=1e-9).all()
+        assert (
+            8 * math.prod(sc.grid.cells) * sc.grid.nodes_per_cell**sc.dim * (sc.steps + sc.dim + 4)
+            <= MAX_GRID_BYTES
+        )
 
 
-@settings(max_examples=100, deadline=None)
-@given(text=st.one_of(st.text(max_size=60), st.binary(max_size=60)))
-def test_property_arbitrary_file_content_raises_scenario_error(tmp_path_factory: pytest.TempPathFactory,
-                                                               text: str | bytes) -> None:
+SMALL_YAML: str = yaml.safe_dump(small_dict(), default_flow_style=None)
+
+
+@st.composite
+def _edited_yaml(draw: st.DrawFn) -> str:
+    """The YAML text of ``small_dict`` with a few characters deleted, replaced or inserted."""
+    text = SMALL_YAML
+    for _ in range(draw(st.integers(1, 4))):
+        i = draw(st.integers(0, len(text) - 1))
+        piece: str = draw(
+            st.sampled_from(
+                ["", " ", "\n", "-", ":", "[", "]", "{", "'", "!", "&a", "*a", "\t", "e"]
+            )
+            | st.text(max_size=3)
+        )
+        cut = draw(st.integers(0, 3))
+        text = text[:i] + piece + text[i + cut :]
+    return text
+
+
+@settings(max_examples=150, deadline=None)
+@given(content=st.one_of(_edited_yaml(), st.text(max_size=60), st.binary(max_size=60)))
+def test_property_arbitrary_file_content(
+    tmp_path_factory: pytest.TempPathFactory, content: str | bytes
+) -> None:
     path = tmp_path_factory.getbasetemp() / "fuzz.yaml"
-    if isinstance(text, bytes):
-        path.write_bytes(text)
+    if isinstance(content, bytes):
+        path.write_bytes(content)
     else:
-        path.write_text(text, encoding="utf-8", errors="surrogatepass")
-    with pytest.raises(pn.ScenarioError) as info:
-        pn.load_scenario(path)
-    assert "\n" not in str(info.value)
+        path.write_text(content, encoding="utf-8", errors="surrogatepass")
+    try:
+        sc = pn.load_scenario(path)
+    except pn.ScenarioError as exc:
+        assert str(exc) and "\n" not in str(exc)
+    else:
+        assert isinstance(sc, pn.Scenario) and sc.source == str(path)

@@ -1,0 +1,1 @@
+"""Benchmarks of pursuit-nlp (run with ``python -m benchmarks STUDY``)."""

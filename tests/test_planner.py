@@ -1,0 +1,168 @@
+"""P1 and P2 on the paper's scenario and on small ones, checked independently."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import pursuit_nlp as pn
+from benchmarks.baseline import slsqp_step
+from factories import small_dict
+from pursuit_nlp import status as st
+from pursuit_nlp.constraints import TOL, trajectory_violations
+from pursuit_nlp.objective import CoverageObjective
+
+STRATEGIES = [("greedy", 1), ("receding", 5), ("full", None)]
+
+
+@pytest.fixture(scope="module")
+def fig4_runs(fig4: pn.Scenario) -> dict[tuple[str, str], pn.RunResult]:
+    """Every strategy x solver on paper_fig4.yaml, solved once for the module."""
+    runs = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", pn.SolverWarning)
+        for strategy, horizon in STRATEGIES:
+            for solver in ("ipopt", "sqpmethod"):
+                runs[strategy, solver] = pn.solve(fig4, strategy=strategy, horizon=horizon, solver=solver)
+    return runs
+
+
+def _assert_feasible(sc: pn.Scenario, res: pn.RunResult) -> None:
+    """Dynamics, input bounds, region and collision distance, recomputed from scratch."""
+    dyn = sc.dynamics
+    S, U, P = res.states, res.plan_controls, res.positions
+    np.testing.assert_allclose(S[0], sc.initial_states)
+    np.testing.assert_allclose(S[1:], S[:-1] @ dyn.A.T + U @ dyn.B.T, atol=TOL)
+    np.testing.assert_allclose(P, S @ dyn.C.T, atol=1e-12)
+    assert np.all(U >= dyn.u_lower - TOL) and np.all(U <= dyn.u_upper + TOL)
+    assert np.all(P >= sc.region.lower - TOL) and np.all(P <= sc.region.upper + TOL)
+    n = sc.n_pursuers
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert np.all(np.linalg.norm(P[:, i] - P[:, j], axis=1) >= sc.collision_radius - TOL)
+    # P2's controls reproduce the trajectory as well
+    np.testing.assert_allclose(S[1:], S[:-1] @ dyn.A.T + res.controls @ dyn.B.T, atol=TOL)
+    assert max(trajectory_violations(sc, S, res.controls).values()) <= TOL
+
+
+def test_every_run_is_feasible_and_converged(fig4: pn.Scenario, fig4_runs: dict) -> None:
+    for res in fig4_runs.values():
+        _assert_feasible(fig4, res)
+        assert res.success, (res.strategy, res.solver, res.solver_status)
+        assert res.positions.shape == (31, 3, 2) and res.controls.shape == (30, 3, 2)
+        assert res.objective.shape == (30,)
+
+
+def test_greedy_ipopt_matches_scipy_slsqp_step_by_step(fig4: pn.Scenario, fig4_runs: dict) -> None:
+    """At every step, from the same state, SLSQP with eq. 17's gradient finds no better
+    one-step optimum than IPOPT (objective within 1e-6 relative, or ours is higher)."""
+    res = fig4_runs["greedy", "ipopt"]
+    obj = CoverageObjective(fig4)
+    W = obj.weights()
+    for t in range(1, fig4.steps + 1):
+        _, ref, ok = slsqp_step(fig4, obj.nodes, W[t], res.states[t - 1])
+        assert ok
+        assert res.objective[t - 1] >= ref * (1 - 1e-6), t
+
+
+def test_strategies_are_ordered_and_solvers_agree(fig4_runs: dict) -> None:
+    for solver in ("ipopt", "sqpmethod"):
+        g = fig4_runs["greedy", solver].objective_total
+        r = fig4_runs["receding", solver].objective_total
+        f = fig4_runs["full", solver].objective_total
+        assert f >= r * (1 - 1e-6) and r >= g * (1 - 1e-6), (solver, g, r, f)
+    for strategy, _ in STRATEGIES:
+        a = fig4_runs[strategy, "ipopt"].objective_total
+        b = fig4_runs[strategy, "sqpmethod"].objective_total
+        assert b == pytest.approx(a, rel=1e-4), strategy
+
+
+def test_objective_reported_is_eq13_on_the_grid(fig4: pn.Scenario, fig4_runs: dict) -> None:
+    res = fig4_runs["greedy", "ipopt"]
+    for t in (1, 17, 30):
+        assert res.objective[t - 1] == pytest.approx(pn.expected_coverage(fig4, t, res.positions[t]), rel=1e-12)
+
+
+def test_p2_agrees_with_the_planner_inputs(fig4_runs: dict) -> None:
+    for res in fig4_runs.values():
+        assert res.control_found
+        assert res.control_residual < 1e-8
+        np.testing.assert_allclose(res.controls, res.plan_controls, atol=1e-7)
+
+
+def _double_integrator(**planner: object) -> dict:
+    dt = 0.2
+    d = small_dict(steps=8)
+    A = [[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]]
+    B = [[0.5 * dt**2, 0], [0, 0.5 * dt**2], [dt, 0], [0, dt]]
+    d["pursuers"]["dynamics"] = {
+        "A": A, "B": B, "u_lower": [-2.0, -2.0], "u_upper": [2.0, 2.0],
+        "position": [[1, 0, 0, 0], [0, 1, 0, 0]],
+    }
+    d["pursuers"]["list"] = [{"s0": [0.0, 1.0, 0.0, 0.0]}, {"s0": [0.0, -1.0, 0.3, 0.0]}]
+    if planner:
+        d["planner"] = dict(planner)
+    return d
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "receding"])
+def test_double_integrator_plans_and_covers_more_than_standing_still(strategy: str) -> None:
+    sc = pn.load_scenario(_double_integrator(strategy=strategy, horizon=3))
+    res = pn.solve(sc)
+    assert res.success
+    assert res.states.shape == (9, 2, 4) and res.controls.shape == (8, 2, 2)
+    _assert_feasible(sc, res)
+    # velocity is part of the state: positions follow the double integrator
+    v = res.states[:, :, 2:]
+    np.testing.assert_allclose(res.positions[1:], res.positions[:-1] + 0.2 * v[:-1] + 0.02 * res.controls, atol=1e-9)
+    still = sum(pn.expected_coverage(sc, t, sc.initial_positions) for t in range(1, sc.steps + 1))
+    assert res.objective_total > still * 1.01
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
+def test_forced_failure_stays_feasible_and_says_where(solver: str) -> None:
+    sc = pn.load_scenario(small_dict(planner={"solver": solver, "max_iter": 1}))
+    with pytest.warns(pn.SolverWarning, match="did not converge"):
+        res = pn.solve(sc)
+    assert not res.success
+    assert res.failed_steps and all(1 <= t <= sc.steps for t in res.failed_steps)
+    assert all(s == st.MAX_ITER for s in (res.status[t - 1] for t in res.failed_steps))
+    _assert_feasible(sc, res)
+
+
+def test_impossible_warm_start_is_recovered(small: pn.Scenario) -> None:
+    """Pursuers that start exactly r_min apart, pressed together by the targets' pull:
+    every step still ends feasible."""
+    d = small_dict(planner={"max_iter": 3})
+    d["pursuers"]["list"] = [{"s0": [0.0, 0.1]}, {"s0": [0.0, -0.1]}]
+    sc = pn.load_scenario(d)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+    _assert_feasible(sc, res)
+
+
+def test_result_round_trips_through_npz_and_json(tmp_path, small: pn.Scenario) -> None:
+    res = pn.solve(small)
+    res.to_npz(tmp_path / "r.npz")
+    res.to_json(tmp_path / "r.json")
+    for back in (pn.RunResult.from_npz(tmp_path / "r.npz"), pn.RunResult.from_json(tmp_path / "r.json")):
+        np.testing.assert_array_equal(back.positions, res.positions)
+        np.testing.assert_array_equal(back.controls, res.controls)
+        np.testing.assert_array_equal(back.objective, res.objective)
+        assert back.solver_status == res.solver_status and back.success == res.success
+    assert not list(tmp_path.glob("*.part"))
+
+
+def test_lambda_sweep_spreads_pursuers_more_for_small_lambda(fig4: pn.Scenario) -> None:
+    """Paper Figs. 7-8: the same scenario with lambda = 0.25, 1, 2."""
+    spread = {}
+    for lam in (0.25, 1.0, 2.0):
+        pursuers = tuple(pn.scenario.Pursuer(p.s0, pn.scenario.Sensing(lam, 1.0)) for p in fig4.pursuers)
+        res = pn.solve(fig4.with_pursuers(pursuers))
+        assert res.success
+        P = res.positions[-1]
+        spread[lam] = np.mean([np.linalg.norm(P[i] - P[j]) for i in range(3) for j in range(i + 1, 3)])
+    assert spread[0.25] > spread[2.0]
