@@ -472,7 +472,7 @@ def _check(args: argparse.Namespace) -> int:
               file=sys.stderr)
     if bad:
         listed = ", ".join(f"{k} {v:.3g}" for k, v in bad.items())
-        print(f"violated (tolerance {TOL:g}): {listed}", file=sys.stderr)
+        _print_error(f"violated (tolerance {TOL:g}): {listed}", args.result)
         return EXIT_NOT_CONVERGED
     print("ok: every constraint holds and the objective matches")
     return EXIT_OK

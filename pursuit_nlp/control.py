@@ -20,7 +20,10 @@ import scipy.sparse as sp  # qpsolvers depends on scipy; OSQP takes sparse matri
 
 from .scenario import Scenario
 
-__all__ = ["ControlSolution", "synthesize_controls"]
+__all__ = ["ControlSolution", "synthesize_controls", "RESIDUAL_TOL"]
+
+#: Largest ``|B u_t - (s_t - A s_{t-1})|`` for which P2's inputs reproduce the plan.
+RESIDUAL_TOL = 1e-8
 
 
 @dataclass
@@ -32,6 +35,7 @@ class ControlSolution:
     residual: float          # max |B u_t - (s_t - A s_{t-1})|
     effort: np.ndarray       # (n,) 2-norm of each pursuer's input sequence
     solve_s: float
+    osqp_status: str = ""
 
 
 def synthesize_controls(scenario: Scenario, states: np.ndarray) -> ControlSolution:
@@ -64,10 +68,15 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray) -> ControlSoluti
         raise_error=False,
     )
     elapsed = time.perf_counter() - t0
-    if not sol.found or sol.x is None:
+    info = sol.extras.get("info")
+    osqp_status = str(getattr(info, "status", "solved" if sol.found else "failed"))
+    if sol.x is None or not np.all(np.isfinite(sol.x)):
         u = np.full((T, n, r), np.nan)
-        return ControlSolution(u, False, float("inf"), np.full(n, np.nan), elapsed)
+        return ControlSolution(u, False, float("inf"), np.full(n, np.nan), elapsed, osqp_status)
     u = np.clip(sol.x.reshape(T, n, r), dyn.u_lower, dyn.u_upper)
     residual = float(np.max(np.abs(u @ dyn.B.T - (states[1:] - states[:-1] @ dyn.A.T)), initial=0.0))
     effort = np.linalg.norm(u.transpose(1, 0, 2).reshape(n, -1), axis=1)
-    return ControlSolution(u, True, residual, effort, elapsed)
+    # OSQP calls tight tolerances 'solved inaccurate' when it cannot certify them; the
+    # answer counts when its own residual (checked here, independently) is small
+    found = bool(sol.found) or residual <= RESIDUAL_TOL
+    return ControlSolution(u, found, residual, effort, elapsed, osqp_status)

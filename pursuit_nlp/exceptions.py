@@ -6,7 +6,7 @@ that a caller can catch the package's errors without catching everybody else's.
 ``PursuitError``
     ``ScenarioError`` (also a :class:`ValueError`) -- a scenario value is invalid;
     the message starts with the field's path, e.g.
-    ``targets.list[4].w_cov: not positive semidefinite (eigenvalues -2.21, 9.21)``.
+    ``targets.list[4].w_cov: not positive semidefinite (eigenvalues -2.52, 9.52)``.
     ``ResultError`` -- a result file does not match what it claims to be.
 
 A solver that does not converge is *not* an exception: it is a status on the

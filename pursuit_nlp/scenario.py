@@ -771,6 +771,7 @@ def _check_start(sc: Scenario) -> None:
 
 
 def _planner(data: Any, steps: int) -> Planner:
+    data = {} if data is None else data  # an empty section means the defaults
     data = _keys(data, "planner", (), ("strategy", "horizon", "solver", "max_iter", "options"))
     strategy = _choice(data.get("strategy", "greedy"), "planner.strategy", STRATEGIES)
     horizon = _integer(data.get("horizon", 1), "planner.horizon", 1)
@@ -796,6 +797,7 @@ def _planner(data: Any, steps: int) -> Planner:
 
 
 def _control(data: Any, r: int) -> np.ndarray:
+    data = {} if data is None else data  # an empty section means the defaults
     data = _keys(data, "control", (), ("weight",))
     w = data.get("weight", 1.0)
     if isinstance(w, (list, tuple)):

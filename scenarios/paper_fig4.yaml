@@ -3,7 +3,7 @@
 # u in [-1, 1]^2; targets move by x_{t+1} = x_t + 0.1 w_t with w_t ~ N(mu, Sigma).
 #
 # Table I lists Sigma_5 = [[4, 6], [6, 3]], which is not a covariance (its determinant
-# is -24, eigenvalues -2.21 and 9.21).  Every other row has the form
+# is -24, eigenvalues -2.52 and 9.52).  Every other row has the form
 # [[a, 1.5a], [1.5a, 3a]], so this file uses [[4, 6], [6, 12]] for target 5.
 name: paper-fig4
 description: "Fig. 4 of the paper: 3 pursuers, 6 targets, lambda = 0.25, r_min = 0.2"

@@ -2,7 +2,7 @@
 # Fig. 5 (5 pursuers, 1-10 targets) and Fig. 6 (5 targets, 1-10 pursuers) timing studies.
 #
 # Table I lists Sigma_5 = [[4, 6], [6, 3]], which is not a covariance (its determinant
-# is -24, eigenvalues -2.21 and 9.21).  Every other row has the form
+# is -24, eigenvalues -2.52 and 9.52).  Every other row has the form
 # [[a, 1.5a], [1.5a, 3a]], so this file uses [[4, 6], [6, 12]] for target 5.
 #
 # The paper gives initial states only for targets 1-6 and pursuers 1-3 (Fig. 4's caption).

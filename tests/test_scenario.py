@@ -1622,3 +1622,9 @@ def test_property_arbitrary_file_content(
         assert str(exc) and "\n" not in str(exc)
     else:
         assert isinstance(sc, pn.Scenario) and sc.source == str(path)
+
+
+def test_empty_optional_sections_mean_the_defaults() -> None:
+    sc = pn.load_scenario(small_dict(planner=None, control=None))
+    assert sc.planner == pn.scenario.Planner()
+    np.testing.assert_array_equal(sc.control_weight, np.eye(2))

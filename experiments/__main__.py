@@ -1,0 +1,14 @@
+"""``python -m experiments``: every figure of the paper that the experiments reproduce."""
+
+from __future__ import annotations
+
+from . import fig2, fig3, fig4, fig7, fig8
+
+
+def main() -> None:
+    for module in (fig2, fig3, fig4, fig7, fig8):  # fig7 and fig8 share one lambda sweep
+        module.main()
+
+
+if __name__ == "__main__":
+    main()

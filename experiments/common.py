@@ -1,0 +1,57 @@
+"""What the experiment scripts share: paths, saving, and the lambda sweep of Figs. 7-8."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+import warnings
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+import pursuit_nlp as pn
+from pursuit_nlp.plots import save_figure
+from pursuit_nlp.results import RunResult
+from pursuit_nlp.run import solve
+from pursuit_nlp.scenario import Scenario, Sensing
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+FIGURES = ROOT / "docs" / "figures"
+#: The decay rates of the paper's Figs. 2, 7 and 8.
+LAMBDAS = (0.25, 1.0, 2.0)
+
+
+def save(fig: Figure, name: str) -> Path:
+    """Save ``fig`` as ``docs/figures/<name>.png`` (atomically) and say so."""
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    path = save_figure(fig, FIGURES / f"{name}.png", dpi=150)
+    print(f"wrote {path.relative_to(ROOT)}")
+    return path
+
+
+def timed_solve(sc: Scenario) -> RunResult:
+    """Solve and print a one-line account (objective, statuses, time)."""
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)  # the statuses are printed below
+        res = solve(sc)
+    bad = f", not converged at steps {res.failed_steps}" if res.failed_steps else ""
+    print(f"  {sc.name}: objective {res.objective_total:.4f}, {time.perf_counter() - t0:.1f} s{bad}")
+    return res
+
+
+def with_lambda(sc: Scenario, lam: float) -> Scenario:
+    """The scenario with every pursuer's sensing decay rate set to ``lam``."""
+    pursuers = tuple(dataclasses.replace(p, sensing=Sensing(lam, p.sensing.f0)) for p in sc.pursuers)
+    return dataclasses.replace(sc.with_pursuers(pursuers), name=f"{sc.name}-lambda{lam:g}")
+
+
+@functools.lru_cache(maxsize=1)
+def lambda_sweep() -> tuple[tuple[Scenario, ...], tuple[RunResult, ...]]:
+    """The 3-pursuer, 6-target scenario (Fig. 4's) solved for lambda = 0.25, 1 and 2."""
+    base = pn.load_scenario(SCENARIOS / "paper_fig4.yaml")
+    scenarios = tuple(with_lambda(base, lam) for lam in LAMBDAS)
+    print("solving the lambda sweep (3 pursuers, 6 targets, 30 steps, greedy IPOPT):")
+    return scenarios, tuple(timed_solve(sc) for sc in scenarios)

@@ -1,0 +1,54 @@
+"""Fig. 3: the aggregate density of four Gaussian targets, summed (eq. 12), over Q.
+
+The paper does not give the four means and covariances; ``scenarios/fig3_four_targets.yaml``
+chooses them.  Left: the density as a surface; right: as an image with contours, the
+targets' means and 1-sigma ellipses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse
+
+import pursuit_nlp as pn
+from pursuit_nlp.plots import plot_aggregate_density
+from pursuit_nlp.quadrature import integration_grid, step_weights
+
+from .common import SCENARIOS, save
+
+
+def main() -> None:
+    sc = pn.load_scenario(SCENARIOS / "fig3_four_targets.yaml")
+    t = sc.steps
+    quad = integration_grid(sc.region, sc.grid)
+    W = step_weights(sc, quad, t)
+    density = np.clip(W / quad.weights, 0.0, None).reshape(quad.shape).T
+    fig = Figure(figsize=(11.0, 4.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    X, Y = np.meshgrid(*quad.axes)
+    ax3.plot_surface(X, Y, density, cmap="viridis", rstride=1, cstride=1, linewidth=0, antialiased=True)
+    ax3.set_xlabel("x")
+    ax3.set_ylabel("y")
+    ax3.set_zlabel(r"$\bar\Phi_t(q)$")
+    ax3.set_title(rf"aggregate density $\bar\Phi_t = \sum_i \phi_t^i$ (t = {t})")
+    ax3.view_init(elev=35, azim=-60)
+    ax = fig.add_subplot(1, 2, 2)
+    plot_aggregate_density(sc, t, ax=ax, weights=W, means=True)
+    means, covs = pn.target_moments(sc, t)
+    for k, (mu, cov) in enumerate(zip(means, covs, strict=True)):
+        s, V = np.linalg.eigh(cov)
+        ax.add_patch(Ellipse(tuple(mu), 2 * np.sqrt(s[1]), 2 * np.sqrt(s[0]),
+                             angle=float(np.degrees(np.arctan2(V[1, 1], V[0, 1]))), fill=False,
+                             edgecolor="w", linestyle="--", linewidth=1.0,
+                             label="1-sigma ellipses" if k == 0 else "_nolegend_"))
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize="small", frameon=False)
+    ax.set_title(f"four Gaussian targets, t = {t}")
+    fig.suptitle("Fig. 3: aggregate density over-approximation (Boole's bound, eq. 12)")
+    save(fig, "fig3_density")
+
+
+if __name__ == "__main__":
+    main()
