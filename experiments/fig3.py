@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Ellipse
 
 import pursuit_nlp as pn
@@ -25,17 +26,18 @@ def main() -> None:
     quad = integration_grid(sc.region, sc.grid)
     W = step_weights(sc, quad, t)
     density = np.clip(W / quad.weights, 0.0, None).reshape(quad.shape).T
-    fig = Figure(figsize=(11.0, 4.8), layout="constrained")
+    fig = Figure(figsize=(10.0, 4.6), layout="constrained")
     FigureCanvasAgg(fig)
-    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 1.1))
+    ax3 = fig.add_subplot(grid[0, 0], projection="3d")
     X, Y = np.meshgrid(*quad.axes)
     ax3.plot_surface(X, Y, density, cmap="viridis", rstride=1, cstride=1, linewidth=0, antialiased=True)
     ax3.set_xlabel("x")
     ax3.set_ylabel("y")
-    ax3.set_zlabel(r"$\bar\Phi_t(q)$")
+    ax3.set_zlabel(r"$\bar\Phi_t(q)$", labelpad=8)
     ax3.set_title(rf"aggregate density $\bar\Phi_t = \sum_i \phi_t^i$ (t = {t})")
     ax3.view_init(elev=35, azim=-60)
-    ax = fig.add_subplot(1, 2, 2)
+    ax = fig.add_subplot(grid[0, 1])
     plot_aggregate_density(sc, t, ax=ax, weights=W, means=True)
     means, covs = pn.target_moments(sc, t)
     for k, (mu, cov) in enumerate(zip(means, covs, strict=True)):
@@ -44,7 +46,11 @@ def main() -> None:
                              angle=float(np.degrees(np.arctan2(V[1, 1], V[0, 1]))), fill=False,
                              edgecolor="w", linestyle="--", linewidth=1.0,
                              label="1-sigma ellipses" if k == 0 else "_nolegend_"))
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize="small", frameon=False)
+    handles, labels = ax.get_legend_handles_labels()
+    handles = [Line2D([], [], color="0.3", linestyle="--") if lab == "1-sigma ellipses" else h
+               for h, lab in zip(handles, labels, strict=True)]   # white on white would not show
+    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize="small",
+              frameon=False)
     ax.set_title(f"four Gaussian targets, t = {t}")
     fig.suptitle("Fig. 3: aggregate density over-approximation (Boole's bound, eq. 12)")
     save(fig, "fig3_density")

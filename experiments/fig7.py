@@ -12,7 +12,7 @@ def main() -> None:
     scenarios, results = lambda_sweep()
     labels = [rf"$\lambda = {lam:g}$" for lam in LAMBDAS]
     ax = plot_final_configurations(results, scenarios, labels)
-    ax.set_title("Fig. 7: final configuration (t = 30) for three sensing decay rates")
+    ax.set_title("Fig. 7: final configuration (t = 30)\nfor three sensing decay rates")
     save(ax.figure, "fig7_lambda_sweep")
 
 

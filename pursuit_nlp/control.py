@@ -12,6 +12,7 @@ every step and pursuer, solved by OSQP through :func:`qpsolvers.solve_problem`.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,10 +64,12 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray) -> ControlSoluti
         lb=np.tile(dyn.u_lower - slack, blocks), ub=np.tile(dyn.u_upper + slack, blocks),
     )
     t0 = time.perf_counter()
-    sol = qpsolvers.solve_problem(
-        problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=50000, verbose=False,
-        raise_error=False,
-    )
+    with warnings.catch_warnings():  # 'solved inaccurate' is judged below, by the residual
+        warnings.filterwarnings("ignore", message="OSQP exited with status", category=UserWarning)
+        sol = qpsolvers.solve_problem(
+            problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=50000,
+            verbose=False, raise_error=False,
+        )
     elapsed = time.perf_counter() - t0
     info = sol.extras.get("info")
     osqp_status = str(getattr(info, "status", "solved" if sol.found else "failed"))

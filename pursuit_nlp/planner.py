@@ -319,7 +319,9 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
     if pl.strategy == "full" and T > 1:
         # one NLP over all steps, started from the greedy plan: a feasible trajectory that
         # already follows the targets (from a coasting start sqpmethod stalls far away)
-        warm = plan(sc.with_planner(strategy="greedy", horizon=1), objective, weights)
+        with warnings.catch_warnings():  # the warm start's own trouble is not the result's
+            warnings.simplefilter("ignore", SolverWarning)
+            warm = plan(sc.with_planner(strategy="greedy", horizon=1), objective, weights)
         s_guess, u_guess = warm.states[1:].copy(), warm.inputs.copy()
         warm_s = warm.build_s + warm.solve_s
     else:

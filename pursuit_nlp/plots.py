@@ -345,33 +345,36 @@ def plot_final_configurations(results: Sequence[RunResult], scenarios: Sequence[
                               labels: Sequence[str], ax: Axes | None = None, t: int | None = None) -> Axes:
     """Fig. 7: several runs of one fleet overlaid, pursuer colours kept, one marker per run.
 
-    Markers cycle through squares, circles and diamonds (the paper's order).  Target means
+    Markers cycle through squares, circles and diamonds (the paper's order), and line styles
+    through solid, dashed and dotted; the final positions are large markers.  Target means
     at ``t`` (default: the last step) are black ``*``, from the first scenario.
     """
     if not (len(results) == len(scenarios) == len(labels)) or not results:
         raise ValueError("results, scenarios and labels must be non-empty and of one length")
-    ax = _new_axes(ax, (5.6, 5.4))
+    ax = _new_axes(ax, (7.0, 5.4))
     sc0 = scenarios[0]
     _need_2d(sc0)
     t = sc0.steps if t is None else _check_step(t, sc0.steps)
     _frame(ax, sc0)
     markers = ("s", "o", "D", "^", "v", "P")
+    styles = ("-", "--", ":", "-.")
     for k, res in enumerate(results):
         pos = res.positions
+        mk, ls = markers[k % len(markers)], styles[k % len(styles)]
         for i in range(pos.shape[1]):
-            ax.plot(pos[: t + 1, i, 0], pos[: t + 1, i, 1], "-", marker=markers[k % len(markers)],
-                    color=_colour(i), markersize=4, markevery=max(1, t // 10), linewidth=0.9, alpha=0.85,
-                    label="_nolegend_")
-            ax.plot(*pos[t, i], marker=markers[k % len(markers)], color=_colour(i), markersize=9,
-                    markeredgecolor="k", linestyle="none", label="_nolegend_")
+            ax.plot(pos[: t + 1, i, 0], pos[: t + 1, i, 1], linestyle=ls, marker=mk, color=_colour(i),
+                    markersize=4, markevery=max(1, t // 10), linewidth=1.0, alpha=0.85, label="_nolegend_")
+            ax.plot(*pos[t, i], marker=mk, color=_colour(i), markersize=10, markeredgecolor="k",
+                    linestyle="none", label="_nolegend_", zorder=5)
     means, _ = all_target_moments(sc0)
-    ax.plot(means[t, :, 0], means[t, :, 1], "k*", markersize=11, label=f"target means (t = {t})")
+    ax.plot(means[t, :, 0], means[t, :, 1], "k*", markersize=11, label="_nolegend_", zorder=6)
     handles = [Line2D([], [], color=_colour(i), linewidth=2, label=f"pursuer {i + 1}")
                for i in range(results[0].positions.shape[1])]
-    handles += [Line2D([], [], color="0.3", marker=markers[k % len(markers)], linestyle="none", label=lab)
-                for k, lab in enumerate(labels)]
-    handles += [Line2D([], [], color="k", marker="*", markersize=11, linestyle="none", label="target means")]
-    ax.legend(handles=handles, loc="upper left", fontsize="small", framealpha=0.85)
+    handles += [Line2D([], [], color="0.3", marker=markers[k % len(markers)], linestyle=styles[k % len(styles)],
+                       label=lab) for k, lab in enumerate(labels)]
+    handles += [Line2D([], [], color="k", marker="*", markersize=11, linestyle="none",
+                       label=f"target means (t = {t})")]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False)
     ax.set_title(f"final configuration at t = {t}")
     return ax
 
