@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import time
 import warnings
 from pathlib import Path
 
-from matplotlib.figure import Figure
+from matplotlib.figure import Figure, FigureBase
 
 import pursuit_nlp as pn
 from pursuit_nlp.plots import save_figure
@@ -18,33 +19,48 @@ from pursuit_nlp.scenario import Scenario, Sensing
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
-FIGURES = ROOT / "docs" / "figures"
+#: Where the PNGs go (the environment variable PURSUIT_NLP_FIGURES overrides it).
+FIGURES = Path(os.environ.get("PURSUIT_NLP_FIGURES", ROOT / "docs" / "figures"))
 #: The decay rates of the paper's Figs. 2, 7 and 8.
 LAMBDAS = (0.25, 1.0, 2.0)
 
 
-def save(fig: Figure, name: str) -> Path:
-    """Save ``fig`` as ``docs/figures/<name>.png`` (atomically) and say so."""
+def save(fig: FigureBase, name: str) -> Path:
+    """Save ``fig`` (or the figure it belongs to) as ``docs/figures/<name>.png``, atomically."""
     FIGURES.mkdir(parents=True, exist_ok=True)
-    path = save_figure(fig, FIGURES / f"{name}.png", dpi=150)
-    print(f"wrote {path.relative_to(ROOT)}")
+    root = fig.get_figure(root=True)
+    if not isinstance(root, Figure):
+        raise TypeError("the figure to save has no root figure")
+    path = save_figure(root, FIGURES / f"{name}.png", dpi=150)
+    print(f"wrote {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}")
     return path
 
 
 def timed_solve(sc: Scenario) -> RunResult:
-    """Solve and print a one-line account (objective, statuses, time)."""
+    """Solve and print a one-line account (objective, time, statuses, warnings)."""
     t0 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", pn.SolverWarning)  # the statuses are printed below
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         res = solve(sc)
+    notes = sorted(
+        {
+            " ".join(str(w.message).split())
+            for w in caught
+            if not issubclass(w.category, pn.SolverWarning)
+        }
+    )  # statuses: printed below
     bad = f", not converged at steps {res.failed_steps}" if res.failed_steps else ""
-    print(f"  {sc.name}: objective {res.objective_total:.4f}, {time.perf_counter() - t0:.1f} s{bad}")
+    extra = f" (warnings: {'; '.join(notes)})" if notes else ""
+    took = time.perf_counter() - t0
+    print(f"  {sc.name}: objective {res.objective_total:.4f}, {took:.1f} s{bad}{extra}")
     return res
 
 
 def with_lambda(sc: Scenario, lam: float) -> Scenario:
     """The scenario with every pursuer's sensing decay rate set to ``lam``."""
-    pursuers = tuple(dataclasses.replace(p, sensing=Sensing(lam, p.sensing.f0)) for p in sc.pursuers)
+    pursuers = tuple(
+        dataclasses.replace(p, sensing=Sensing(lam, p.sensing.f0)) for p in sc.pursuers
+    )
     return dataclasses.replace(sc.with_pursuers(pursuers), name=f"{sc.name}-lambda{lam:g}")
 
 

@@ -31,7 +31,9 @@ def main() -> None:
     grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 1.1))
     ax3 = fig.add_subplot(grid[0, 0], projection="3d")
     X, Y = np.meshgrid(*quad.axes)
-    ax3.plot_surface(X, Y, density, cmap="viridis", rstride=1, cstride=1, linewidth=0, antialiased=True)
+    ax3.plot_surface(
+        X, Y, density, cmap="viridis", rstride=1, cstride=1, linewidth=0, antialiased=True
+    )
     ax3.set_xlabel("x")
     ax3.set_ylabel("y")
     ax3.set_zlabel(r"$\bar\Phi_t(q)$", labelpad=8)
@@ -42,15 +44,33 @@ def main() -> None:
     means, covs = pn.target_moments(sc, t)
     for k, (mu, cov) in enumerate(zip(means, covs, strict=True)):
         s, V = np.linalg.eigh(cov)
-        ax.add_patch(Ellipse(tuple(mu), 2 * np.sqrt(s[1]), 2 * np.sqrt(s[0]),
-                             angle=float(np.degrees(np.arctan2(V[1, 1], V[0, 1]))), fill=False,
-                             edgecolor="w", linestyle="--", linewidth=1.0,
-                             label="1-sigma ellipses" if k == 0 else "_nolegend_"))
+        ax.add_patch(
+            Ellipse(
+                tuple(mu),
+                2 * np.sqrt(s[1]),
+                2 * np.sqrt(s[0]),
+                angle=float(np.degrees(np.arctan2(V[1, 1], V[0, 1]))),
+                fill=False,
+                edgecolor="w",
+                linestyle="--",
+                linewidth=1.0,
+                label="1-sigma ellipses" if k == 0 else "_nolegend_",
+            )
+        )
     handles, labels = ax.get_legend_handles_labels()
-    handles = [Line2D([], [], color="0.3", linestyle="--") if lab == "1-sigma ellipses" else h
-               for h, lab in zip(handles, labels, strict=True)]   # white on white would not show
-    ax.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize="small",
-              frameon=False)
+    handles = [
+        Line2D([], [], color="0.3", linestyle="--") if lab == "1-sigma ellipses" else h
+        for h, lab in zip(handles, labels, strict=True)
+    ]  # white on white would not show
+    ax.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.13),
+        ncol=3,
+        fontsize="small",
+        frameon=False,
+    )
     ax.set_title(f"four Gaussian targets, t = {t}")
     fig.suptitle("Fig. 3: aggregate density over-approximation (Boole's bound, eq. 12)")
     save(fig, "fig3_density")

@@ -30,13 +30,21 @@ from .exceptions import ResultError, ScenarioError, SolverWarning
 from .results import RunResult, verify
 from .scenario import SOLVERS, STRATEGIES, Scenario, load_scenario
 
-__all__ = ["main", "build_parser", "OUTPUT_FILES"]
+__all__ = ["OUTPUT_FILES", "build_parser", "main"]
 
 #: Every file ``solve`` may write into OUTDIR.
-OUTPUT_FILES = ("result.json", "result.npz", "trajectories.png", "density.png",
-                "control_effort.png", "objective.png", "animation.gif")
+OUTPUT_FILES = (
+    "result.json",
+    "result.npz",
+    "trajectories.png",
+    "density.png",
+    "control_effort.png",
+    "objective.png",
+    "animation.gif",
+)
 
-EXIT_OK, EXIT_NOT_CONVERGED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: Exit statuses: solved; not converged (or a check failed); bad input; interrupted.
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 _DESCRIPTION = """\
 Plan trajectories for a fleet of UAV pursuers with range sensors that cover a region
@@ -102,40 +110,70 @@ def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
     fmt = argparse.RawDescriptionHelpFormatter
-    parser = _Parser(prog="pursuit-nlp", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=fmt)
+    parser = _Parser(
+        prog="pursuit-nlp", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=fmt
+    )
     parser.add_argument("--version", action="version", version=f"pursuit-nlp {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
 
-    p = sub.add_parser("solve", help="plan a scenario and write the result and figures",
-                       description="Plan the pursuers' trajectories (P1) and controls (P2) for a scenario, "
-                                   "write result.json, result.npz and figures, and print a summary.",
-                       epilog=_SOLVE_EPILOG, formatter_class=fmt)
+    p = sub.add_parser(
+        "solve",
+        help="plan a scenario and write the result and figures",
+        description="Plan the pursuers' trajectories (P1) and controls (P2) for a scenario,\n"
+        "write result.json, result.npz and figures, and print a summary.",
+        epilog=_SOLVE_EPILOG,
+        formatter_class=fmt,
+    )
     p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file")
-    p.add_argument("-o", "--output", metavar="OUTDIR", type=Path,
-                   help="folder for the outputs (default: results/<scenario name>)")
-    p.add_argument("--strategy", choices=STRATEGIES,
-                   help="greedy: one step at a time (the paper); receding: look ahead --horizon steps, "
-                        "apply one; full: one problem over all steps (default: the scenario's planner.strategy)")
-    p.add_argument("--horizon", metavar="H", type=_positive_int,
-                   help="look-ahead steps of the receding strategy, 1 <= H <= steps")
-    p.add_argument("--solver", choices=SOLVERS, help="NLP solver (default: the scenario's planner.solver)")
+    p.add_argument(
+        "-o",
+        "--output",
+        metavar="OUTDIR",
+        type=Path,
+        help="folder for the outputs (default: results/<scenario name>)",
+    )
+    p.add_argument(
+        "--strategy",
+        choices=STRATEGIES,
+        help="greedy: one step at a time (the paper); receding: look ahead --horizon steps, "
+        "apply one; full: one problem over all steps (default: the scenario's planner.strategy)",
+    )
+    p.add_argument(
+        "--horizon",
+        metavar="H",
+        type=_positive_int,
+        help="look-ahead steps of the receding strategy, 1 <= H <= steps",
+    )
+    p.add_argument(
+        "--solver", choices=SOLVERS, help="NLP solver (default: the scenario's planner.solver)"
+    )
     p.add_argument("--no-plots", action="store_true", help="write result.json and result.npz only")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(run=_solve)
 
-    p = sub.add_parser("validate", help="check a scenario file and describe it",
-                       description="Read and validate a scenario file; exit 0 when it is valid, else 2 "
-                                   "with the field that is wrong.", formatter_class=fmt)
+    p = sub.add_parser(
+        "validate",
+        help="check a scenario file and describe it",
+        description="Read and validate a scenario file: exit 0 when it is valid, else 2\n"
+        "with one line naming the field that is wrong.",
+        formatter_class=fmt,
+    )
     p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file")
     p.set_defaults(run=_validate)
 
-    p = sub.add_parser("check", help="re-verify a result against its scenario",
-                       description="Re-check a result (result.json or result.npz) against its scenario, "
-                                   f"independently of the planner: exit 0 when every constraint holds to "
-                                   f"{TOL:g} and the objective matches, else 1 with what is violated.",
-                       formatter_class=fmt)
-    p.add_argument("result", metavar="RESULT.json", help="a result.json (or result.npz) written by solve")
+    p = sub.add_parser(
+        "check",
+        help="re-verify a result against its scenario",
+        description="Re-check a result (result.json or result.npz) against its scenario,\n"
+        "independently of the planner: dynamics, input bounds, region, collisions,\n"
+        f"P2's controls and the objective.  Exit 0 when every violation is at most {TOL:g},\n"
+        "else 1 with what is violated (2 when a file cannot be read).",
+        formatter_class=fmt,
+    )
+    p.add_argument(
+        "result", metavar="RESULT.json", help="a result.json (or result.npz) written by solve"
+    )
     p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file it was solved from")
     p.set_defaults(run=_check)
     return parser
@@ -164,10 +202,6 @@ def _print_error(message: str, file: str | os.PathLike[str] | None = None, path:
     parts += [path] if path else []
     line = ": ".join([*parts, message])
     print("error: " + " ".join(line.split()), file=sys.stderr)
-
-
-def _load(path: str) -> Scenario:
-    return load_scenario(path)
 
 
 class _Interrupt:
@@ -201,6 +235,10 @@ def _sigint(handler: Any) -> Iterator[None]:
         signal.signal(signal.SIGINT, old)
 
 
+def _count(k: int, what: str) -> str:
+    return f"{k} {what}" + ("" if k == 1 else "s")
+
+
 def _check_outdir(outdir: Path) -> str | None:
     """Why the outputs could not be written to ``outdir``, or None."""
     if outdir.exists() and not outdir.is_dir():
@@ -221,15 +259,21 @@ def _check_outdir(outdir: Path) -> str | None:
 
 def _validate(args: argparse.Namespace) -> int:
     try:
-        sc = _load(args.scenario)
+        sc = load_scenario(args.scenario)
     except ScenarioError as exc:
         _print_error(exc.message, args.scenario, exc.path)
         return EXIT_BAD_INPUT
     pl = sc.planner
     horizon = f", horizon {pl.horizon}" if pl.strategy == "receding" else ""
     cells = " x ".join(map(str, sc.grid.cells))
-    print(f"ok: {args.scenario}: {sc.name}: {sc.dim}-D, {sc.steps} steps, {sc.n_pursuers} pursuers, "
-          f"{sc.n_targets} targets, grid {cells} ({sc.grid.rule}), {pl.strategy}{horizon}, {pl.solver}")
+    size = ", ".join(
+        _count(k, what)
+        for k, what in ((sc.steps, "step"), (sc.n_pursuers, "pursuer"), (sc.n_targets, "target"))
+    )
+    print(
+        f"ok: {args.scenario}: {sc.name}: {sc.dim}-D, {size}, grid {cells} ({sc.grid.rule}), "
+        f"{pl.strategy}{horizon}, {pl.solver}"
+    )
     return EXIT_OK
 
 
@@ -251,8 +295,11 @@ def _with_options(sc: Scenario, args: argparse.Namespace) -> Scenario:
             raise ScenarioError(f"--{field}", exc.message) from None
         raise
     if args.horizon is not None and sc.planner.strategy != "receding":
-        raise ScenarioError("--horizon", f"is used by the receding strategy only (this run is "
-                                         f"{sc.planner.strategy}); add --strategy receding")
+        raise ScenarioError(
+            "--horizon",
+            f"is used by the receding strategy only (this run is "
+            f"{sc.planner.strategy}); add --strategy receding",
+        )
     return sc
 
 
@@ -263,8 +310,15 @@ def _run_solver(sc: Scenario, quiet: bool) -> tuple[RunResult, list[str]]:
     from .run import solve
 
     interrupt = _Interrupt()
-    bar = tqdm(total=sc.steps, desc=f"planning {sc.name}", unit="step", file=sys.stderr,
-               disable=quiet or not sys.stderr.isatty(), leave=False, dynamic_ncols=True)
+    bar = tqdm(
+        total=sc.steps,
+        desc=f"planning {sc.name}",
+        unit="step",
+        file=sys.stderr,
+        disable=quiet or not sys.stderr.isatty(),
+        leave=False,
+        dynamic_ncols=True,
+    )
 
     def progress(done: int) -> None:
         interrupt.check()
@@ -286,7 +340,9 @@ def _run_solver(sc: Scenario, quiet: bool) -> tuple[RunResult, list[str]]:
     return result, notes
 
 
-def _write_outputs(result: RunResult, sc: Scenario, outdir: Path, plots: bool, animate: bool) -> tuple[list[str], float]:
+def _write_outputs(
+    result: RunResult, sc: Scenario, outdir: Path, plots: bool, animate: bool
+) -> tuple[list[str], float]:
     """Write every output into a temporary folder next to ``outdir``, then move them in.
 
     Returns the names written and the seconds spent on the figures.
@@ -324,12 +380,11 @@ def _write_outputs(result: RunResult, sc: Scenario, outdir: Path, plots: bool, a
 
 
 def _commit(tmp: Path, outdir: Path, names: list[str], umask: int) -> None:
-    """Move the finished files into ``outdir`` with Ctrl-C held back for the moment it takes."""
-    pending: list[int] = []
-    with _sigint(lambda signum, frame: pending.append(signum)):
+    """Move the finished files into ``outdir``, Ctrl-C ignored for the moment it takes."""
+    with _sigint(signal.SIG_IGN):
         if not outdir.exists():
             os.chmod(tmp, 0o777 & ~umask)
-            os.rename(tmp, outdir)           # one atomic step
+            os.rename(tmp, outdir)  # one atomic step
         else:
             for name in names:
                 os.replace(tmp / name, outdir / name)
@@ -340,7 +395,7 @@ def _commit(tmp: Path, outdir: Path, names: list[str], umask: int) -> None:
 
 def _solve(args: argparse.Namespace) -> int:
     try:
-        sc = _with_options(_load(args.scenario), args)
+        sc = _with_options(load_scenario(args.scenario), args)
     except ScenarioError as exc:
         _print_error(exc.message, args.scenario, exc.path)
         return EXIT_BAD_INPUT
@@ -351,51 +406,80 @@ def _solve(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     try:
         result, notes = _run_solver(sc, args.quiet)
-    except ScenarioError as exc:   # e.g. planner.options that CasADi rejects
+    except ScenarioError as exc:  # e.g. planner.options that CasADi rejects
         _print_error(exc.message, args.scenario, exc.path)
         return EXIT_BAD_INPUT
     violations = verify(sc, result)
     feasible = max(violations.values()) <= TOL
     try:
-        names, t_plots = _write_outputs(result, sc, outdir, plots=not args.no_plots, animate=args.animate)
+        names, t_plots = _write_outputs(
+            result, sc, outdir, plots=not args.no_plots, animate=args.animate
+        )
     except OSError as exc:
-        _print_error(f"cannot write the outputs ({exc.strerror or exc}); nothing was written", outdir)
+        _print_error(
+            f"cannot write the outputs ({exc.strerror or exc}); nothing was written", outdir
+        )
         return EXIT_BAD_INPUT
+    if sc.dim != 2 and not args.no_plots:
+        notes.append(f"the region is {sc.dim}-D: no trajectory, density or animation figures")
     for note in notes:
         print(f"warning: {note}", file=sys.stderr)
     if not feasible:
         worst = ", ".join(f"{k} {v:.2g}" for k, v in violations.items() if v > TOL)
-        print(f"warning: the result violates constraints by more than {TOL:g}: {worst}", file=sys.stderr)
+        print(
+            f"warning: the result violates constraints by more than {TOL:g}: {worst}",
+            file=sys.stderr,
+        )
     if not args.quiet:
         print(_summary(result, sc, violations, outdir, names, t_plots))
-    return EXIT_OK if result.success and feasible else EXIT_NOT_CONVERGED
+    return EXIT_OK if result.success and feasible else EXIT_FAILED
 
 
-def _summary(result: RunResult, sc: Scenario, violations: dict[str, float], outdir: Path,
-             names: list[str], t_plots: float) -> str:
+def _summary(
+    result: RunResult,
+    sc: Scenario,
+    violations: dict[str, float],
+    outdir: Path,
+    names: list[str],
+    t_plots: float,
+) -> str:
     counts = Counter(result.status)
     statuses = ", ".join(f"{c} {s}" for s, c in counts.most_common())
     if result.failed_steps:
-        shown = ", ".join(map(str, result.failed_steps[:8])) + (" ..." if len(result.failed_steps) > 8 else "")
+        shown = ", ".join(map(str, result.failed_steps[:8])) + (
+            " ..." if len(result.failed_steps) > 8 else ""
+        )
         fallbacks = ", ".join(sorted({f for f in result.fallback if f}))
         statuses += f" (not converged: steps {shown}; applied: {fallbacks or 'solver iterate'})"
     if not result.control_found:
         statuses += "; control QP (P2) not solved"
     worst = max(violations.values())
-    feas = f"{'ok' if worst <= TOL else 'VIOLATED'}: largest violation {worst:.1e} (tolerance {TOL:g})"
+    feas = (
+        f"{'ok' if worst <= TOL else 'VIOLATED'}: largest violation {worst:.1e} (tolerance {TOL:g})"
+    )
     tm = result.timings
-    phases = [("weights", "weights_s"), ("build", "build_s"), ("solve", "solve_s"), ("control", "control_s")]
+    phases = [
+        ("weights", "weights_s"),
+        ("build", "build_s"),
+        ("solve", "solve_s"),
+        ("control", "control_s"),
+    ]
     times = ", ".join(f"{label} {tm[key]:.2f} s" for label, key in phases if key in tm)
     if t_plots:
         times += f", figures {t_plots:.2f} s"
     if "total_s" in tm:
         times += f" (planning total {tm['total_s']:.2f} s)"
     horizon = f", horizon {result.horizon}" if result.strategy == "receding" else ""
+    size = ", ".join(
+        _count(k, what)
+        for k, what in ((sc.n_pursuers, "pursuer"), (sc.n_targets, "target"), (sc.steps, "step"))
+    )
+    H = result.objective
+    objective = f"total {result.objective_total:.6g} (per step {np.min(H):.4g} .. {np.max(H):.4g})"
     rows = [
-        ("scenario", f"{result.scenario}: {sc.n_pursuers} pursuers, {sc.n_targets} targets, {sc.steps} steps"),
+        ("scenario", f"{result.scenario}: {size}"),
         ("planner", f"{result.strategy}{horizon}, {result.solver}"),
-        ("objective", f"total {result.objective_total:.6g} (per step {np.min(result.objective):.4g} .. "
-                      f"{np.max(result.objective):.4g})"),
+        ("objective", objective),
         ("statuses", statuses),
         ("feasibility", feas),
         ("time", times),
@@ -417,12 +501,23 @@ def _read_result(path: str) -> RunResult:
 
 def _shape_problems(result: RunResult, sc: Scenario) -> list[str]:
     T, n, d, m, r = sc.steps, sc.n_pursuers, sc.dynamics.state_dim, sc.dim, sc.dynamics.input_dim
-    want = {"states": (T + 1, n, d), "positions": (T + 1, n, m), "controls": (T, n, r),
-            "plan_controls": (T, n, r), "objective": (T,)}
-    out = [f"{name} has shape {tuple(np.shape(getattr(result, name)))}, the scenario needs {shape}"
-           for name, shape in want.items() if np.shape(getattr(result, name)) != shape]
-    out += [f"{name} has {len(getattr(result, name))} entries, the scenario has {T} steps"
-            for name in ("status", "solver_status") if len(getattr(result, name)) != T]
+    want = {
+        "states": (T + 1, n, d),
+        "positions": (T + 1, n, m),
+        "controls": (T, n, r),
+        "plan_controls": (T, n, r),
+        "objective": (T,),
+    }
+    out = [
+        f"{name} has shape {tuple(np.shape(getattr(result, name)))}, the scenario needs {shape}"
+        for name, shape in want.items()
+        if np.shape(getattr(result, name)) != shape
+    ]
+    out += [
+        f"{name} has {len(getattr(result, name))} entries, the scenario has {T} steps"
+        for name in ("status", "solver_status")
+        if len(getattr(result, name)) != T
+    ]
     return out
 
 
@@ -434,10 +529,16 @@ def _objective_error(result: RunResult, sc: Scenario) -> float:
     quad = integration_grid(sc.region, sc.grid)
     W = coverage_weights(sc, quad)
     nodes = quad.nodes
-    H = np.array([coverage_value(nodes, W[t], result.positions[t], sc.lambdas, sc.f0s)
-                  for t in range(1, sc.steps + 1)])
+    H = np.array(
+        [
+            coverage_value(nodes, W[t], result.positions[t], sc.lambdas, sc.f0s)
+            for t in range(1, sc.steps + 1)
+        ]
+    )
     err = np.abs(H - result.objective) / np.maximum(1.0, np.abs(H))
-    return float(np.max(err, initial=0.0)) if np.all(np.isfinite(result.objective)) else float("inf")
+    return (
+        float(np.max(err, initial=0.0)) if np.all(np.isfinite(result.objective)) else float("inf")
+    )
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -448,19 +549,22 @@ def _check(args: argparse.Namespace) -> int:
         _print_error(message, args.result)
         return EXIT_BAD_INPUT
     try:
-        sc = _load(args.scenario)
+        sc = load_scenario(args.scenario)
     except ScenarioError as exc:
         _print_error(exc.message, args.scenario, exc.path)
         return EXIT_BAD_INPUT
     print(f"check {args.result} against {args.scenario} (tolerance {TOL:g})")
     if result.scenario != sc.name:
-        print(f"note: the result is of scenario {result.scenario!r}, the file is {sc.name!r}", file=sys.stderr)
+        print(
+            f"note: the result is of scenario {result.scenario!r}, the file is {sc.name!r}",
+            file=sys.stderr,
+        )
     shapes = _shape_problems(result, sc)
     if shapes:
         for line in shapes:
             print(f"  shape        {line}")
         _print_error(f"does not match the scenario: {shapes[0]}", args.result)
-        return EXIT_NOT_CONVERGED
+        return EXIT_FAILED
     with np.errstate(invalid="ignore", over="ignore"):
         values = verify(sc, result)
         values["objective"] = _objective_error(result, sc)
@@ -468,11 +572,13 @@ def _check(args: argparse.Namespace) -> int:
         print(f"  {name:<17} {v:10.3g}   {'ok' if v <= TOL else 'VIOLATED'}")
     bad = {k: v for k, v in values.items() if not v <= TOL}
     if not result.success:
-        print(f"note: steps {result.failed_steps} did not converge (the check is of feasibility)",
-              file=sys.stderr)
+        print(
+            f"note: steps {result.failed_steps} did not converge (the check is of feasibility)",
+            file=sys.stderr,
+        )
     if bad:
         listed = ", ".join(f"{k} {v:.3g}" for k, v in bad.items())
         _print_error(f"violated (tolerance {TOL:g}): {listed}", args.result)
-        return EXIT_NOT_CONVERGED
+        return EXIT_FAILED
     print("ok: every constraint holds and the objective matches")
     return EXIT_OK

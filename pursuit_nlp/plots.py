@@ -33,31 +33,45 @@ from .sensing import sensing_function
 from .targets import all_target_moments
 
 __all__ = [
+    "FIGURE_FILES",
     "PURSUER_COLOURS",
-    "snapshot_times",
+    "animate",
     "footprint_radius",
-    "plot_snapshot",
-    "plot_snapshots",
     "plot_aggregate_density",
-    "plot_density",
     "plot_control_effort",
+    "plot_density",
+    "plot_effort_comparison",
+    "plot_final_configurations",
     "plot_objective",
     "plot_sensing",
-    "plot_final_configurations",
-    "plot_effort_comparison",
-    "animate",
+    "plot_snapshot",
+    "plot_snapshots",
     "save_figure",
     "save_figures",
-    "FIGURE_FILES",
+    "snapshot_times",
 ]
 
 #: Pursuers 1, 2, 3 are green, blue and red as in the paper; then the rest of ``tab10``.
-PURSUER_COLOURS = ("tab:green", "tab:blue", "tab:red", "tab:orange", "tab:purple",
-                   "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+PURSUER_COLOURS = (
+    "tab:green",
+    "tab:blue",
+    "tab:red",
+    "tab:orange",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+)
 #: Files written by :func:`save_figures`, by figure.
-FIGURE_FILES = {"trajectories": "trajectories.png", "density": "density.png",
-                "control_effort": "control_effort.png", "objective": "objective.png",
-                "animation": "animation.gif"}
+FIGURE_FILES = {
+    "trajectories": "trajectories.png",
+    "density": "density.png",
+    "control_effort": "control_effort.png",
+    "objective": "objective.png",
+    "animation": "animation.gif",
+}
 _PAPER_TIMES = (6, 14, 22, 30)
 
 
@@ -75,8 +89,9 @@ def _new_axes(ax: Axes | None, size: tuple[float, float] = (5.0, 4.6)) -> Axes:
 
 def _legend_below(ax: Axes, ncol: int = 3) -> Any:
     """A legend under the axes, outside the region (it would hide the pursuers inside)."""
-    return ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=ncol, fontsize="small",
-                     frameon=False)
+    return ax.legend(
+        loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=ncol, fontsize="small", frameon=False
+    )
 
 
 def _need_2d(scenario: Scenario) -> None:
@@ -99,7 +114,10 @@ def snapshot_times(steps: int) -> tuple[int, ...]:
 def footprint_radius(lam: float, f0: float = 1.0, level: float = 0.5) -> float:
     """Distance at which the sensing function (eq. 6) falls to ``level``; NaN if ``f0 <= level``.
 
-    .. math:: f_0 e^{-\\lambda d^2} = \\text{level} \\iff d = \\sqrt{\\ln(f_0/\\text{level}) / \\lambda}
+    .. math::
+
+        f_0 e^{-\\lambda d^2} = \\text{level}
+        \\iff d = \\sqrt{\\ln(f_0/\\text{level}) / \\lambda}
     """
     return math.sqrt(math.log(f0 / level) / lam) if f0 > level else float("nan")
 
@@ -108,14 +126,26 @@ def _ellipse_axes(cov: np.ndarray) -> tuple[float, float, float]:
     """Semi-axes (major, minor) and angle in degrees of the 1-sigma ellipse of a 2x2 covariance."""
     s, V = np.linalg.eigh(cov)
     s = np.clip(s, 0.0, None)
-    return float(np.sqrt(s[1])), float(np.sqrt(s[0])), float(np.degrees(np.arctan2(V[1, 1], V[0, 1])))
+    return (
+        float(np.sqrt(s[1])),
+        float(np.sqrt(s[0])),
+        float(np.degrees(np.arctan2(V[1, 1], V[0, 1]))),
+    )
 
 
 def _frame(ax: Axes, scenario: Scenario) -> Rectangle:
     """Draw the region box, set equal aspect, limits and labels; return the box."""
     lo, hi = scenario.region.lower, scenario.region.upper
-    box = ax.add_patch(Rectangle(tuple(lo), *(hi - lo), fill=False, edgecolor="0.2", linewidth=1.0,
-                                 label="region Q", zorder=1))
+    box = Rectangle(
+        tuple(lo),
+        *(hi - lo),
+        fill=False,
+        edgecolor="0.2",
+        linewidth=1.0,
+        label="region Q",
+        zorder=1,
+    )
+    ax.add_patch(box)
     pad = 0.04 * float(np.max(hi - lo))
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)
@@ -125,14 +155,27 @@ def _frame(ax: Axes, scenario: Scenario) -> Rectangle:
     return box
 
 
-def _targets_at(ax: Axes, means: np.ndarray, covs: np.ndarray, sigmas: Sequence[float] = (1.0, 2.0)) -> None:
+def _targets_at(
+    ax: Axes, means: np.ndarray, covs: np.ndarray, sigmas: Sequence[float] = (1.0, 2.0)
+) -> None:
     for k, (mu, cov) in enumerate(zip(means, covs, strict=True)):
         a, b, angle = _ellipse_axes(cov)
         if a > 1e-9:
             for s in sigmas:
-                ax.add_patch(Ellipse(tuple(mu), 2 * s * a, 2 * s * b, angle=angle, fill=False,
-                                     edgecolor="0.35", linewidth=0.8, linestyle="-" if s == 1 else ":",
-                                     label=f"{s:g}-sigma" if k == 0 else "_nolegend_", zorder=2))
+                ax.add_patch(
+                    Ellipse(
+                        tuple(mu),
+                        2 * s * a,
+                        2 * s * b,
+                        angle=angle,
+                        fill=False,
+                        edgecolor="0.35",
+                        linewidth=0.8,
+                        linestyle="-" if s == 1 else ":",
+                        label=f"{s:g}-sigma" if k == 0 else "_nolegend_",
+                        zorder=2,
+                    )
+                )
     ax.plot(means[:, 0], means[:, 1], "k*", markersize=9, label="target means", zorder=5)
 
 
@@ -141,14 +184,25 @@ def _footprints(ax: Axes, scenario: Scenario, positions: np.ndarray) -> list[Cir
     for i, (p, pur) in enumerate(zip(positions, scenario.pursuers, strict=True)):
         r = footprint_radius(pur.sensing.lam, pur.sensing.f0)
         if math.isfinite(r):
-            circles.append(ax.add_patch(Circle(tuple(p), r, fill=False, edgecolor=_colour(i), linestyle="--",
-                                               linewidth=0.9, alpha=0.8, zorder=3,
-                                               label="f = 0.5 footprint" if i == 0 else "_nolegend_")))
+            circle = Circle(
+                tuple(p),
+                r,
+                fill=False,
+                edgecolor=_colour(i),
+                linestyle="--",
+                linewidth=0.9,
+                alpha=0.8,
+                zorder=3,
+                label="f = 0.5 footprint" if i == 0 else "_nolegend_",
+            )
+            ax.add_patch(circle)
+            circles.append(circle)
     return circles
 
 
-def plot_snapshot(result: RunResult, scenario: Scenario, t: int, ax: Axes | None = None,
-                  legend: bool = True) -> Axes:
+def plot_snapshot(
+    result: RunResult, scenario: Scenario, t: int, ax: Axes | None = None, legend: bool = True
+) -> Axes:
     """The fleet and the targets at step ``t`` (one panel of Fig. 4).
 
     Draws the region box, the targets' means (black ``*``) with their 1- and 2-sigma
@@ -163,10 +217,26 @@ def plot_snapshot(result: RunResult, scenario: Scenario, t: int, ax: Axes | None
     _targets_at(ax, means[t], covs[t])
     pos = result.positions
     for i in range(pos.shape[1]):
-        ax.plot(pos[: t + 1, i, 0], pos[: t + 1, i, 1], "-s", color=_colour(i), markersize=3.0,
-                linewidth=1.2, label=f"pursuer {i + 1}", zorder=4)
-        ax.plot(pos[t, i, 0], pos[t, i, 1], "s", color=_colour(i), markersize=8, markeredgecolor="k",
-                label="_nolegend_", zorder=6)
+        ax.plot(
+            pos[: t + 1, i, 0],
+            pos[: t + 1, i, 1],
+            "-s",
+            color=_colour(i),
+            markersize=3.0,
+            linewidth=1.2,
+            label=f"pursuer {i + 1}",
+            zorder=4,
+        )
+        ax.plot(
+            pos[t, i, 0],
+            pos[t, i, 1],
+            "s",
+            color=_colour(i),
+            markersize=8,
+            markeredgecolor="k",
+            label="_nolegend_",
+            zorder=6,
+        )
     _footprints(ax, scenario, pos[t])
     ax.set_title(f"t = {t}")
     if legend:
@@ -174,7 +244,9 @@ def plot_snapshot(result: RunResult, scenario: Scenario, t: int, ax: Axes | None
     return ax
 
 
-def plot_snapshots(result: RunResult, scenario: Scenario, times: Sequence[int] | None = None) -> Figure:
+def plot_snapshots(
+    result: RunResult, scenario: Scenario, times: Sequence[int] | None = None
+) -> Figure:
     """Fig. 4: snapshots side by side (default ``t = 6, 14, 22, 30`` scaled to the run's steps).
 
     The figure's last axes holds only the shared legend.
@@ -191,11 +263,15 @@ def plot_snapshots(result: RunResult, scenario: Scenario, times: Sequence[int] |
         if k:
             ax.set_ylabel("")
             ax.tick_params(labelleft=False)
-    fig.suptitle(f"{result.scenario} ({result.strategy}, {result.solver}): pursuer paths and target means")
+    fig.suptitle(
+        f"{result.scenario} ({result.strategy}, {result.solver}): pursuer paths and target means"
+    )
     key = fig.add_subplot(grid[1, :])
     key.axis("off")
     handles, labels = axes[0].get_legend_handles_labels()
-    key.legend(handles, labels, loc="center", ncol=min(len(labels), 8), fontsize="small", frameon=False)
+    key.legend(
+        handles, labels, loc="center", ncol=min(len(labels), 8), fontsize="small", frameon=False
+    )
     return fig
 
 
@@ -204,10 +280,16 @@ def _density_grid(scenario: Scenario, quad: Quadrature, weights: np.ndarray) -> 
     return np.clip(weights / quad.weights, 0.0, None).reshape(quad.shape).T
 
 
-def plot_aggregate_density(scenario: Scenario, t: int, ax: Axes | None = None,
-                           positions: np.ndarray | None = None, weights: np.ndarray | None = None,
-                           colorbar: bool = True, means: bool = False) -> Axes:
-    """Fig. 3: the aggregate likelihood ``Phi_bar_t`` over Q at step ``t``, as an image with contours.
+def plot_aggregate_density(
+    scenario: Scenario,
+    t: int,
+    ax: Axes | None = None,
+    positions: np.ndarray | None = None,
+    weights: np.ndarray | None = None,
+    colorbar: bool = True,
+    means: bool = False,
+) -> Axes:
+    """Fig. 3: the aggregate likelihood ``Phi_bar_t`` over Q at step ``t``, as image and contours.
 
     The values are the coverage weights of :func:`pursuit_nlp.quadrature.coverage_weights`
     divided by each node's share of the area, so the picture is what the planner sees.
@@ -229,13 +311,29 @@ def plot_aggregate_density(scenario: Scenario, t: int, ax: Axes | None = None,
     _frame(ax, scenario)
     if means:
         mu, _ = all_target_moments(scenario)
-        ax.plot(mu[t, :, 0], mu[t, :, 1], "*", color="w", markeredgecolor="k", markersize=10,
-                label="target means", zorder=5)
+        ax.plot(
+            mu[t, :, 0],
+            mu[t, :, 1],
+            "*",
+            color="w",
+            markeredgecolor="k",
+            markersize=10,
+            label="target means",
+            zorder=5,
+        )
     if positions is not None:
         pos = np.asarray(positions)
         for i, p in enumerate(pos):
-            ax.plot(p[0], p[1], "s", color=_colour(i), markersize=9, markeredgecolor="white",
-                    label=f"pursuer {i + 1}", zorder=6)
+            ax.plot(
+                p[0],
+                p[1],
+                "s",
+                color=_colour(i),
+                markersize=9,
+                markeredgecolor="white",
+                label=f"pursuer {i + 1}",
+                zorder=6,
+            )
         _footprints(ax, scenario, pos)
     if means or positions is not None:
         _legend_below(ax)
@@ -246,10 +344,14 @@ def plot_aggregate_density(scenario: Scenario, t: int, ax: Axes | None = None,
     return ax
 
 
-def plot_density(result: RunResult, scenario: Scenario, t: int | None = None, ax: Axes | None = None) -> Axes:
+def plot_density(
+    result: RunResult, scenario: Scenario, t: int | None = None, ax: Axes | None = None
+) -> Axes:
     """The aggregate density at step ``t`` (default: the last) under the pursuers of ``result``."""
     t = scenario.steps if t is None else t
-    ax = plot_aggregate_density(scenario, t, ax=ax, positions=_check_positions(result, t), means=True)
+    ax = plot_aggregate_density(
+        scenario, t, ax=ax, positions=_check_positions(result, t), means=True
+    )
     ax.set_title(f"{result.scenario}: density and fleet, t = {t}")
     return ax
 
@@ -268,7 +370,7 @@ def _inputs(result: RunResult) -> tuple[np.ndarray, str]:
 
 
 def plot_control_effort(result: RunResult) -> Figure:
-    """Fig. 8 for one run: the 2-norm of each pursuer's input sequence (bars) and ``|u_t|`` per step.
+    """Fig. 8 for one run: each pursuer's input sequence's 2-norm (bars) and ``|u_t|`` per step.
 
     The left axes holds one bar per pursuer, the right one line per pursuer.
     """
@@ -288,7 +390,14 @@ def plot_control_effort(result: RunResult) -> Figure:
     ax_bar.margins(y=0.15)
     steps = np.arange(1, T + 1)
     for i in range(n):
-        ax_line.plot(steps, np.linalg.norm(u[:, i], axis=-1), "-o", markersize=3, color=_colour(i), label=labels[i])
+        ax_line.plot(
+            steps,
+            np.linalg.norm(u[:, i], axis=-1),
+            "-o",
+            markersize=3,
+            color=_colour(i),
+            label=labels[i],
+        )
     ax_line.set_xlabel("step t")
     ax_line.set_ylabel(r"$\|u^i_t\|_2$")
     ax_line.set_title(f"input magnitude per step ({source})")
@@ -298,7 +407,9 @@ def plot_control_effort(result: RunResult) -> Figure:
     return fig
 
 
-def plot_objective(result: RunResult, scenario: Scenario | None = None, ax: Axes | None = None) -> Axes:
+def plot_objective(
+    result: RunResult, scenario: Scenario | None = None, ax: Axes | None = None
+) -> Axes:
     """``H_bar_t(p_t)`` per step; steps that did not converge are marked with a red ``x``.
 
     With ``scenario``, also the mass of ``Phi_bar_t`` inside Q (the value ``H`` would take
@@ -310,7 +421,9 @@ def plot_objective(result: RunResult, scenario: Scenario | None = None, ax: Axes
     ax.plot(steps, H, "-o", color="tab:blue", markersize=3.5, label=r"$\bar H_t(p_t)$")
     bad = np.array(result.failed_steps, dtype=int)
     if bad.size:
-        ax.plot(bad, H[bad - 1], "x", color="tab:red", markersize=9, mew=2, label="did not converge")
+        ax.plot(
+            bad, H[bad - 1], "x", color="tab:red", markersize=9, mew=2, label="did not converge"
+        )
     if scenario is not None:
         mass = coverage_weights(scenario).sum(axis=1)[1:]
         ax.plot(steps, mass, "--", color="0.4", label=r"mass of $\bar\Phi_t$ in Q (bound)")
@@ -323,9 +436,13 @@ def plot_objective(result: RunResult, scenario: Scenario | None = None, ax: Axes
     return ax
 
 
-def plot_sensing(lams: Sequence[float] = (0.25, 1.0, 2.0), f0: float = 1.0, d_max: float = 4.0,
-                 ax: Axes | None = None) -> Axes:
-    """Fig. 2: the sensing function ``f(d) = f0 exp(-lambda d^2)`` (eq. 6), one line per ``lambda``."""
+def plot_sensing(
+    lams: Sequence[float] = (0.25, 1.0, 2.0),
+    f0: float = 1.0,
+    d_max: float = 4.0,
+    ax: Axes | None = None,
+) -> Axes:
+    """Fig. 2: the sensing function ``f(d) = f0 exp(-lambda d^2)`` (eq. 6), one line per lambda."""
     ax = _new_axes(ax, (5.5, 3.6))
     d = np.linspace(0.0, d_max, 400)
     for k, lam in enumerate(lams):
@@ -341,8 +458,13 @@ def plot_sensing(lams: Sequence[float] = (0.25, 1.0, 2.0), f0: float = 1.0, d_ma
     return ax
 
 
-def plot_final_configurations(results: Sequence[RunResult], scenarios: Sequence[Scenario],
-                              labels: Sequence[str], ax: Axes | None = None, t: int | None = None) -> Axes:
+def plot_final_configurations(
+    results: Sequence[RunResult],
+    scenarios: Sequence[Scenario],
+    labels: Sequence[str],
+    ax: Axes | None = None,
+    t: int | None = None,
+) -> Axes:
     """Fig. 7: several runs of one fleet overlaid, pursuer colours kept, one marker per run.
 
     Markers cycle through squares, circles and diamonds (the paper's order), and line styles
@@ -357,30 +479,74 @@ def plot_final_configurations(results: Sequence[RunResult], scenarios: Sequence[
     t = sc0.steps if t is None else _check_step(t, sc0.steps)
     _frame(ax, sc0)
     markers = ("s", "o", "D", "^", "v", "P")
-    styles = ("-", "--", ":", "-.")
+    styles: tuple[Any, ...] = ("-", "--", ":", "-.")
     for k, res in enumerate(results):
         pos = res.positions
         mk, ls = markers[k % len(markers)], styles[k % len(styles)]
         for i in range(pos.shape[1]):
-            ax.plot(pos[: t + 1, i, 0], pos[: t + 1, i, 1], linestyle=ls, marker=mk, color=_colour(i),
-                    markersize=4, markevery=max(1, t // 10), linewidth=1.0, alpha=0.85, label="_nolegend_")
-            ax.plot(*pos[t, i], marker=mk, color=_colour(i), markersize=10, markeredgecolor="k",
-                    linestyle="none", label="_nolegend_", zorder=5)
+            ax.plot(
+                pos[: t + 1, i, 0],
+                pos[: t + 1, i, 1],
+                linestyle=ls,
+                marker=mk,
+                color=_colour(i),
+                markersize=4,
+                markevery=max(1, t // 10),
+                linewidth=1.0,
+                alpha=0.85,
+                label="_nolegend_",
+            )
+            ax.plot(
+                *pos[t, i],
+                marker=mk,
+                color=_colour(i),
+                markersize=10,
+                markeredgecolor="k",
+                linestyle="none",
+                label="_nolegend_",
+                zorder=5,
+            )
     means, _ = all_target_moments(sc0)
     ax.plot(means[t, :, 0], means[t, :, 1], "k*", markersize=11, label="_nolegend_", zorder=6)
-    handles = [Line2D([], [], color=_colour(i), linewidth=2, label=f"pursuer {i + 1}")
-               for i in range(results[0].positions.shape[1])]
-    handles += [Line2D([], [], color="0.3", marker=markers[k % len(markers)], linestyle=styles[k % len(styles)],
-                       label=lab) for k, lab in enumerate(labels)]
-    handles += [Line2D([], [], color="k", marker="*", markersize=11, linestyle="none",
-                       label=f"target means (t = {t})")]
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False)
+    handles = [
+        Line2D([], [], color=_colour(i), linewidth=2, label=f"pursuer {i + 1}")
+        for i in range(results[0].positions.shape[1])
+    ]
+    handles += [
+        Line2D(
+            [],
+            [],
+            color="0.3",
+            marker=markers[k % len(markers)],
+            linestyle=styles[k % len(styles)],
+            label=lab,
+        )
+        for k, lab in enumerate(labels)
+    ]
+    handles += [
+        Line2D(
+            [],
+            [],
+            color="k",
+            marker="*",
+            markersize=11,
+            linestyle="none",
+            label=f"target means (t = {t})",
+        )
+    ]
+    ax.legend(
+        handles=handles,
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        fontsize="small",
+        frameon=False,
+    )
     ax.set_title(f"final configuration at t = {t}")
     return ax
 
 
 def plot_effort_comparison(results: Sequence[RunResult], labels: Sequence[str]) -> Figure:
-    """Fig. 8: one panel per run, one bar per pursuer (its input sequence's 2-norm), shared y axis."""
+    """Fig. 8: one panel per run, one bar per pursuer (its inputs' 2-norm), one y range for all."""
     if len(results) != len(labels) or not results:
         raise ValueError("results and labels must be non-empty and of one length")
     fig = Figure(figsize=(3.0 * len(results) + 0.6, 3.6), layout="constrained")
@@ -406,8 +572,9 @@ def plot_effort_comparison(results: Sequence[RunResult], labels: Sequence[str]) 
     return fig
 
 
-def animate(result: RunResult, scenario: Scenario, path: str | os.PathLike[str], fps: int = 5,
-            dpi: int = 80) -> Path:
+def animate(
+    result: RunResult, scenario: Scenario, path: str | os.PathLike[str], fps: int = 5, dpi: int = 80
+) -> Path:
     """Write an animated GIF of the aggregate density under the moving fleet (one frame per step).
 
     The file is written through a temporary sibling, so it appears whole or not at all.
@@ -422,28 +589,44 @@ def animate(result: RunResult, scenario: Scenario, path: str | os.PathLike[str],
     frames = [_density_grid(scenario, quad, W[t]) for t in range(W.shape[0])]
     frames = [f / f.max() if f.max() > 0 else f for f in frames]
     fig = Figure(figsize=(5.2, 5.2), dpi=dpi, layout="constrained")
-    FigureCanvasAgg(fig)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     x, y = quad.axes
     mesh = ax.pcolormesh(x, y, frames[0], shading="nearest", cmap="viridis", vmin=0.0, vmax=1.0)
     fig.colorbar(mesh, ax=ax, shrink=0.8, label="aggregate likelihood / its peak at t")
     box = _frame(ax, scenario)
-    (stars,) = ax.plot(means[0, :, 0], means[0, :, 1], "*", color="w", markeredgecolor="k", markersize=10,
-                       label="target means")
+    (stars,) = ax.plot(
+        means[0, :, 0],
+        means[0, :, 1],
+        "*",
+        color="w",
+        markeredgecolor="k",
+        markersize=10,
+        label="target means",
+    )
     trails = [ax.plot([], [], "-", color=_colour(i), linewidth=1.2)[0] for i in range(pos.shape[1])]
-    heads = [ax.plot([], [], "s", color=_colour(i), markersize=8, markeredgecolor="white",
-                     label=f"pursuer {i + 1}")[0] for i in range(pos.shape[1])]
+    heads = [
+        ax.plot(
+            [],
+            [],
+            "s",
+            color=_colour(i),
+            markersize=8,
+            markeredgecolor="white",
+            label=f"pursuer {i + 1}",
+        )[0]
+        for i in range(pos.shape[1])
+    ]
     circles = _footprints(ax, scenario, pos[0])
-    legend = _legend_below(ax)
+    _legend_below(ax)
     ax.set_title(f"{result.scenario}: t = {pos.shape[0] - 1}")
-    fig.draw_without_rendering()       # lay the figure out once, then keep that layout
+    fig.draw_without_rendering()  # lay the figure out once, then keep that layout
     fig.set_layout_engine("none")
     # Blitting: what moves is drawn on a saved background, frame after frame (a full redraw
     # of every frame, as FuncAnimation.save does, costs ten times as much, mostly in text).
     moving: list[Any] = [mesh, box, stars, *trails, *circles, *heads, ax.title]
     for artist in moving:
         artist.set_animated(True)
-    canvas = fig.canvas
     canvas.draw()
     background = canvas.copy_from_bbox(fig.bbox)
     images = []
@@ -460,14 +643,23 @@ def animate(result: RunResult, scenario: Scenario, path: str | os.PathLike[str],
         for artist in moving:
             fig.draw_artist(artist)
         w, h = canvas.get_width_height()
-        images.append(Image.frombuffer("RGBA", (w, h), bytes(canvas.buffer_rgba()), "raw", "RGBA", 0, 1)
-                      .convert("RGB").quantize(method=Image.Quantize.MEDIANCUT))
+        images.append(
+            Image.frombuffer("RGBA", (w, h), bytes(canvas.buffer_rgba()), "raw", "RGBA", 0, 1)
+            .convert("RGB")
+            .quantize(method=Image.Quantize.MEDIANCUT)
+        )
     target = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".gif", dir=target.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            images[0].save(f, format="GIF", save_all=True, append_images=images[1:],
-                           duration=int(1000 / fps), loop=0)
+            images[0].save(
+                f,
+                format="GIF",
+                save_all=True,
+                append_images=images[1:],
+                duration=int(1000 / fps),
+                loop=0,
+            )
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -491,8 +683,13 @@ def _default_mode(path: Path) -> None:
     os.chmod(path, 0o666 & ~umask)
 
 
-def save_figures(result: RunResult, scenario: Scenario, outdir: str | os.PathLike[str],
-                 animation: bool = False, on_figure: Callable[[str], None] | None = None) -> list[Path]:
+def save_figures(
+    result: RunResult,
+    scenario: Scenario,
+    outdir: str | os.PathLike[str],
+    animation: bool = False,
+    on_figure: Callable[[str], None] | None = None,
+) -> list[Path]:
     """Write the run's figures into ``outdir`` (names in :data:`FIGURE_FILES`).
 
     Spatial figures (trajectories, density, animation) are made only for 2-D regions.
