@@ -67,7 +67,7 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray) -> ControlSoluti
     with warnings.catch_warnings():  # 'solved inaccurate' is judged below, by the residual
         warnings.filterwarnings("ignore", message="OSQP exited with status", category=UserWarning)
         sol = qpsolvers.solve_problem(
-            problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=50000,
+            problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=4000,
             verbose=False, raise_error=False,
         )
     elapsed = time.perf_counter() - t0

@@ -18,6 +18,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .compiled import compile_functions
 from .quadrature import Quadrature, coverage_weights, integration_grid, step_weights
 from .scenario import Scenario
 from .sensing import joint_detection, joint_detection_at, sensing_function
@@ -25,6 +26,7 @@ from .sensing import joint_detection, joint_detection_at, sensing_function
 __all__ = [
     "CoverageObjective",
     "coverage_function",
+    "coverage_derivatives",
     "expected_coverage",
     "coverage_value",
     "coverage_gradient_eq17",
@@ -59,6 +61,43 @@ def coverage_function(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> c
     Wm = ca.MX.sym("W", K)
     H = mapped(ca.DM(nodes.T), ca.reshape(Wm, 1, K), Pm)
     return ca.Function("coverage", [Pm, Wm], [H], ["P", "W"], ["H"])
+
+
+def coverage_derivatives(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> list[ca.Function]:
+    """Value, gradient and Hessian of ``H(P, W)`` with respect to ``vec(P)``, as three functions.
+
+    The derivatives are taken by CasADi at the level of one node (an ``SX``
+    expression in ``m n`` variables) and then mapped over the nodes with a summing
+    reduction, so each is a short loop -- cheap to evaluate and to compile -- instead
+    of the nested forward-over-reverse sweeps that AD through the map would build.
+
+    Returns
+    -------
+    list of casadi.Function
+        ``coverage_val: (P, W) -> H``, ``coverage_grad: (P, W) -> (H, dH/dvec(P))`` and
+        ``coverage_hess: (P, W) -> d2H/dvec(P)2`` (dense ``mn x mn``).
+    """
+    K, m = nodes.shape
+    n = len(lams)
+    q = ca.SX.sym("q", m)
+    w = ca.SX.sym("w")
+    P = ca.SX.sym("P", m, n)
+    x = ca.vec(P)
+    d2 = [ca.sumsqr(q - P[:, i]) for i in range(n)]
+    value = w * joint_detection(d2, lams, f0s, ca)
+    hess, grad = ca.hessian(value, x)
+    Q = ca.DM(nodes.T)
+    Pm = ca.MX.sym("P", m, n)
+    Wm = ca.MX.sym("W", K)
+    Wrow = ca.reshape(Wm, 1, K)
+    out = []
+    for name, exprs in (("val", [value]), ("grad", [value, grad]), ("hess", [hess])):
+        node = ca.Function(f"coverage_{name}_node", [q, w, P], exprs)
+        mapped = node.map(f"coverage_{name}_sum", "serial", K, [2], list(range(len(exprs))))
+        res = mapped(Q, Wrow, Pm)
+        res = list(res) if isinstance(res, (tuple, list)) else [res]
+        out.append(ca.Function(f"coverage_{name}", [Pm, Wm], res))
+    return out
 
 
 def coverage_value(nodes: np.ndarray, weights: np.ndarray, positions: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> float:
@@ -107,6 +146,15 @@ class CoverageObjective:
         self.lams = scenario.lambdas
         self.f0s = scenario.f0s
         self.function = coverage_function(self.nodes, self.lams, self.f0s)
+        self._derivatives: tuple[list[ca.Function], bool] | None = None
+
+    def derivatives(self) -> tuple[list[ca.Function], bool]:
+        """``[value, gradient, Hessian]`` functions of ``(P, W)`` (see :func:`coverage_derivatives`),
+        compiled to C when a compiler is available, and whether they are compiled."""
+        if self._derivatives is None:
+            funcs = coverage_derivatives(self.nodes, self.lams, self.f0s)
+            self._derivatives = compile_functions(funcs, "coverage")
+        return self._derivatives
 
     def weights(self) -> np.ndarray:
         """Coverage weights of every step, shape ``(T+1, K)``."""

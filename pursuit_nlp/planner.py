@@ -44,7 +44,7 @@ def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             "ipopt.max_iter": max_iter,
-            "ipopt.tol": 1e-10,
+            "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6,
         }
     return {
@@ -115,20 +115,49 @@ class WindowProblem:
         pairs = [(i, j) for i in range(n) for j in range(i + 1, n)] if scenario.collision_radius > 0 else []
         self.pairs = pairs
 
-        g, f = [], 0
+        (val_c, grad_fn, hess_fn), self.compiled = objective.derivatives()
+        val_fn = _with_gradient(val_c, grad_fn)
+        g_parts, positions = [], []
         for t in range(L):
             prev = [s_prev[i * d : (i + 1) * d] for i in range(n)] if t == 0 else S[t - 1]
-            g += [S[t][i] - ca.mtimes(A, prev[i]) - ca.mtimes(B, U[t][i]) for i in range(n)]
+            g_parts += [S[t][i] - ca.mtimes(A, prev[i]) - ca.mtimes(B, U[t][i]) for i in range(n)]
             pos = [ca.mtimes(C, S[t][i]) for i in range(n)]
             if not self.identity_position:
-                g += pos
-            g += [ca.sumsqr(pos[i] - pos[j]) for i, j in pairs]
-            f = f - objective.function(ca.horzcat(*pos), W[:, t])
+                g_parts += pos
+            g_parts += [ca.sumsqr(pos[i] - pos[j]) for i, j in pairs]
+            positions.append(pos)
         self._g_per_step = n * d + (0 if self.identity_position else n * m) + len(pairs)
-        nlp = {"x": x, "p": ca.vertcat(s_prev, ca.vec(W)), "f": f, "g": ca.vertcat(*g)}
+        g = ca.vertcat(*g_parts)
+        p = ca.vertcat(s_prev, ca.vec(W))
+
+        # The objective -sum_t H(P_t, W_t) and its derivatives, assembled from the
+        # coverage functions' own gradient and Hessian: P_t = M_t x is linear in x, so
+        # grad = -sum M_t^T dH and hess = -sum M_t^T d2H M_t (block diagonal over steps).
+        f, grad, hess_f = 0, ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
+        for t, pos in enumerate(positions):
+            Pt = ca.horzcat(*pos)
+            Mt = ca.DM(ca.Function("M", [x], [ca.jacobian(ca.vec(Pt), x)])(0))
+            f = f - val_fn(Pt, W[:, t])
+            grad = grad - ca.mtimes(Mt.T, grad_fn(Pt, W[:, t])[1])
+            hess_f = hess_f - ca.mtimes([Mt.T, hess_fn(Pt, W[:, t]), Mt])
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", g.numel())
+        hess_g = ca.hessian(ca.dot(lam_g, g), x)[0]
+        hess_l = lam_f * hess_f + hess_g
+        nlp = {"x": x, "p": p, "f": f, "g": g}
 
         pl = scenario.planner
         opts = solver_defaults(pl.solver, pl.max_iter)
+        opts["calc_lam_p"] = False  # no sensitivities to the parameters are needed
+        if pl.solver == "ipopt":
+            opts["grad_f"] = ca.Function("nlp_grad_f", [x, p], [f, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"])
+            opts["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(hess_l)],
+                                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        else:
+            opts["jac_fg"] = ca.Function("nlp_jac_fg", [x, p], [f, ca.densify(grad), g, ca.jacobian(g, x)],
+                                         ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"])
+            opts["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess_l],
+                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
         opts.update(pl.options)
         try:
             self.solver = ca.nlpsol(f"p1_window{L}", pl.solver, nlp, opts)
@@ -197,6 +226,20 @@ class WindowProblem:
         states, inputs = self.unpack(x)
         record = StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed)
         return WindowSolution(states, inputs, record, x)
+
+
+def _with_gradient(value: ca.Function, gradient: ca.Function) -> ca.Function:
+    """``value`` with its Jacobian supplied by ``gradient`` (compiled code has no AD of its own).
+
+    Only ``P`` is differentiable; ``W`` is a parameter of the NLP.
+    """
+    P = ca.MX.sym("P", value.sparsity_in(0))
+    W = ca.MX.sym("W", value.sparsity_in(1))
+    out = ca.MX.sym("out_H", 1)
+    jac = ca.Function("jac_coverage_ad", [P, W, out], [gradient(P, W)[1].T, ca.MX(1, W.numel())],
+                      ["P", "W", "out_H"], ["jac_H_P", "jac_H_W"])
+    return ca.Function("coverage_ad", [P, W], [value(P, W)], ["P", "W"], ["H"],
+                       {"custom_jacobian": jac, "jac_penalty": 0, "is_diff_in": [True, False]})
 
 
 @dataclass

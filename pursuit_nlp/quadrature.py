@@ -34,8 +34,10 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from scipy.special import ndtr
 
 from .scenario import Grid, Region, Scenario
 from .targets import all_target_moments, target_moments
@@ -85,13 +87,13 @@ class Quadrature:
         """Number of nodes ``K``."""
         return int(np.prod(self.shape))
 
-    @property
+    @cached_property
     def nodes(self) -> np.ndarray:
         """Node coordinates, shape ``(K, m)``, in C order over ``shape``."""
         mesh = np.meshgrid(*self.axes, indexing="ij")
         return np.stack([g.ravel() for g in mesh], axis=-1)
 
-    @property
+    @cached_property
     def weights(self) -> np.ndarray:
         """The rule's weight of each node (its share of the volume), shape ``(K,)``."""
         w = self.axis_weights[0]
@@ -151,14 +153,14 @@ def _deposit(quad: Quadrature, points: np.ndarray, mass: np.ndarray, order: int 
         return out
     stencils = [_lagrange_stencils(axis, points[:, a], order) for a, axis in enumerate(quad.axes)]
     strides = [int(np.prod(quad.shape[a + 1 :])) for a in range(quad.dim)]
-    for offsets in itertools.product(*(range(L.shape[1]) for _, L in stencils)):
-        idx = np.zeros(points.shape[0], dtype=np.intp)
-        wgt = mass.copy()
-        for a, j in enumerate(offsets):
-            start, L = stencils[a]
-            idx += (start + j) * strides[a]
-            wgt *= L[:, j]
-        out += np.bincount(idx, weights=wgt, minlength=quad.size)
+    # outer products over the axes: (npts, s0) -> (npts, s0, s1) -> ...
+    idx = np.zeros((points.shape[0], 1), dtype=np.intp)
+    wgt = mass[:, None]
+    for a, (start, L) in enumerate(stencils):
+        cols = (start[:, None] + np.arange(L.shape[1])[None, :]) * strides[a]
+        idx = (idx[:, :, None] + cols[:, None, :]).reshape(points.shape[0], -1)
+        wgt = (wgt[:, :, None] * L[:, None, :]).reshape(points.shape[0], -1)
+    out += np.bincount(idx.ravel(), weights=wgt.ravel(), minlength=quad.size)
     return out
 
 
@@ -180,52 +182,66 @@ def gaussian_node_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov
     return _lattice_masses(quad, region, mean, np.asarray(cov, dtype=float))
 
 
-_erfc = np.frompyfunc(math.erfc, 1, 1)
 
 
-def _ndtr(x: np.ndarray) -> np.ndarray:
-    """Standard normal CDF, accurate in both tails."""
-    return np.asarray(0.5 * _erfc(-np.asarray(x, dtype=float) / math.sqrt(2.0)), dtype=float)
-
-
-def _interval_pieces(lo: float, hi: float, step: float, mean: np.ndarray, sd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _interval_pieces(
+    lo: float, hi: float, step: float, mean: np.ndarray, sd: np.ndarray,
+    clip_lo: np.ndarray | None = None, clip_hi: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split ``[lo, hi]`` into pieces of width ``step`` and give, for each of a set of 1-D
     Gaussians ``N(mean[j], sd[j]^2)``, the mass and the mean of every piece it reaches.
 
-    Returns the owner index ``j``, the piece's mass and the Gaussian's mean within the piece
-    (so that integrating a linear function is exact); point masses (``sd = 0``) give one
-    piece at ``mean`` when it lies in ``[lo, hi]``.
+    ``clip_lo[j]``, ``clip_hi[j]`` (optional) narrow Gaussian ``j``'s interval further: its
+    pieces are cut exactly at them.  Returns the owner index ``j``, the piece's mass and the
+    Gaussian's mean within the piece (so that integrating a linear function is exact); point
+    masses (``sd = 0``) give one piece at ``mean`` when it lies in the interval.
     """
     npieces = max(int(round((hi - lo) / step)), 1)
     step = (hi - lo) / npieces
+    c_lo = np.full(mean.shape, lo) if clip_lo is None else np.maximum(clip_lo, lo)
+    c_hi = np.full(mean.shape, hi) if clip_hi is None else np.minimum(clip_hi, hi)
     owners, masses, centres = [], [], []
     point = sd <= 1e-12 * step
     if np.any(point):
-        j = np.flatnonzero(point & (mean >= lo) & (mean <= hi))
+        j = np.flatnonzero(point & (mean >= c_lo) & (mean <= c_hi))
         owners.append(j)
         masses.append(np.ones(j.size))
         centres.append(mean[j])
-    j = np.flatnonzero(~point)
+    j = np.flatnonzero(~point & (c_lo < c_hi))
     if j.size:
-        first = np.clip(np.floor((mean[j] - _Z_MAX * sd[j] - lo) / step), 0, npieces - 1).astype(np.intp)
-        last = np.clip(np.ceil((mean[j] + _Z_MAX * sd[j] - lo) / step), 1, npieces).astype(np.intp)
+        first = np.clip(np.floor((np.maximum(mean[j] - _Z_MAX * sd[j], c_lo[j]) - lo) / step),
+                        0, npieces - 1).astype(np.intp)
+        last = np.clip(np.ceil((np.minimum(mean[j] + _Z_MAX * sd[j], c_hi[j]) - lo) / step),
+                       1, npieces).astype(np.intp)
         count = np.maximum(last - first, 0)
         own = np.repeat(j, count)
         k = np.repeat(first, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
         mu, s = mean[own], sd[own]
-        a = (lo + step * k - mu) / s
-        b = (lo + step * (k + 1) - mu) / s
-        mass = _ndtr(b) - _ndtr(a)
+        left = np.maximum(lo + step * k, c_lo[own])
+        right = np.minimum(lo + step * (k + 1), c_hi[own])
+        a = (left - mu) / s
+        b = (right - mu) / s
+        mass = np.where(right > left, ndtr(b) - ndtr(a), 0.0)
         # mean of the Gaussian restricted to the piece: mu + s (phi(a) - phi(b)) / mass
         dens = (np.exp(-0.5 * a * a) - np.exp(-0.5 * b * b)) / math.sqrt(2 * math.pi)
         ok = mass > 1e-300
-        centre = np.where(ok, mu + s * dens / np.where(ok, mass, 1.0), lo + step * (k + 0.5))
-        centre = np.clip(centre, lo + step * k, lo + step * (k + 1))
+        centre = np.where(ok, mu + s * dens / np.where(ok, mass, 1.0), 0.5 * (left + right))
+        centre = np.clip(centre, left, np.maximum(left, right))
         keep = mass > 0
         owners.append(own[keep])
         masses.append(mass[keep])
         centres.append(centre[keep])
+    if not owners:  # every Gaussian's interval is empty
+        return np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0)
     return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres)
+
+
+def _conditional(cov: np.ndarray, known: int, b: int) -> tuple[np.ndarray, float]:
+    """Gain and variance of axis ``b`` given axes ``0 .. known-1`` (``cov`` may be singular)."""
+    if known == 0:
+        return np.zeros(0), float(cov[b, b])
+    gain = np.linalg.lstsq(cov[:known, :known], cov[:known, b], rcond=1e-12)[0]
+    return gain, float(cov[b, b] - cov[b, :known] @ gain)
 
 
 def _lattice_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -235,23 +251,32 @@ def _lattice_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov: np.
     mean; given a point on the axes before it, the next axis is Gaussian again (the
     conditional distribution), and is split the same way.  The points' masses are then
     shared between nodes by :func:`_deposit`.  Truncation at the faces of Q is exact
-    along every axis.
+    along every axis; a later axis without spread of its own (a singular covariance: the
+    mass lies on a line or a plane) is an affine function of the earlier ones, so its
+    faces are mapped onto the axis being split and cut there, not at a piece's centre.
     """
     m = quad.dim
     points = np.zeros((1, 0))
     mass = np.ones(1)
     for a in range(m):
         step = 0.25 * float(quad.cell_width[a])
-        if a == 0:
-            cmean = np.full(1, mean[0])
-            cvar = np.full(1, cov[0, 0])
-        else:
-            S = cov[:a, :a]
-            gain = np.linalg.lstsq(S, cov[:a, a], rcond=1e-12)[0]
-            cmean = mean[a] + (points - mean[:a]) @ gain
-            cvar = np.full(points.shape[0], cov[a, a] - cov[a, :a] @ gain)
-        sd = np.sqrt(np.clip(cvar, 0.0, None))
-        own, pmass, centre = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd)
+        gain, var = _conditional(cov, a, a)
+        cmean = mean[a] + (points - mean[:a]) @ gain
+        sd = np.full(points.shape[0], math.sqrt(max(var, 0.0)))
+        clip_lo = np.full(points.shape[0], -np.inf)
+        clip_hi = np.full(points.shape[0], np.inf)
+        for b in range(a + 1, m):
+            gb, vb = _conditional(cov, a + 1, b)
+            g = float(gb[a])
+            if vb > 1e-12 * (step**2 + cov[b, b]) or abs(g) * step <= 1e-12 * math.sqrt(cov[b, b] + step**2):
+                continue  # axis b keeps a spread (or does not depend on axis a)
+            # x_b = base + g x_a for the points found so far: lower_b <= x_b <= upper_b
+            base = mean[b] + (points - mean[:a]) @ gb[:a] - g * mean[a]
+            ends = np.stack([(region.lower[b] - base) / g, (region.upper[b] - base) / g])
+            clip_lo = np.maximum(clip_lo, ends.min(axis=0))
+            clip_hi = np.minimum(clip_hi, ends.max(axis=0))
+        own, pmass, centre = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd,
+                                              clip_lo, clip_hi)
         points = np.column_stack([points[own], centre])
         mass = mass[own] * pmass
         if mass.size == 0:
@@ -273,10 +298,16 @@ def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
 
     ``sum`` is Boole's bound (eqs. 11-12); ``union`` is the probability that at
     least one target lies in the node's cell, ``1 - prod_i (1 - m_i)``.
+
+    The masses of narrow or singular densities carry small negative lobes (the cubic
+    interpolation weights of the module's docstring).  They are kept: ``union`` is then
+    linear in each target's masses, so for a single target it equals ``sum`` and keeps the
+    target's total mass and first moment.  (Clipping them at zero would add up to a
+    quarter of a point target's mass.)
     """
     if aggregate == "sum":
         return masses.sum(axis=0)
-    return 1.0 - np.prod(1.0 - np.clip(masses, 0.0, 1.0), axis=0)
+    return 1.0 - np.prod(1.0 - np.minimum(masses, 1.0), axis=0)
 
 
 def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:

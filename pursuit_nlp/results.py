@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -183,6 +184,9 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Any], Any]) -> N
     target = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
     try:
+        # mkstemp makes the file 0600; give it the mode the file it replaces had, or that
+        # of a file created normally (0666 less the umask)
+        os.chmod(tmp, _file_mode(target))
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
@@ -193,6 +197,16 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Any], Any]) -> N
         raise
 
 
+def _file_mode(target: Path) -> int:
+    """Permission bits for ``target``: its current ones, else ``0666`` less the umask."""
+    try:
+        return stat.S_IMODE(target.stat().st_mode)
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def verify(scenario: Scenario, result: RunResult) -> dict[str, float]:
     """Re-check a result against its scenario, independently of the planner.
 
@@ -200,11 +214,27 @@ def verify(scenario: Scenario, result: RunResult) -> dict[str, float]:
     of the planned inputs, ``input``, ``region``, ``collision``), plus
     ``control_dynamics`` for P2's inputs and ``positions`` (``C s`` against the
     stored positions).  A result is feasible when every value is at most
-    :data:`pursuit_nlp.constraints.TOL`.
+    :data:`pursuit_nlp.constraints.TOL`; a value that cannot be computed (NaN in the
+    result) is reported as ``inf``, so that ``max(verify(...).values())`` is meaningful.
+
+    Raises
+    ------
+    ResultError
+        If the result's arrays do not have the shapes the scenario implies (another
+        number of steps, pursuers or dimensions): such a result is not checked at all.
     """
-    viol = trajectory_violations(scenario, result.states, result.plan_controls)
-    ctrl = trajectory_violations(scenario, result.states, result.controls)
-    viol["control_dynamics"] = ctrl["dynamics"]
-    viol["control_input"] = ctrl["input"]
-    viol["positions"] = float(np.max(np.abs(result.states @ scenario.dynamics.C.T - result.positions)))
-    return viol
+    T, n = scenario.steps, scenario.n_pursuers
+    d, r, m = scenario.dynamics.state_dim, scenario.dynamics.input_dim, scenario.dim
+    want = {"states": (T + 1, n, d), "positions": (T + 1, n, m),
+            "controls": (T, n, r), "plan_controls": (T, n, r)}
+    for name, shape in want.items():
+        got = np.shape(getattr(result, name))
+        if got != shape:
+            raise ResultError(f"{name}: has shape {got}, the scenario needs {shape}")
+    with np.errstate(invalid="ignore", over="ignore"):
+        viol = trajectory_violations(scenario, result.states, result.plan_controls)
+        ctrl = trajectory_violations(scenario, result.states, result.controls)
+        viol["control_dynamics"] = ctrl["dynamics"]
+        viol["control_input"] = ctrl["input"]
+        viol["positions"] = float(np.max(np.abs(result.states @ scenario.dynamics.C.T - result.positions)))
+    return {k: (float("inf") if np.isnan(v) else v) for k, v in viol.items()}

@@ -1,0 +1,81 @@
+"""Compile CasADi functions to C once and keep the shared library on disk.
+
+CasADi's virtual machine evaluates the coverage objective node by node; the same
+functions as generated C run several times faster.  :func:`compile_functions`
+generates C for a set of functions, compiles it with the system's C compiler into a
+cache folder keyed by a hash of the code (so a problem of the same shape is built
+once), and returns the compiled functions.  Without a compiler, or with
+``PURSUIT_NLP_COMPILE=0``, it returns the functions unchanged: compiled code is
+never required.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = ["compile_functions", "cache_dir", "compiler"]
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are kept (``$PURSUIT_NLP_CACHE``, else ``~/.cache/pursuit-nlp``)."""
+    env = os.environ.get("PURSUIT_NLP_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "pursuit-nlp"
+
+
+def compiler() -> str | None:
+    """The C compiler to use, or None when compiling is off or impossible."""
+    if os.environ.get("PURSUIT_NLP_COMPILE", "1").strip().lower() in ("0", "false", "no", "off"):
+        return None
+    cc = os.environ.get("CC", "cc")
+    return shutil.which(cc) or shutil.which("gcc")
+
+
+def compile_functions(functions: list[ca.Function], prefix: str) -> tuple[list[ca.Function], bool]:
+    """Compiled versions of ``functions`` (same names and signatures), and whether it worked.
+
+    Any failure (no compiler, a compiler error, an unwritable cache) falls back to the
+    functions as given.
+    """
+    cc = compiler()
+    if cc is None:
+        return functions, False
+    try:
+        gen = ca.CodeGenerator(f"{prefix}.c", {"with_header": False})
+        for f in functions:
+            gen.add(f)
+        with tempfile.TemporaryDirectory() as tmp:
+            src_tmp = Path(tmp) / f"{prefix}.c"
+            # CodeGenerator writes into the working directory; give it a private one
+            cwd = os.getcwd()
+            os.chdir(tmp)
+            try:
+                gen.generate()
+            finally:
+                os.chdir(cwd)
+            code = src_tmp.read_bytes()
+            key = hashlib.sha256(code + ca.__version__.encode()).hexdigest()[:20]
+            folder = cache_dir()
+            folder.mkdir(parents=True, exist_ok=True)
+            lib = folder / f"{prefix}_{key}.so"
+            if not lib.exists():
+                part = Path(tmp) / "lib.so"
+                subprocess.run(
+                    [cc, "-O3", "-fPIC", "-shared", str(src_tmp), "-o", str(part), "-lm"],
+                    check=True, capture_output=True, timeout=300,
+                )
+                staged = folder / f".{lib.name}.{os.getpid()}.part"
+                shutil.copyfile(part, staged)
+                os.replace(staged, lib)  # atomic: concurrent runs never load half a library
+        return [ca.external(f.name(), str(lib)) for f in functions], True
+    except (OSError, subprocess.SubprocessError, RuntimeError):
+        return functions, False
