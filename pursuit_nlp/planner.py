@@ -57,6 +57,7 @@ def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
         "tol_du": 1e-8,
         "hessian_approximation": "exact",
         "convexify_strategy": "eigen-clip",
+        "max_iter_eig": 10000,  # the default 50 is not enough for a double integrator's Hessian
         "qpsol": "qrqp",
         "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False},
         "error_on_fail": False,
@@ -149,6 +150,10 @@ class WindowProblem:
         pl = scenario.planner
         opts = solver_defaults(pl.solver, pl.max_iter)
         opts["calc_lam_p"] = False  # no sensitivities to the parameters are needed
+        if pl.solver == "sqpmethod" and pl.strategy == "full":
+            # started from the greedy plan, the first step is ~0 but brings the duals; without a
+            # second iteration sqpmethod stops on the tiny step before checking them
+            opts["min_iter"] = 2
         if pl.solver == "ipopt":
             opts["grad_f"] = ca.Function("nlp_grad_f", [x, p], [f, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"])
             opts["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(hess_l)],

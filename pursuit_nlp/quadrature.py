@@ -46,6 +46,7 @@ __all__ = [
     "Quadrature",
     "integration_grid",
     "gaussian_node_masses",
+    "gaussian_masses",
     "target_node_masses",
     "aggregate_weights",
     "step_weights",
@@ -169,19 +170,40 @@ def gaussian_node_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov
 
     ``cov`` may be singular.  See the module's docstring for the two regimes.
     """
-    mean = np.asarray(mean, dtype=float)
-    s, V = np.linalg.eigh(np.asarray(cov, dtype=float))
+    return gaussian_masses(quad, region, np.asarray(mean, dtype=float)[None], np.asarray(cov, dtype=float)[None])[0]
+
+
+#: Largest number of (Gaussian, node) pairs evaluated in one vectorised batch.
+_BATCH = 1 << 21
+
+
+def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """Node masses of many Gaussians at once: means ``(G, m)``, covariances ``(G, m, m)`` -> ``(G, K)``.
+
+    Resolved densities are evaluated together in vectorised batches; narrow or singular
+    ones go one by one through the exact axis-by-axis integration.
+    """
+    G = means.shape[0]
+    out = np.empty((G, quad.size))
+    s, V = np.linalg.eigh(covs)
     sd = np.sqrt(np.clip(s, 0.0, None))
-    h = float(np.max(quad.cell_width))
-    if sd.min() >= h:
-        diff = quad.nodes - mean
-        z = diff @ V / sd
-        logdet = float(np.sum(np.log(s)))
-        dens = np.exp(-0.5 * np.sum(z * z, axis=1) - 0.5 * (logdet + quad.dim * np.log(2 * np.pi)))
-        return dens * quad.weights
-    return _lattice_masses(quad, region, mean, np.asarray(cov, dtype=float))
-
-
+    wide = sd.min(axis=1) >= float(np.max(quad.cell_width))
+    idx = np.flatnonzero(wide)
+    nodes, rule = quad.nodes, quad.weights
+    norm = 0.5 * quad.dim * np.log(2 * np.pi)
+    chunk = max(1, _BATCH // quad.size)
+    for k in range(0, idx.size, chunk):
+        j = idx[k : k + chunk]
+        prec = np.einsum("gad,gd,gbd->gab", V[j], 1.0 / s[j], V[j])       # Sigma^-1, (g, m, m)
+        diff = [nodes[None, :, a] - means[j, a, None] for a in range(quad.dim)]   # (g, K) each
+        quad_form = sum(
+            prec[:, a, b, None] * diff[a] * diff[b] for a in range(quad.dim) for b in range(quad.dim)
+        )
+        logdet = np.sum(np.log(s[j]), axis=1)
+        out[j] = np.exp(-0.5 * quad_form - 0.5 * logdet[:, None] - norm) * rule
+    for g in np.flatnonzero(~wide):
+        out[g] = _lattice_masses(quad, region, means[g], covs[g])
+    return out
 
 
 def _interval_pieces(
@@ -288,9 +310,7 @@ def _lattice_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov: np.
 
 def target_node_masses(scenario: Scenario, quad: Quadrature, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """Node masses of every target: shape ``(N, K)`` from means ``(N, m)`` and covariances."""
-    return np.stack(
-        [gaussian_node_masses(quad, scenario.region, mu, cv) for mu, cv in zip(means, covs, strict=True)]
-    )
+    return gaussian_masses(quad, scenario.region, np.asarray(means, dtype=float), np.asarray(covs, dtype=float))
 
 
 def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
@@ -319,10 +339,8 @@ def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:
 def coverage_weights(scenario: Scenario, quad: Quadrature | None = None) -> np.ndarray:
     """Coverage weights ``W_{t,k}`` of every step ``t = 0 .. T``, shape ``(T+1, K)``."""
     quad = quad or integration_grid(scenario.region, scenario.grid)
-    means, covs = all_target_moments(scenario)
-    return np.stack(
-        [
-            aggregate_weights(target_node_masses(scenario, quad, means[t], covs[t]), scenario.aggregate)
-            for t in range(scenario.steps + 1)
-        ]
-    )
+    means, covs = all_target_moments(scenario)                       # (T+1, N, m), (T+1, N, m, m)
+    T1, N, m = means.shape
+    masses = gaussian_masses(quad, scenario.region, means.reshape(T1 * N, m), covs.reshape(T1 * N, m, m))
+    masses = masses.reshape(T1, N, quad.size)
+    return np.stack([aggregate_weights(masses[t], scenario.aggregate) for t in range(T1)])
