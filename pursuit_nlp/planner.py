@@ -19,6 +19,7 @@ steps).  Solvers: ``ipopt`` and ``sqpmethod``.
 
 from __future__ import annotations
 
+import re
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -167,9 +168,7 @@ class WindowProblem:
         try:
             self.solver = ca.nlpsol(f"p1_window{L}", pl.solver, nlp, opts)
         except RuntimeError as exc:
-            msg = str(exc).strip().splitlines()
-            detail = next((s for s in reversed(msg) if s.strip()), "rejected by CasADi")
-            raise ScenarioError("planner.options", f"rejected by CasADi {pl.solver}: {detail.strip()[:200]}") from None
+            raise _option_error(pl.solver, dict(pl.options), str(exc)) from None
         self.build_s = time.perf_counter() - t0
 
     def _bounds(self, active: int) -> tuple[np.ndarray, ...]:
@@ -223,14 +222,37 @@ class WindowProblem:
         try:
             sol = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             x = np.asarray(sol["x"]).ravel()
-            stats = self.solver.stats()
         except RuntimeError as exc:  # a solver that throws instead of returning a status
             x, stats = x0, {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False}
+        else:
+            try:
+                stats = self.solver.stats()
+            except RuntimeError:  # e.g. sqpmethod stopped by a failed convexification
+                stats = {"return_status": "no_status", "success": False}
         elapsed = time.perf_counter() - t0
         status, raw = st.classify(stats)
         states, inputs = self.unpack(x)
         record = StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed)
         return WindowSolution(states, inputs, record, x)
+
+
+def _casadi_reason(text: str) -> str:
+    """The informative line of a CasADi error, without its source-file prefix."""
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+    keys = ("Unknown option", "No such", "mismatch", "Invalid", "not")
+    line = next((ln for ln in lines if any(k in ln for k in keys)), lines[-1] if lines else "rejected")
+    return re.sub(r"^\S*\.(?:cpp|hpp):\d+:\s*", "", line)[:160]
+
+
+def _option_error(solver: str, options: dict[str, Any], text: str) -> ScenarioError:
+    """Name the option that CasADi rejected, by trying the user's options one at a time."""
+    x = ca.MX.sym("x")
+    for key, value in options.items():
+        try:
+            ca.nlpsol("probe", solver, {"x": x, "f": x**2}, {key: value})
+        except RuntimeError as exc:
+            return ScenarioError(f"planner.options.{key}", f"rejected by CasADi {solver}: {_casadi_reason(str(exc))}")
+    return ScenarioError("planner.options", f"rejected by CasADi {solver}: {_casadi_reason(text)}")
 
 
 def _with_gradient(value: ca.Function, gradient: ca.Function) -> ca.Function:

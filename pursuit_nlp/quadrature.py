@@ -31,7 +31,6 @@ Mass outside Q is not counted (the integral is over Q).
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 from functools import cached_property

@@ -117,8 +117,8 @@ class RunResult:
         return out
 
     def to_json(self, path: str | os.PathLike[str]) -> None:
-        """Write ``result.json`` (atomically)."""
-        text = json.dumps(self.to_dict(), indent=1, allow_nan=True)
+        """Write ``result.json`` (atomically; standard JSON, non-finite numbers as ``null``)."""
+        text = json.dumps(_json_safe(self.to_dict()), allow_nan=False)
         atomic_write(path, lambda f: f.write(text.encode()))
 
     def to_npz(self, path: str | os.PathLike[str]) -> None:
@@ -174,6 +174,17 @@ class RunResult:
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ResultError(f"not a pursuit-nlp result (missing or bad field: {exc})") from None
+
+
+def _json_safe(value: Any) -> Any:
+    """``value`` with NaN and infinities replaced by None (JSON has no such numbers)."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Any], Any]) -> None:

@@ -254,7 +254,7 @@ def _bad_scenario(kind: str) -> dict[str, Any]:
     [
         ("not_psd", [], "targets.list[1].w_cov: not positive semidefinite"),
         ("typo", [], "pursuers.sensing.lamda: unknown key"),
-        ("casadi_option", [], "planner.options: rejected by CasADi"),
+        ("casadi_option", [], "planner.options.ipopt.no_such_option: rejected by CasADi ipopt: No such IPOPT option"),
         ("missing_file", [], "no_such.yaml: no such file"),
         ("good", ["--strategy", "bogus"], "argument --strategy: invalid choice"),
         ("good", ["--strategy", "receding", "--horizon", "99"], "--horizon: must not exceed steps"),

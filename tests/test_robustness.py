@@ -40,6 +40,9 @@ EVERY_PLANNER = [
     for solver in SOLVERS
 ]
 ARRAYS = ("states", "positions", "controls", "plan_controls", "objective")
+#: Mass and first-moment tolerance of the lattice regime: it integrates each axis to
+#: 5 standard deviations (about 6e-7 of the mass lies beyond).
+LATTICE_TOL = 2e-6
 
 
 # ---------------------------------------------------------------------------
@@ -106,8 +109,9 @@ def _double_integrator(n: int = 3, steps: int = 5, **planner: Any) -> dict[str, 
 
 
 def _hard(**planner: Any) -> dict[str, Any]:
-    """Fast pursuers, sharp-ish sensors and a fast target: no solver converges in 2 iterations
-    whatever the strategy (checked for ipopt and sqpmethod, greedy, receding 3 and full)."""
+    """Fast pursuers, sharp-ish sensors and a fast target: with ``max_iter`` 1 or 2 no
+    strategy x solver converges at every step (small_dict's scenario is too easy for that:
+    full + sqpmethod converges in 2 iterations from its greedy warm start)."""
     d = small_dict(steps=4, grid={"cells": [12, 12]}, planner=dict(planner))
     d["pursuers"]["dynamics"]["u_lower"] = [-3.0, -3.0]
     d["pursuers"]["dynamics"]["u_upper"] = [3.0, 3.0]
@@ -199,8 +203,8 @@ def test_rank_deficient_noise_puts_the_mass_on_a_line(target: dict[str, Any]) ->
     for t in range(1, sc.steps + 1):
         mean, cov = pn.target_moments(sc, t)
         mass, first = _line_moments(sc.region, mean[0], cov[0])
-        assert W[t].sum() == pytest.approx(mass, abs=1e-9), t
-        np.testing.assert_allclose(W[t] @ quad.nodes, first, atol=1e-9)
+        assert W[t].sum() == pytest.approx(mass, abs=LATTICE_TOL), t
+        np.testing.assert_allclose(W[t] @ quad.nodes, first, atol=LATTICE_TOL)
         # the cubic stencil reaches 2 cells from a point (3.5 beside a face of Q)
         normal = np.linalg.eigh(cov[0])[1][:, 0]
         off_line = np.abs((quad.nodes - mean[0]) @ normal) > 5 * h
@@ -231,8 +235,8 @@ def test_a_line_of_mass_crossing_a_face_is_cut_exactly(lower: list[float], upper
     w = gaussian_node_masses(quad, region, mu, cov)
     mass, first = _line_moments(region, mu, cov)
     assert 0.4 < mass < 0.99
-    assert w.sum() == pytest.approx(mass, abs=1e-9)
-    np.testing.assert_allclose(w @ quad.nodes, first, atol=1e-9)
+    assert w.sum() == pytest.approx(mass, abs=LATTICE_TOL)
+    np.testing.assert_allclose(w @ quad.nodes, first, atol=LATTICE_TOL)
 
 
 def test_a_rank_deficient_target_leaving_the_region_end_to_end() -> None:
@@ -241,7 +245,7 @@ def test_a_rank_deficient_target_leaving_the_region_end_to_end() -> None:
     W = coverage_weights(sc)
     for t in range(1, sc.steps + 1):
         mean, cov = pn.target_moments(sc, t)
-        assert W[t].sum() == pytest.approx(_line_moments(sc.region, mean[0], cov[0])[0], abs=1e-9)
+        assert W[t].sum() == pytest.approx(_line_moments(sc.region, mean[0], cov[0])[0], abs=LATTICE_TOL)
     assert W[-1].sum() < 0.1
     for solver in SOLVERS:
         _assert_sound(sc, _solve(sc, "receding", 3, solver))
@@ -367,23 +371,26 @@ def test_one_and_three_dimensional_regions(make: Any, strategy: str, horizon: in
     assert res.positions.shape[-1] == sc.dim and res.objective_total > 0
 
 
+_QRQP_STALLS = pytest.mark.xfail(
+    strict=True, raises=pn.SolverWarning,
+    reason="sqpmethod with qrqp stalls on the double integrator's multi-step windows: the steps "
+           "vanish but the dual infeasibility stays at ~2e-3 (inaccurate QP multipliers), so it "
+           "ends with Search_Direction_Becomes_Too_Small at IPOPT's optimum",
+)
+
+
 @pytest.mark.parametrize(
     "strategy, horizon, solver",
     [
-        pytest.param("greedy", 1, "ipopt", id="greedy-ipopt"),
-        pytest.param("receding", 3, "ipopt", id="receding-ipopt"),
-        pytest.param(
-            "greedy", 1, "sqpmethod", id="greedy-sqpmethod",
-            marks=pytest.mark.xfail(
-                strict=True, raises=pn.SolverWarning,
-                reason="planner.solver_defaults: sqpmethod's eigen-clip convexification needs "
-                       "more than its default max_iter_eig=50 on the double integrator's "
-                       "Hessian; the solve then returns early with no status of its own",
-            ),
-        ),
+        pytest.param(strategy, horizon, solver, id=f"{strategy}-{solver}",
+                     marks=[_QRQP_STALLS] if solver == "sqpmethod" and strategy != "greedy" else [])
+        for strategy, horizon in STRATEGIES
+        for solver in SOLVERS
     ],
 )
-def test_double_integrator_fleet_of_three(strategy: str, horizon: int, solver: str) -> None:
+def test_double_integrator_fleet_of_three(strategy: str, horizon: int | None, solver: str) -> None:
+    """State [x, y, vx, vy], acceleration input, position = C s.  (Greedy sqpmethod needs
+    ``max_iter_eig`` above CasADi's default 50 for the convexification of this Hessian.)"""
     sc = _load(_double_integrator())
     res = _solve(sc, strategy, horizon, solver)
     _assert_sound(sc, res)
@@ -392,40 +399,35 @@ def test_double_integrator_fleet_of_three(strategy: str, horizon: int, solver: s
                                + 0.02 * res.plan_controls, atol=1e-9)
 
 
-def test_double_integrator_sqpmethod_converges_with_a_larger_eigen_budget() -> None:
-    """The workaround (and proposed default) for the xfail above: ``max_iter_eig``."""
-    sc = _load(_double_integrator(solver="sqpmethod", options={"max_iter_eig": 10000}))
-    _assert_sound(sc, _solve(sc))
-
-
-def test_double_integrator_fleet_does_not_converge_with_sqpmethod_defaults_but_stays_feasible() -> None:
-    """What the failure above does today: statuses say so, the trajectory stays feasible."""
-    sc = _load(_double_integrator(solver="sqpmethod"))
+def test_double_integrator_sqpmethod_failures_stay_feasible() -> None:
+    """Whatever the stalled windows above do, the statuses say so and the result is feasible."""
+    sc = _load(_double_integrator(solver="sqpmethod", strategy="full"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pn.SolverWarning)
         res = pn.solve(sc)
     _assert_sound(sc, res, converged=False)
 
 
-@pytest.mark.xfail(
-    strict=True, raises=pn.SolverWarning,
-    reason="full + sqpmethod: the greedy warm start is already optimal but has no multipliers; "
-           "the first step is ~1e-16 and sqpmethod stops with Search_Direction_Becomes_Too_Small "
-           "before it checks the corrected duals (planner.solver_defaults: min_iter 2)",
-)
-def test_full_sqpmethod_from_the_corners() -> None:
-    """Pursuers starting in opposite corners of Q."""
+def test_a_solve_without_a_status_keeps_its_iterate() -> None:
+    """CasADi's own max_iter_eig (50) makes sqpmethod stop in its 2nd iteration with no
+    status; the step is rightly 'failed', but the first iteration's progress must be kept."""
+    sc = _load(_double_integrator(n=2, solver="sqpmethod", options={"max_iter_eig": 50}))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+        coast = pn.solve(sc.with_planner(options={"max_iter": 0}))
+    _assert_sound(sc, res, converged=False)
+    assert res.objective_total > coast.objective_total + 0.1
+
+
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_pursuers_starting_in_the_corners(strategy: str, horizon: int | None, solver: str) -> None:
+    """Pursuers in opposite corners of Q.  (full + sqpmethod used to stop after one ~1e-16
+    step from its already optimal greedy warm start: it needs ``min_iter`` 2.)"""
     d = small_dict(steps=3)
     d["pursuers"]["list"] = [{"s0": [2.0, 2.0]}, {"s0": [-2.0, -2.0]}]
     sc = _load(d)
-    _assert_sound(sc, _solve(sc, "full", None, "sqpmethod"))
-
-
-def test_full_sqpmethod_from_the_corners_converges_with_min_iter_2() -> None:
-    d = small_dict(steps=3, planner={"options": {"min_iter": 2}})
-    d["pursuers"]["list"] = [{"s0": [2.0, 2.0]}, {"s0": [-2.0, -2.0]}]
-    sc = _load(d)
-    _assert_sound(sc, _solve(sc, "full", None, "sqpmethod"))
+    _assert_sound(sc, _solve(sc, strategy, horizon, solver))
 
 
 @pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
