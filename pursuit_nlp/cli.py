@@ -27,6 +27,7 @@ import numpy as np
 
 from .constraints import TOL
 from .exceptions import ResultError, ScenarioError, SolverWarning
+from .planner import check_solver_options
 from .results import RunResult, verify
 from .scenario import SOLVERS, STRATEGIES, Scenario, load_scenario
 
@@ -260,6 +261,7 @@ def _check_outdir(outdir: Path) -> str | None:
 def _validate(args: argparse.Namespace) -> int:
     try:
         sc = load_scenario(args.scenario)
+        check_solver_options(sc)
     except ScenarioError as exc:
         _print_error(exc.message, args.scenario, exc.path)
         return EXIT_BAD_INPUT

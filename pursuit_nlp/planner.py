@@ -34,7 +34,7 @@ from .exceptions import ScenarioError, SolverWarning
 from .objective import CoverageObjective
 from .scenario import Scenario
 
-__all__ = ["WindowProblem", "Plan", "StepRecord", "plan", "solver_defaults"]
+__all__ = ["WindowProblem", "Plan", "StepRecord", "plan", "solver_defaults", "check_solver_options"]
 
 
 def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
@@ -242,6 +242,22 @@ def _casadi_reason(text: str) -> str:
     keys = ("Unknown option", "No such", "mismatch", "Invalid", "not")
     line = next((ln for ln in lines if any(k in ln for k in keys)), lines[-1] if lines else "rejected")
     return re.sub(r"^\S*\.(?:cpp|hpp):\d+:\s*", "", line)[:160]
+
+
+def check_solver_options(scenario: Scenario) -> None:
+    """Raise :class:`ScenarioError` naming the ``planner.options`` entry that CasADi rejects.
+
+    Builds a one-variable NLP with the scenario's solver and options (cheap); used by
+    ``pursuit-nlp validate`` so that a bad option is caught without planning.
+    """
+    pl = scenario.planner
+    if not pl.options:
+        return
+    x = ca.MX.sym("x")
+    try:
+        ca.nlpsol("probe", pl.solver, {"x": x, "f": x**2}, dict(pl.options))
+    except RuntimeError as exc:
+        raise _option_error(pl.solver, dict(pl.options), str(exc)) from None
 
 
 def _option_error(solver: str, options: dict[str, Any], text: str) -> ScenarioError:
