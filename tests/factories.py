@@ -39,3 +39,22 @@ def small_dict(**changes: Any) -> dict[str, Any]:
     d = copy.deepcopy(d)
     d.update(changes)
     return d
+
+
+def one_dimensional(steps: int = 4, cells: int = 32, starts: tuple[float, ...] = (-1.0, 1.0)) -> dict[str, Any]:
+    """A valid 1-D scenario on [-2, 2]: one target drifting right, pursuers at ``starts``."""
+    return {
+        "name": "line",
+        "region": {"lower": [-2.0], "upper": [2.0]},
+        "steps": steps,
+        "grid": {"cells": [cells]},
+        "targets": {
+            "dynamics": {"B": [[0.1]]},
+            "list": [{"x0": [0.0], "w_mean": [1.0], "w_cov": [[1.0]]}],
+        },
+        "pursuers": {
+            "dynamics": {"A": [[1.0]], "B": [[0.1]], "u_lower": [-1.0], "u_upper": [1.0]},
+            "sensing": {"lambda": 1.0},
+            "list": [{"s0": [x]} for x in starts],
+        },
+    }

@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from factories import small_dict
+from factories import small_dict, one_dimensional
 from matplotlib.axes import Axes
 from matplotlib.collections import QuadMesh
 from matplotlib.figure import Figure
@@ -207,23 +207,7 @@ def test_save_figures_writes_the_pngs(tiny, result, tmp_path):
 
 
 def test_one_dimensional_runs_get_the_figures_that_make_sense(tmp_path):
-    sc = pn.load_scenario(
-        {
-            "name": "line",
-            "region": {"lower": [-2.0], "upper": [2.0]},
-            "steps": 3,
-            "grid": {"cells": [20]},
-            "targets": {
-                "dynamics": {"B": [[0.1]]},
-                "list": [{"x0": [0.0], "w_mean": [1.0], "w_cov": [[1.0]]}],
-            },
-            "pursuers": {
-                "dynamics": {"A": [[1.0]], "B": [[0.1]], "u_lower": [-1.0], "u_upper": [1.0]},
-                "sensing": {"lambda": 1.0},
-                "list": [{"s0": [-1.0]}],
-            },
-        }
-    )
+    sc = pn.load_scenario(one_dimensional(steps=3, cells=20, starts=(-1.0,)))
     res = solve(sc)
     written = plots.save_figures(res, sc, tmp_path, animation=True)
     assert sorted(p.name for p in written) == ["control_effort.png", "objective.png"]

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from factories import SCENARIOS, small_dict
+from factories import SCENARIOS, small_dict, one_dimensional
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -83,24 +83,6 @@ def double_integrator() -> dict[str, Any]:
     }
     d["pursuers"]["list"] = [{"s0": [0.0, 1.0, 0.0, 0.0]}, {"s0": [0.0, -1.0, 0.5, 0.0]}]
     return d
-
-
-def one_dimensional() -> dict[str, Any]:
-    return {
-        "name": "line",
-        "region": {"lower": [-2.0], "upper": [2.0]},
-        "steps": 4,
-        "grid": {"cells": [32]},
-        "targets": {
-            "dynamics": {"B": [[0.1]]},
-            "list": [{"x0": [0.0], "w_mean": [1.0], "w_cov": [[1.0]]}],
-        },
-        "pursuers": {
-            "dynamics": {"A": [[1.0]], "B": [[0.1]], "u_lower": [-1.0], "u_upper": [1.0]},
-            "sensing": {"lambda": 1.0},
-            "list": [{"s0": [-1.0]}, {"s0": [1.0]}],
-        },
-    }
 
 
 def three_dimensional() -> dict[str, Any]:
