@@ -8,8 +8,7 @@ least-effort controls that realise them (P2).
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
+from ._version import __version__
 from .exceptions import PursuitError, ResultError, ScenarioError, SolverWarning
 from .objective import CoverageObjective, expected_coverage
 from .quadrature import coverage_weights, integration_grid
@@ -19,28 +18,23 @@ from .scenario import Scenario, load_scenario
 from .simulation import Evaluation, evaluate
 from .targets import sample_target_trajectories, target_moments
 
-try:
-    __version__ = version("pursuit-nlp")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+unknown"
-
 __all__ = [
-    "__version__",
-    "PursuitError",
-    "ScenarioError",
-    "ResultError",
-    "SolverWarning",
-    "Scenario",
-    "load_scenario",
-    "target_moments",
-    "sample_target_trajectories",
-    "integration_grid",
-    "coverage_weights",
     "CoverageObjective",
-    "expected_coverage",
-    "solve",
-    "RunResult",
-    "verify",
-    "evaluate",
     "Evaluation",
+    "PursuitError",
+    "ResultError",
+    "RunResult",
+    "Scenario",
+    "ScenarioError",
+    "SolverWarning",
+    "__version__",
+    "coverage_weights",
+    "evaluate",
+    "expected_coverage",
+    "integration_grid",
+    "load_scenario",
+    "sample_target_trajectories",
+    "solve",
+    "target_moments",
+    "verify",
 ]

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["compile_functions", "cache_dir", "compiler"]
+__all__ = ["cache_dir", "compile_functions", "compiler"]
 
 
 def cache_dir() -> Path:
@@ -63,7 +63,7 @@ def compile_functions(functions: list[ca.Function], prefix: str) -> tuple[list[c
             finally:
                 os.chdir(cwd)
             code = src_tmp.read_bytes()
-            key = hashlib.sha256(code + ca.__version__.encode()).hexdigest()[:20]
+            key = hashlib.sha256(code + str(getattr(ca, "__version__", "")).encode()).hexdigest()[:20]
             folder = cache_dir()
             folder.mkdir(parents=True, exist_ok=True)
             lib = folder / f"{prefix}_{key}.so"

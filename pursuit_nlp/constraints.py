@@ -10,7 +10,7 @@ import numpy as np
 
 from .scenario import Scenario
 
-__all__ = ["step_violation", "trajectory_violations", "TOL"]
+__all__ = ["TOL", "step_violation", "trajectory_violations"]
 
 #: Default tolerance of the checks.
 TOL = 1e-6

@@ -21,7 +21,7 @@ import scipy.sparse as sp  # qpsolvers depends on scipy; OSQP takes sparse matri
 
 from .scenario import Scenario
 
-__all__ = ["ControlSolution", "synthesize_controls", "RESIDUAL_TOL"]
+__all__ = ["RESIDUAL_TOL", "ControlSolution", "synthesize_controls"]
 
 #: Largest ``|B u_t - (s_t - A s_{t-1})|`` for which P2's inputs reproduce the plan.
 RESIDUAL_TOL = 1e-8

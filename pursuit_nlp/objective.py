@@ -25,11 +25,11 @@ from .sensing import joint_detection, joint_detection_at, sensing_function
 
 __all__ = [
     "CoverageObjective",
-    "coverage_function",
     "coverage_derivatives",
-    "expected_coverage",
-    "coverage_value",
+    "coverage_function",
     "coverage_gradient_eq17",
+    "coverage_value",
+    "expected_coverage",
 ]
 
 
@@ -94,9 +94,9 @@ def coverage_derivatives(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -
     for name, exprs in (("val", [value]), ("grad", [value, grad]), ("hess", [hess])):
         node = ca.Function(f"coverage_{name}_node", [q, w, P], exprs)
         mapped = node.map(f"coverage_{name}_sum", "serial", K, [2], list(range(len(exprs))))
-        res = mapped(Q, Wrow, Pm)
-        res = list(res) if isinstance(res, (tuple, list)) else [res]
-        out.append(ca.Function(f"coverage_{name}", [Pm, Wm], res))
+        called = mapped(Q, Wrow, Pm)
+        results = list(called) if isinstance(called, (tuple, list)) else [called]
+        out.append(ca.Function(f"coverage_{name}", [Pm, Wm], results))
     return out
 
 

@@ -34,7 +34,7 @@ from .exceptions import ScenarioError, SolverWarning
 from .objective import CoverageObjective
 from .scenario import Scenario
 
-__all__ = ["WindowProblem", "Plan", "StepRecord", "plan", "solver_defaults", "check_solver_options"]
+__all__ = ["Plan", "StepRecord", "WindowProblem", "check_solver_options", "plan", "solver_defaults"]
 
 
 def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
@@ -135,7 +135,7 @@ class WindowProblem:
         # The objective -sum_t H(P_t, W_t) and its derivatives, assembled from the
         # coverage functions' own gradient and Hessian: P_t = M_t x is linear in x, so
         # grad = -sum M_t^T dH and hess = -sum M_t^T d2H M_t (block diagonal over steps).
-        f, grad, hess_f = 0, ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
+        f, grad, hess_f = ca.MX(0), ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
         for t, pos in enumerate(positions):
             Pt = ca.horzcat(*pos)
             Mt = ca.DM(ca.Function("M", [x], [ca.jacobian(ca.vec(Pt), x)])(0))
@@ -149,7 +149,7 @@ class WindowProblem:
         nlp = {"x": x, "p": p, "f": f, "g": g}
 
         pl = scenario.planner
-        opts = solver_defaults(pl.solver, pl.max_iter)
+        opts: dict[str, Any] = solver_defaults(pl.solver, pl.max_iter)
         opts["calc_lam_p"] = False  # no sensitivities to the parameters are needed
         if pl.solver == "sqpmethod" and pl.strategy == "full":
             # started from the greedy plan, the first step is ~0 but brings the duals; without a
@@ -219,6 +219,7 @@ class WindowProblem:
         p = np.concatenate([np.ravel(s_prev), W.ravel()])  # vec of (K, L) = rows of (L, K)
         x0 = np.clip(x0, lbx, ubx)
         t0 = time.perf_counter()
+        stats: dict[str, Any]
         try:
             sol = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             x = np.asarray(sol["x"]).ravel()
@@ -226,7 +227,7 @@ class WindowProblem:
             x, stats = x0, {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False}
         else:
             try:
-                stats = self.solver.stats()
+                stats = dict(self.solver.stats())
             except RuntimeError:  # e.g. sqpmethod stopped by a failed convexification
                 stats = {"return_status": "no_status", "success": False}
         elapsed = time.perf_counter() - t0

@@ -43,13 +43,13 @@ from .targets import all_target_moments, target_moments
 
 __all__ = [
     "Quadrature",
-    "integration_grid",
-    "gaussian_node_masses",
-    "gaussian_masses",
-    "target_node_masses",
     "aggregate_weights",
-    "step_weights",
     "coverage_weights",
+    "gaussian_masses",
+    "gaussian_node_masses",
+    "integration_grid",
+    "step_weights",
+    "target_node_masses",
 ]
 
 #: Half-width of the eigen-lattice, in standard deviations (mass beyond: < 1e-10).

@@ -125,7 +125,7 @@ class RunResult:
         """Write the arrays and metadata to an ``.npz`` file (atomically, no pickle)."""
         meta = {k: v for k, v in self.to_dict().items() if k not in _ARRAYS}
         arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
-        atomic_write(path, lambda f: np.savez(f, meta=np.array(json.dumps(meta)), **arrays))
+        atomic_write(path, lambda f: np.savez(f, meta=np.array(json.dumps(meta)), **arrays))  # type: ignore[arg-type]
 
     @classmethod
     def from_npz(cls, path: str | os.PathLike[str]) -> RunResult:

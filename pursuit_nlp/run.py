@@ -9,6 +9,7 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
+from ._version import __version__
 from .control import synthesize_controls
 from .objective import CoverageObjective
 from .planner import plan
@@ -20,9 +21,7 @@ __all__ = ["solve", "versions"]
 
 def versions() -> dict[str, str]:
     """Versions of the software that produced a result."""
-    from . import __version__
-
-    return {"pursuit_nlp": __version__, "casadi": ca.__version__, "numpy": np.__version__,
+    return {"pursuit_nlp": __version__, "casadi": str(getattr(ca, "__version__", "?")), "numpy": np.__version__,
             "python": platform.python_version()}
 
 

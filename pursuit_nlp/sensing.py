@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["sensing_function", "joint_detection", "joint_detection_at"]
+__all__ = ["joint_detection", "joint_detection_at", "sensing_function"]
 
 
-def sensing_function(d2: Any, lam: float, f0: float = 1.0, xp: ModuleType = np) -> Any:
+def sensing_function(d2: Any, lam: Any, f0: Any = 1.0, xp: ModuleType = np) -> Any:
     """Detection probability of one sensor at squared distance ``d2`` (eq. 6).
 
     .. math:: f(d) = f_0 \\, e^{-\\lambda d^2}
@@ -35,7 +35,8 @@ def sensing_function(d2: Any, lam: float, f0: float = 1.0, xp: ModuleType = np) 
     return f0 * xp.exp(-lam * d2)
 
 
-def joint_detection(d2: Sequence[Any], lams: Sequence[float], f0s: Sequence[float], xp: ModuleType = np) -> Any:
+def joint_detection(d2: Sequence[Any], lams: Sequence[float] | np.ndarray, f0s: Sequence[float] | np.ndarray,
+                    xp: ModuleType = np) -> Any:
     """Probability that at least one of ``n`` independent sensors detects (eq. 8).
 
     .. math:: \\mathcal{F}(q, p) = 1 - \\prod_{i=1}^n \\bigl(1 - f_i(\\|q - p_i\\|)\\bigr)

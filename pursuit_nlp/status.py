@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["OPTIMAL", "ACCEPTABLE", "MAX_ITER", "INFEASIBLE", "FAILED", "CONVERGED", "classify"]
+__all__ = ["ACCEPTABLE", "CONVERGED", "FAILED", "INFEASIBLE", "MAX_ITER", "OPTIMAL", "classify"]
 
 OPTIMAL = "optimal"
 """The solver met its tolerances."""

@@ -22,12 +22,12 @@ import numpy as np
 from .scenario import Scenario, Target
 
 __all__ = [
-    "reach_moments",
-    "lemma2_moments",
-    "target_moments",
     "all_target_moments",
-    "sample_target_trajectories",
+    "lemma2_moments",
     "psd_sqrt",
+    "reach_moments",
+    "sample_target_trajectories",
+    "target_moments",
 ]
 
 

@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 import yaml
-
 from factories import small_dict
+
 from pursuit_nlp import cli
 
 Mutation = Callable[[dict[str, Any]], None]

@@ -5,10 +5,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from factories import small_dict
 from scipy.stats import multivariate_normal
 
 import pursuit_nlp as pn
-from factories import small_dict
 from pursuit_nlp.objective import CoverageObjective, coverage_gradient_eq17, coverage_value
 from pursuit_nlp.sensing import joint_detection_at
 

@@ -6,10 +6,10 @@ import warnings
 
 import numpy as np
 import pytest
+from factories import small_dict
 
 import pursuit_nlp as pn
 from benchmarks.baseline import slsqp_step
-from factories import small_dict
 from pursuit_nlp import status as st
 from pursuit_nlp.constraints import TOL, trajectory_violations
 from pursuit_nlp.objective import CoverageObjective

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from factories import small_dict
 
 import pursuit_nlp as pn
 from pursuit_nlp.targets import lemma2_moments, reach_moments
-
-from factories import small_dict
 
 
 def _skewed_scenario() -> pn.Scenario:
