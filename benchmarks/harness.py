@@ -60,7 +60,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 #: The entries of ``RunResult.timings``.
 TIMINGS = ("weights_s", "build_s", "solve_s", "control_s", "total_s")
 #: The metrics of one ``pursuit_nlp.solve`` run (see :func:`run_solve`).
-SOLVE_METRICS = ("wall_s", *TIMINGS, "per_solve_s", "objective", "iterations", "failed_steps")
+SOLVE_METRICS = ("wall_s", *TIMINGS, "other_s", "per_solve_s", "objective", "iterations", "failed_steps")
 
 
 # ---------------------------------------------------------------------------
@@ -108,6 +108,11 @@ def _commit() -> str | None:
     return None
 
 
+#: HEAD when this process started: the package's code was imported then, so the figures
+#: belong to this commit (plus any uncommitted changes), even if HEAD moves during a run.
+_COMMIT_AT_START = _commit()
+
+
 def _version(module: str) -> str:
     try:
         return str(__import__(module).__version__)
@@ -148,7 +153,8 @@ def machine_info() -> dict[str, Any]:
         "scipy": _version("scipy"),
         "matplotlib": _version("matplotlib"),
         "pursuit_nlp": pn.__version__,
-        "commit": _commit(),
+        "commit": _COMMIT_AT_START,
+        "commit_now": _commit() if _commit() != _COMMIT_AT_START else None,
         "c_compiler": _compiler(),
         "PURSUIT_NLP_COMPILE": os.environ.get("PURSUIT_NLP_COMPILE", ""),
     }
@@ -253,7 +259,8 @@ def run_solve(sc: Scenario, strategy: str | None = None, horizon: int | None = N
               solver: str | None = None) -> dict[str, Any]:
     """One timed ``pursuit_nlp.solve`` call and what it reports.
 
-    ``wall_s`` is the whole call timed here; ``per_solve_s`` is ``solve_s`` divided by
+    ``wall_s`` is the whole call timed here; ``other_s`` is ``total_s`` minus its four parts;
+    ``per_solve_s`` is ``solve_s`` divided by
     the number of NLP solves (one per step for ``greedy``/``receding``, one for ``full``,
     whose ``solve_s`` also holds its greedy warm start).
     """
@@ -265,7 +272,9 @@ def run_solve(sc: Scenario, strategy: str | None = None, horizon: int | None = N
     n_solves = 1 if res.strategy == "full" else sc.steps
     out: dict[str, Any] = {"wall_s": wall}
     out.update({k: float(res.timings.get(k, math.nan)) for k in TIMINGS})
+    parts = out["weights_s"] + out["build_s"] + out["solve_s"] + out["control_s"]
     out.update(
+        other_s=out["total_s"] - parts,  # the rest of solve(): objective set-up, the values of H_t, ...
         per_solve_s=out["solve_s"] / n_solves,
         n_solves=n_solves,
         objective=res.objective_total,

@@ -29,8 +29,10 @@ def _g(x: Any, digits: int = 3) -> str:
     if isinstance(x, float):
         if x == 0:
             return "0"
-        if abs(x) >= 1000 or abs(x) < 1e-3:
-            return f"{x:.{digits}g}" if abs(x) >= 1000 else f"{x:.2e}"
+        if abs(x) >= 1000:
+            return f"{x:.0f}"
+        if abs(x) < 1e-3:
+            return f"{x:.2e}"
         return f"{x:.{digits}g}"
     return str(x)
 

@@ -157,8 +157,9 @@ def horizon(repeats: int, out: Path, *, scenario: Scenario | None = None,
         errorbar(axes[2], x + off, rows, "objective", label=s, color=COLORS.get(s))
         for xi, r in zip(x, rows, strict=True):
             if not r.get("converged", True):
-                axes[0].annotate("not conv.", (xi + off, r["wall_s_median"]), fontsize=7,
-                                 textcoords="offset points", xytext=(4, 4), color=COLORS.get(s))
+                for ax, m in ((axes[0], "wall_s"), (axes[2], "objective")):
+                    ax.annotate("not converged", (xi + off, r[f"{m}_median"]), fontsize=7,
+                                textcoords="offset points", xytext=(-30, -12), color=COLORS.get(s))
     titles = ("whole solve() call", "per NLP solve (solve_s / number of solves)",
               "objective reached, sum_t H_t")
     ylabels = ("time [s]", "time per solve [ms]", "objective")
@@ -204,13 +205,16 @@ def _count_plot(out: Path, name: str, summary: Sequence[dict[str, Any]], key: st
         errorbar(axes[0], x, rows, "wall_s", color=c, label=f"{s}: whole solve() call  {notes.get(s, '')}")
         errorbar(axes[0], x, rows, "solve_s", color=c, linestyle="--", marker="s",
                  label=f"{s}: P1 solves only (solve_s)")
+        if k == 0:  # the same computation whichever the solver
+            errorbar(axes[0], x, rows, "weights_s", color="tab:green", linestyle=":", marker="^",
+                     label=f"coverage weights (weights_s, in the {s} runs)")
         errorbar(axes[1], x, rows, "per_solve_s", scale=1e3, color=c, label=f"{s}")
     axes[0].set_ylabel("time [s]")
     axes[0].set_title("run time")
     axes[1].set_ylabel("time per one-step solve [ms]")
     axes[1].set_title("per NLP solve (solve_s / steps)")
-    for ax in axes:  # from 0, with room for the legend above the data
-        ax.set_ylim(0, 1.45 * ax.get_ylim()[1])
+    for ax, room in zip(axes, (1.6, 1.3), strict=True):  # from 0, with room for the legend
+        ax.set_ylim(0, room * ax.get_ylim()[1])
     for ax in axes:
         ax.set_xlabel(xlabel)
         ax.set_xticks(sorted({r[key] for r in summary}))
@@ -456,7 +460,8 @@ def scale(repeats: int, out: Path, *, big: Scenario | None = None, full10: Scena
     x = np.arange(len(summary))
     bottom = np.zeros(len(summary))
     parts = (("weights_s", "coverage weights", "tab:green"), ("build_s", "NLP construction", "tab:purple"),
-             ("solve_s", "P1 solves", "tab:blue"), ("control_s", "P2 controls", "tab:brown"))
+             ("solve_s", "P1 solves", "tab:blue"), ("control_s", "P2 controls", "tab:brown"),
+             ("other_s", "rest of solve() (objective set-up, values of H_t)", "tab:pink"))
     for m, lab, c in parts:
         v = np.array([r[f"{m}_median"] for r in summary], dtype=float)
         ax.bar(x, v, bottom=bottom, color=c, label=lab, width=0.6)
@@ -709,8 +714,10 @@ def _profile_plot(out: Path, sc: Scenario, summary: Sequence[dict[str, Any]], co
              ("convexify_s", "convexify", "tab:olive"),
              ("internals_s", "other solver internals", "tab:gray"),
              ("wrapper_s", "Python wrapper (bounds, parameters)", "lightgray"))
+    # medians of each part, scaled so that they add up to 100% (medians need not add up)
+    total = np.array([sum(r[f"{m}_median"] for m, _, _ in parts) for r in summary], dtype=float)
     for m, lab, c in parts:
-        v = np.array([100 * r[f"{m}_median"] / r["outer_s_median"] for r in summary], dtype=float)
+        v = np.array([100 * r[f"{m}_median"] for r in summary], dtype=float) / total
         axes[0].barh(y, v, left=left, color=c, label=lab)
         for yi, li, vi in zip(y, left, v, strict=True):
             if vi >= 6:
@@ -718,7 +725,7 @@ def _profile_plot(out: Path, sc: Scenario, summary: Sequence[dict[str, Any]], co
         left += v
     axes[0].set_yticks(y, names, fontsize=8)
     axes[0].set_xlim(0, 100)
-    axes[0].set_xlabel("share of the time of the solver calls [%] (medians)")
+    axes[0].set_xlabel("share of the time of WindowProblem.solve [%] (medians of each part, normalised)")
     axes[0].set_title(f"where the time goes ({sc.name}, {sc.steps} steps)")
     axes[0].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3)
 
