@@ -9,6 +9,7 @@ least-effort controls that realise them (P2).
 from __future__ import annotations
 
 from ._version import __version__
+from .campaign import Campaign, campaign_metrics, run_campaign
 from .exceptions import PursuitError, ResultError, ScenarioError, SolverWarning
 from .objective import CoverageObjective, expected_coverage
 from .quadrature import coverage_weights, integration_grid
@@ -17,9 +18,14 @@ from .run import solve
 from .scenario import Scenario, load_scenario
 from .simulation import Evaluation, evaluate
 from .targets import sample_target_trajectories, target_moments
+from .tracking import BeliefFilter, Episode, EpisodeRunner
 
 __all__ = [
+    "BeliefFilter",
+    "Campaign",
     "CoverageObjective",
+    "Episode",
+    "EpisodeRunner",
     "Evaluation",
     "PursuitError",
     "ResultError",
@@ -28,11 +34,13 @@ __all__ = [
     "ScenarioError",
     "SolverWarning",
     "__version__",
+    "campaign_metrics",
     "coverage_weights",
     "evaluate",
     "expected_coverage",
     "integration_grid",
     "load_scenario",
+    "run_campaign",
     "sample_target_trajectories",
     "solve",
     "target_moments",

@@ -1,4 +1,4 @@
-"""The ``pursuit-nlp`` command line: ``solve``, ``validate`` and ``check`` (SPEC section 3).
+"""The ``pursuit-nlp`` command line: ``solve``, ``validate``, ``check`` and ``simulate`` (SPEC section 3).
 
 Exit status: 0 solved (or valid, or the check passed); 1 finished but some solve did
 not converge (the result is still written), or a check found a violation; 2 bad input
@@ -86,6 +86,21 @@ examples:
   pursuit-nlp solve scenarios/paper_fig4.yaml -o out/fig4 --animate
   pursuit-nlp solve scenarios/paper_fig4.yaml --strategy receding --horizon 5
   pursuit-nlp solve scenarios/paper_fig4.yaml --solver sqpmethod --no-plots --quiet"""
+
+
+_SIMULATE_EPILOG = """\
+outputs (in OUTDIR, default results/<scenario name>/simulate-<mode>):
+  metrics.json             mode, runs, detected_fraction_mean, detected_fraction_ci95,
+                           episodes_per_second, tracking error, time to first detection
+  episodes/<mode>_NNNN.csv one row per step and target: truth, belief mean, detections
+  detected_fraction.png    share of targets detected per step with a 95 % band
+  tracking_error.png       distance of the belief mean to the target per step
+  first_detection.png      histogram of the step of each target's first detection
+Written atomically, like 'solve'.  Exit status 1 when some solve did not converge.
+
+examples:
+  pursuit-nlp simulate scenarios/paper_fig4.yaml --runs 200 --mode both --workers 2
+  pursuit-nlp simulate scenarios/paper_fig4.yaml --runs 1000 --dask tcp://scheduler:8786"""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -177,6 +192,33 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file it was solved from")
     p.set_defaults(run=_check)
+
+    p = sub.add_parser(
+        "simulate",
+        help="run a Monte Carlo campaign of open- or closed-loop tracking episodes",
+        description="Run N seeded episodes: open loop (the plan of 'solve', from the priors) or\n"
+        "closed loop (replanned every step from Bayes beliefs updated with detections and\n"
+        "missed detections), and write metrics.json, one CSV per episode and figures.",
+        epilog=_SIMULATE_EPILOG,
+        formatter_class=fmt,
+    )
+    p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file")
+    p.add_argument("--runs", type=_positive_int, default=100, metavar="N",
+                   help="number of episodes (default 100)")
+    p.add_argument("--mode", choices=("open", "closed", "both"), default="closed",
+                   help="open: the open-loop plan; closed: replan from the beliefs; both: the two "
+                   "on the same seeds, with their paired difference (default closed)")
+    p.add_argument("--workers", type=_positive_int, default=1, metavar="K",
+                   help="local worker processes (default 1)")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run on an existing dask.distributed cluster (scheduler address)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="campaign seed (default: the scenario's seed)")
+    p.add_argument("-o", "--output", metavar="OUTDIR", type=Path,
+                   help="folder for the outputs (default: results/<scenario name>/simulate-<mode>)")
+    p.add_argument("--no-plots", action="store_true", help="write metrics.json and the CSVs only")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
+    p.set_defaults(run=_simulate)
     return parser
 
 
@@ -185,7 +227,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
-        parser.error("a command is required: solve, validate or check")
+        parser.error("a command is required: solve, validate, check or simulate")
     try:
         return int(args.run(args))
     except KeyboardInterrupt:
@@ -584,3 +626,68 @@ def _check(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     print("ok: every constraint holds and the objective matches")
     return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# simulate
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .campaign import campaign_metrics, run_campaign, write_campaign
+
+    try:
+        sc = load_scenario(args.scenario)
+        check_solver_options(sc)
+    except ScenarioError as exc:
+        _print_error(exc.message, args.scenario, exc.path)
+        return EXIT_BAD_INPUT
+    if args.seed is not None and args.seed < 0:
+        _print_error(f"--seed: must be at least 0, not {args.seed}")
+        return EXIT_BAD_INPUT
+    if args.dask is not None:
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            _print_error("--dask: dask.distributed is not installed (pip install 'pursuit-nlp[dask]')")
+            return EXIT_BAD_INPUT
+    outdir: Path = (args.output if args.output is not None
+                    else Path("results") / sc.name / f"simulate-{args.mode}")
+    problem = _check_outdir(outdir)
+    if problem is not None:
+        _print_error(problem, outdir)
+        return EXIT_BAD_INPUT
+    modes = ("open", "closed") if args.mode == "both" else (args.mode,)
+    campaigns = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SolverWarning)
+        for mode in modes:
+            bar = tqdm(total=args.runs, desc=f"{mode} loop", unit="episode", file=sys.stderr,
+                       disable=args.quiet or not sys.stderr.isatty(), leave=False,
+                       dynamic_ncols=True)
+            try:
+                campaigns.append(run_campaign(
+                    sc, args.runs, mode, seed=args.seed, workers=args.workers, dask=args.dask,
+                    progress=lambda done, bar=bar: bar.update(done - bar.n)))
+            except OSError as exc:  # e.g. a Dask scheduler that cannot be reached
+                _print_error(f"cannot run the campaign ({' '.join(str(exc).split())[:200]}); "
+                             "nothing was written", args.dask or "")
+                return EXIT_BAD_INPUT
+            finally:
+                bar.close()
+    try:
+        write_campaign(outdir, campaigns, plots=not args.no_plots)
+    except OSError as exc:
+        _print_error(f"cannot write the outputs ({exc.strerror or exc}); nothing was written", outdir)
+        return EXIT_BAD_INPUT
+    metrics = [campaign_metrics(c) for c in campaigns]
+    if not args.quiet:
+        for m in metrics:
+            lo, hi = m["detected_fraction_ci95"]
+            print(f"{m['mode']:>6} loop: {m['runs']} runs, detected {m['detected_fraction_mean']:.3f} "
+                  f"[{lo:.3f}, {hi:.3f}] of target-steps, tracking error "
+                  f"{m['tracking_error_mean']:.3f}, {m['episodes_per_second']:.2f} episodes/s")
+        print(f"outputs in {outdir}")
+    failed = sum(m["solves_not_converged"] for m in metrics)
+    return EXIT_OK if failed == 0 else EXIT_FAILED

@@ -32,6 +32,7 @@ __all__ = [
     "PursuerDynamics",
     "Pursuer",
     "Planner",
+    "Tracking",
     "Scenario",
     "load_scenario",
     "STRATEGIES",
@@ -162,6 +163,30 @@ class Planner:
 
 
 @dataclass(frozen=True)
+class Tracking:
+    """The measurement model and belief filter of closed-loop tracking (``tracking:`` section).
+
+    Attributes
+    ----------
+    measurement_cov
+        ``R`` (``m x m``, symmetric PSD): a detection of a target at ``x`` yields
+        ``z = x + v`` with ``v ~ N(0, R)``.
+    filter
+        The belief representation; ``point-mass`` (masses on the integration grid).
+    """
+
+    measurement_cov: np.ndarray
+    filter: str = "point-mass"
+
+
+#: Belief representations offered by ``tracking.filter``.
+FILTERS = ("point-mass",)
+
+#: ``tracking.measurement_cov`` when the section or the key is left out: ``R = 0.01 I``.
+DEFAULT_MEASUREMENT_VAR = 0.01
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole validated scenario (SPEC section 2)."""
 
@@ -179,6 +204,7 @@ class Scenario:
     seed: int = 0
     description: str = ""
     source: str | None = None
+    tracking: Tracking | None = None
 
     @property
     def dim(self) -> int:
@@ -543,7 +569,7 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         data,
         "",
         ("region", "steps", "grid", "targets", "pursuers"),
-        ("name", "description", "aggregate", "planner", "control", "seed"),
+        ("name", "description", "aggregate", "planner", "control", "seed", "tracking"),
     )
     name = data.get("name", default_name)
     if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
@@ -567,6 +593,7 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
     planner = _planner(data.get("planner", {}), steps)
     weight = _control(data.get("control", {}), dynamics.input_dim)
     seed = _integer(data.get("seed", 0), "seed", 0)
+    tracking = _tracking(data["tracking"], m) if "tracking" in data else None
     sc = Scenario(
         name=name,
         description=description,
@@ -582,6 +609,7 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         control_weight=weight,
         seed=seed,
         source=source,
+        tracking=tracking,
     )
     _check_start(sc)
     return sc
@@ -808,3 +836,14 @@ def _control(data: Any, r: int) -> np.ndarray:
             raise ScenarioError("control.weight", f"must be at least 0, not {x:g}")
         W = _frozen(x * np.eye(r))
     return W
+
+
+def _tracking(data: Any, m: int) -> Tracking:
+    data = {} if data is None else data  # an empty section means the defaults
+    data = _keys(data, "tracking", (), ("measurement_cov", "filter"))
+    if "measurement_cov" in data:
+        R = _psd(data["measurement_cov"], "tracking.measurement_cov", m, "the region's dimension")
+    else:
+        R = _frozen(DEFAULT_MEASUREMENT_VAR * np.eye(m))
+    kind = _choice(data.get("filter", "point-mass"), "tracking.filter", FILTERS)
+    return Tracking(R, kind)

@@ -23,7 +23,7 @@ from pursuit_nlp.scenario import MAX_GRID_BYTES
 
 YAML11_HINT = "(YAML reads an exponent without a '.', such as 1e-3, as text: write 1.0e-3)"
 TOP_KEYS = (
-    "aggregate, control, description, grid, name, planner, pursuers, region, seed, steps, targets"
+    "aggregate, control, description, grid, name, planner, pursuers, region, seed, steps, targets, tracking"
 )
 
 # ---------------------------------------------------------------------------

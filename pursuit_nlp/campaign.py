@@ -1,0 +1,432 @@
+"""Monte Carlo campaigns of seeded tracking episodes: local processes or a Dask cluster.
+
+Episode ``e`` of a campaign seeded ``s`` draws all its randomness (target motion, the
+detection draws, the measurement noise) from :func:`~pursuit_nlp.tracking.episode_rng`
+``(s, e)``, so an episode's outcome depends on ``(scenario, mode, s, e)`` only: the same
+seeds give the same metrics on one worker, on many, or on a cluster; and the open and
+closed loop of one episode see the same targets (a paired comparison).
+
+Episodes run in-process (``workers=1``), on a pool of local worker processes (each
+builds its own filter and NLP once: CasADi objects do not pickle), or with ``dask=``
+on an existing ``dask.distributed`` cluster (a scheduler address, or a ``Client``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import hashlib
+import json
+import math
+import multiprocessing
+import os
+import pickle
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import status as st
+from .scenario import Scenario
+from .tracking import Episode, EpisodeRunner
+
+__all__ = [
+    "MODES",
+    "Campaign",
+    "campaign_metrics",
+    "paired_difference",
+    "plot_detected_fraction",
+    "plot_first_detection",
+    "plot_tracking_error",
+    "run_campaign",
+    "save_campaign_figures",
+    "write_campaign",
+]
+
+#: Episode modes: open loop (the paper's plan from the priors) and closed loop (replanned
+#: from the beliefs).
+MODES = ("open", "closed")
+
+_Z95 = 1.959963984540054
+
+#: The files a campaign writes at the top of OUTDIR (besides the folder ``episodes``).
+CAMPAIGN_FILES = ("metrics.json", "detected_fraction.png", "tracking_error.png", "first_detection.png")
+
+
+@dataclass
+class Campaign:
+    """The episodes of one campaign, in episode order, and how long they took."""
+
+    scenario: str
+    mode: str
+    seed: int
+    episodes: list[Episode]
+    wall_s: float
+    workers: int
+    backend: str
+
+    @property
+    def runs(self) -> int:
+        return len(self.episodes)
+
+    @property
+    def detected_fractions(self) -> np.ndarray:
+        """Share of target-steps detected, one per episode."""
+        return np.array([e.detected_fraction for e in self.episodes])
+
+
+# ---------------------------------------------------------------------------
+# Workers: one EpisodeRunner per process and scenario, built on first use.
+
+_RUNNERS: dict[str, EpisodeRunner] = {}
+
+
+def _key(scenario: Scenario) -> str:
+    return hashlib.sha1(pickle.dumps(scenario)).hexdigest()
+
+
+def _runner(scenario: Scenario, key: str) -> EpisodeRunner:
+    if key not in _RUNNERS:
+        _RUNNERS.clear()  # one scenario at a time per worker
+        _RUNNERS[key] = EpisodeRunner(scenario)
+    return _RUNNERS[key]
+
+
+def _task(scenario: Scenario, key: str, episode: int, mode: str, seed: int) -> Episode:
+    return _runner(scenario, key).run(episode, mode, seed)
+
+
+_POOL_SCENARIO: tuple[Scenario, str] | None = None
+
+
+def _pool_init(scenario: Scenario, key: str) -> None:
+    global _POOL_SCENARIO
+    _POOL_SCENARIO = (scenario, key)
+
+
+#: Thread pools of the numerical libraries, one thread each in a worker process (the
+#: workers are the parallelism; more threads would oversubscribe the cores).
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _pool_task(episode: int, mode: str, seed: int) -> Episode:
+    assert _POOL_SCENARIO is not None
+    return _task(_POOL_SCENARIO[0], _POOL_SCENARIO[1], episode, mode, seed)
+
+
+def run_campaign(
+    scenario: Scenario,
+    runs: int,
+    mode: str = "closed",
+    *,
+    seed: int | None = None,
+    workers: int = 1,
+    dask: Any = None,
+    progress: Callable[[int], None] | None = None,
+) -> Campaign:
+    """Run ``runs`` seeded episodes of ``scenario`` in ``mode`` (``open`` or ``closed``).
+
+    Parameters
+    ----------
+    scenario
+        The scenario.
+    runs
+        Number of episodes (``>= 1``); episode ``e`` is seeded by ``(seed, e)``.
+    mode
+        ``open``: the open-loop plan of ``solve`` (from the priors); ``closed``: replanned
+        every step from the beliefs.
+    seed
+        Campaign seed (default: the scenario's ``seed``).
+    workers
+        Local worker processes (1: in this process).  Ignored with ``dask``.
+    dask
+        A ``dask.distributed`` scheduler address (``tcp://host:8786``) or a ``Client``.
+    progress
+        Called with the number of finished episodes.
+
+    Raises
+    ------
+    ValueError
+        For a bad ``runs``, ``mode`` or ``workers``.
+    ImportError
+        With ``dask`` when ``dask.distributed`` is not installed.
+    """
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ValueError(f"runs: must be a positive integer, not {runs!r}")
+    if mode not in MODES:
+        raise ValueError(f"mode: must be one of {', '.join(MODES)}, not {mode!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers: must be a positive integer, not {workers!r}")
+    seed = scenario.seed if seed is None else int(seed)
+    key = _key(scenario)
+    results: dict[int, Episode] = {}
+    t0 = time.perf_counter()
+
+    def done(e: Episode) -> None:
+        results[e.episode] = e
+        if progress is not None:
+            progress(len(results))
+
+    if dask is not None:
+        backend, used = "dask", _run_dask(scenario, key, runs, mode, seed, dask, done)
+    elif workers == 1:
+        backend, used = "process", 1
+        for e in range(runs):
+            done(_task(scenario, key, e, mode, seed))
+    else:
+        backend, used = "pool", workers
+        ctx = multiprocessing.get_context("spawn")
+        saved = {v: os.environ.get(v) for v in _THREAD_VARS}
+        os.environ.update({v: "1" for v in _THREAD_VARS})  # inherited by the spawned workers
+        try:
+            pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_init,
+                                          initargs=(scenario, key))
+            futures = [pool.submit(_pool_task, e, mode, seed) for e in range(runs)]
+        finally:
+            for v, old in saved.items():
+                if old is None:
+                    os.environ.pop(v, None)
+                else:
+                    os.environ[v] = old
+        with pool:
+            try:
+                for fut in cf.as_completed(futures):
+                    done(fut.result())
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+    episodes = [results[e] for e in range(runs)]
+    return Campaign(scenario.name, mode, seed, episodes, time.perf_counter() - t0, used, backend)
+
+
+def _run_dask(scenario: Scenario, key: str, runs: int, mode: str, seed: int, target: Any,
+              done: Callable[[Episode], None]) -> int:
+    from distributed import Client, as_completed
+
+    client = target if isinstance(target, Client) else Client(target, timeout="10s")
+    try:
+        sc_future = client.scatter(scenario, broadcast=True)
+        futures = client.map(_task, [sc_future] * runs, [key] * runs, list(range(runs)),
+                             [mode] * runs, [seed] * runs, pure=False)
+        for fut in as_completed(futures):
+            done(fut.result())
+        return len(client.scheduler_info().get("workers", {}))
+    finally:
+        if client is not target:
+            client.close()
+
+
+# ---------------------------------------------------------------------------
+# Metrics
+
+
+def _mean_ci(x: np.ndarray) -> tuple[float, list[float]]:
+    """Mean and the normal 95 % confidence interval of the mean over episodes."""
+    x = np.asarray(x, dtype=float)
+    mean = float(np.mean(x))
+    if x.size < 2:
+        return mean, [mean, mean]
+    half = _Z95 * float(np.std(x, ddof=1)) / math.sqrt(x.size)
+    return mean, [mean - half, mean + half]
+
+
+def _per_step(values: np.ndarray) -> dict[str, list[float]]:
+    """Mean and 95 % band per step of ``values`` ``(runs, T)``."""
+    mean = values.mean(axis=0)
+    half = (_Z95 * values.std(axis=0, ddof=1) / math.sqrt(values.shape[0])
+            if values.shape[0] > 1 else np.zeros_like(mean))
+    return {"mean": mean.tolist(), "low": (mean - half).tolist(), "high": (mean + half).tolist()}
+
+
+def campaign_metrics(c: Campaign) -> dict[str, Any]:
+    """The figures of ``metrics.json`` for one campaign."""
+    frac = c.detected_fractions
+    mean, ci = _mean_ci(frac)
+    det = np.stack([e.detected.mean(axis=1) for e in c.episodes])          # (runs, T)
+    err = np.stack([e.tracking_error.mean(axis=1) for e in c.episodes])    # (runs, T)
+    first = np.concatenate([e.first_detection for e in c.episodes])
+    err_mean, err_ci = _mean_ci(err.mean(axis=1))
+    seen = first[~np.isnan(first)]
+    statuses = [s for e in c.episodes for s in e.status]
+    return {
+        "scenario": c.scenario,
+        "mode": c.mode,
+        "runs": c.runs,
+        "seed": c.seed,
+        "detected_fraction_mean": mean,
+        "detected_fraction_ci95": ci,
+        "detected_fraction_per_step": _per_step(det),
+        "tracking_error_mean": err_mean,
+        "tracking_error_ci95": err_ci,
+        "tracking_error_per_step": _per_step(err),
+        "first_detection_mean": float(seen.mean()) if seen.size else None,
+        "never_detected_share": float(np.mean(np.isnan(first))),
+        "solves_not_converged": int(sum(s not in st.CONVERGED for s in statuses)),
+        "fallback_steps": int(sum(e.fallbacks for e in c.episodes)),
+        "episode_solve_s_mean": float(np.mean([e.solve_s for e in c.episodes])),
+        "episode_wall_s_mean": float(np.mean([e.wall_s for e in c.episodes])),
+        "wall_s": c.wall_s,
+        "episodes_per_second": c.runs / c.wall_s if c.wall_s > 0 else None,
+        "workers": c.workers,
+        "backend": c.backend,
+    }
+
+
+def paired_difference(closed: Campaign, open_: Campaign) -> dict[str, Any]:
+    """Closed minus open detected fraction, paired by episode (same seeds), with its 95 % CI."""
+    if closed.seed != open_.seed or closed.runs != open_.runs:
+        raise ValueError("the campaigns must share their seed and number of runs")
+    mean, ci = _mean_ci(closed.detected_fractions - open_.detected_fractions)
+    return {"detected_fraction_difference_mean": mean, "detected_fraction_difference_ci95": ci,
+            "closed_better_share": float(np.mean(closed.detected_fractions > open_.detected_fractions))}
+
+
+# ---------------------------------------------------------------------------
+# Output
+
+
+def _episode_csv(path: Path, e: Episode) -> None:
+    m = e.truth.shape[-1]
+    axes = "xyz"[:m]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["step", "target", *[f"true_{a}" for a in axes], *[f"belief_{a}" for a in axes],
+                    "belief_mass_in_region", "detections", "detected", "tracking_error"])
+        T, N = e.detected.shape
+        for t in range(T):
+            for i in range(N):
+                w.writerow([t + 1, i, *(f"{v:.6g}" for v in e.truth[t + 1, i]),
+                            *(f"{v:.6g}" for v in e.belief_mean[t, i]), f"{e.belief_inside[t, i]:.6g}",
+                            int(e.detections[t, i]), int(e.detected[t, i]), f"{e.tracking_error[t, i]:.6g}"])
+
+
+def write_campaign(outdir: Path, campaigns: Sequence[Campaign], plots: bool = True) -> list[str]:
+    """Write ``metrics.json``, ``episodes/<mode>_<episode>.csv`` and the plots, atomically.
+
+    Everything is written into a temporary folder next to ``outdir`` and moved in at the
+    end, so a failed run leaves no half-written file.  With two campaigns (open and
+    closed on the same seeds) ``metrics.json`` also holds their paired difference.
+    Returns the names written at the top of ``outdir``.
+    """
+    outdir = Path(outdir)
+    outdir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", suffix=".tmp", dir=outdir.parent))
+    try:
+        per = {c.mode: campaign_metrics(c) for c in campaigns}
+        if len(campaigns) == 1:
+            metrics: dict[str, Any] = per[campaigns[0].mode]
+        else:
+            by = {c.mode: c for c in campaigns}
+            metrics = {"mode": "both", "runs": campaigns[0].runs, "seed": campaigns[0].seed,
+                       "scenario": campaigns[0].scenario, **per,
+                       **paired_difference(by["closed"], by["open"])}
+            # the required top-level keys refer to the closed loop
+            for k in ("detected_fraction_mean", "detected_fraction_ci95", "episodes_per_second"):
+                metrics[k] = per["closed"][k]
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        (tmp / "episodes").mkdir()
+        for c in campaigns:
+            for e in c.episodes:
+                _episode_csv(tmp / "episodes" / f"{c.mode}_{e.episode:04d}.csv", e)
+        if plots:
+            save_campaign_figures(campaigns, tmp)
+        names = sorted(p.name for p in tmp.iterdir())
+        if not outdir.exists():
+            os.rename(tmp, outdir)
+        else:
+            for name in names:
+                dest = outdir / name
+                if dest.is_dir():
+                    shutil.rmtree(dest)
+                os.replace(tmp / name, dest)
+            for stale in set(CAMPAIGN_FILES) - set(names):   # left by an earlier run
+                (outdir / stale).unlink(missing_ok=True)
+            shutil.rmtree(tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return names
+
+
+# ---------------------------------------------------------------------------
+# Plots (pure: they take ``ax=`` and return it)
+
+
+def _axes(ax: Any) -> Any:
+    if ax is None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(figsize=(6.4, 4.0))
+    return ax
+
+
+def _band(ax: Any, c: Campaign, values: np.ndarray, label: str) -> None:
+    band = _per_step(values)
+    steps = np.arange(1, values.shape[1] + 1)
+    (line,) = ax.plot(steps, band["mean"], label=f"{c.mode} loop ({c.runs} runs)")
+    ax.fill_between(steps, band["low"], band["high"], color=line.get_color(), alpha=0.25, lw=0)
+
+
+def plot_detected_fraction(campaigns: Sequence[Campaign], ax: Any = None) -> Any:
+    """Share of targets detected per step, mean over episodes with a 95 % band."""
+    ax = _axes(ax)
+    for c in campaigns:
+        _band(ax, c, np.stack([e.detected.mean(axis=1) for e in c.episodes]), c.mode)
+    ax.set(xlabel="step", ylabel="share of targets detected", ylim=(0, 1.02),
+           title="Targets detected per step (95 % band)")
+    ax.legend()
+    return ax
+
+
+def plot_tracking_error(campaigns: Sequence[Campaign], ax: Any = None) -> Any:
+    """Distance from the belief mean to the true target, mean over targets and episodes."""
+    ax = _axes(ax)
+    for c in campaigns:
+        _band(ax, c, np.stack([e.tracking_error.mean(axis=1) for e in c.episodes]), c.mode)
+    ax.set(xlabel="step", ylabel="||belief mean - target||", title="Tracking error (95 % band)")
+    ax.legend()
+    return ax
+
+
+def plot_first_detection(campaigns: Sequence[Campaign], ax: Any = None) -> Any:
+    """Histogram of the step of each target's first detection ("never" in the last bin)."""
+    ax = _axes(ax)
+    T = campaigns[0].episodes[0].detected.shape[0]
+    bins = np.arange(0.5, T + 2.5)
+    for c in campaigns:
+        first = np.concatenate([e.first_detection for e in c.episodes])
+        first = np.where(np.isnan(first), T + 1, first)
+        ax.hist(first, bins=bins, alpha=0.5, label=f"{c.mode} loop")
+    ax.set(xlabel=f"step of first detection ({T + 1} = never)", ylabel="targets",
+           title="Time to first detection")
+    ax.legend()
+    return ax
+
+
+def save_campaign_figures(campaigns: Sequence[Campaign], outdir: Path) -> list[str]:
+    """Write ``detected_fraction.png``, ``tracking_error.png`` and ``first_detection.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+    for name, fn in (("detected_fraction.png", plot_detected_fraction),
+                     ("tracking_error.png", plot_tracking_error),
+                     ("first_detection.png", plot_first_detection)):
+        fig, ax = plt.subplots(figsize=(6.4, 4.0))
+        fn(campaigns, ax=ax)
+        fig.tight_layout()
+        fig.savefig(Path(outdir) / name, dpi=110)
+        plt.close(fig)
+        names.append(name)
+    return names
