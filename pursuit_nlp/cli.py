@@ -300,12 +300,20 @@ def _check_outdir(outdir: Path) -> str | None:
 # validate
 
 
-def _validate(args: argparse.Namespace) -> int:
+def _load_checked(path: str) -> Scenario | None:
+    """The scenario, with its solver options probed; on bad input print the one-line error."""
     try:
-        sc = load_scenario(args.scenario)
+        sc = load_scenario(path)
         check_solver_options(sc)
     except ScenarioError as exc:
-        _print_error(exc.message, args.scenario, exc.path)
+        _print_error(exc.message, path, exc.path)
+        return None
+    return sc
+
+
+def _validate(args: argparse.Namespace) -> int:
+    sc = _load_checked(args.scenario)
+    if sc is None:
         return EXIT_BAD_INPUT
     pl = sc.planner
     horizon = f", horizon {pl.horizon}" if pl.strategy == "receding" else ""
@@ -637,11 +645,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
     from .campaign import campaign_metrics, run_campaign, write_campaign
 
-    try:
-        sc = load_scenario(args.scenario)
-        check_solver_options(sc)
-    except ScenarioError as exc:
-        _print_error(exc.message, args.scenario, exc.path)
+    sc = _load_checked(args.scenario)
+    if sc is None:
         return EXIT_BAD_INPUT
     if args.seed is not None and args.seed < 0:
         _print_error(f"--seed: must be at least 0, not {args.seed}")
@@ -666,10 +671,13 @@ def _simulate(args: argparse.Namespace) -> int:
             bar = tqdm(total=args.runs, desc=f"{mode} loop", unit="episode", file=sys.stderr,
                        disable=args.quiet or not sys.stderr.isatty(), leave=False,
                        dynamic_ncols=True)
+            def advance(done: int, bar: Any = bar) -> None:
+                bar.update(done - bar.n)
+
             try:
                 campaigns.append(run_campaign(
                     sc, args.runs, mode, seed=args.seed, workers=args.workers, dask=args.dask,
-                    progress=lambda done, bar=bar: bar.update(done - bar.n)))
+                    progress=advance))
             except OSError as exc:  # e.g. a Dask scheduler that cannot be reached
                 _print_error(f"cannot run the campaign ({' '.join(str(exc).split())[:200]}); "
                              "nothing was written", args.dask or "")

@@ -15,7 +15,7 @@ result (see :mod:`pursuit_nlp.status`) and a :class:`SolverWarning`.
 
 from __future__ import annotations
 
-__all__ = ["PursuitError", "ScenarioError", "ResultError", "SolverWarning"]
+__all__ = ["PursuitError", "ResultError", "ScenarioError", "SolverWarning"]
 
 
 class PursuitError(Exception):

@@ -217,7 +217,7 @@ def _interval_pieces(
     Gaussian's mean within the piece (so that integrating a linear function is exact); point
     masses (``sd = 0``) give one piece at ``mean`` when it lies in the interval.
     """
-    npieces = max(int(round((hi - lo) / step)), 1)
+    npieces = max(round(float(hi - lo) / step), 1)
     step = (hi - lo) / npieces
     c_lo = np.full(mean.shape, lo) if clip_lo is None else np.maximum(clip_lo, lo)
     c_hi = np.full(mean.shape, hi) if clip_hi is None else np.minimum(clip_hi, hi)

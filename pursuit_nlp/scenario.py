@@ -25,21 +25,21 @@ import yaml
 from .exceptions import ScenarioError
 
 __all__ = [
-    "Region",
-    "Grid",
-    "Target",
-    "Sensing",
-    "PursuerDynamics",
-    "Pursuer",
-    "Planner",
-    "Tracking",
-    "Scenario",
-    "load_scenario",
-    "STRATEGIES",
-    "SOLVERS",
-    "RULES",
     "AGGREGATES",
     "MAX_GRID_BYTES",
+    "RULES",
+    "SOLVERS",
+    "STRATEGIES",
+    "Grid",
+    "Planner",
+    "Pursuer",
+    "PursuerDynamics",
+    "Region",
+    "Scenario",
+    "Sensing",
+    "Target",
+    "Tracking",
+    "load_scenario",
 ]
 
 STRATEGIES = ("greedy", "receding", "full")
