@@ -169,9 +169,16 @@ class WindowProblem:
             self.solver = ca.nlpsol(f"p1_window{L}", pl.solver, nlp, opts)
         except RuntimeError as exc:
             raise _option_error(pl.solver, dict(pl.options), str(exc)) from None
+        self._bounds_cache: dict[int, tuple[np.ndarray, ...]] = {}
         self.build_s = time.perf_counter() - t0
 
     def _bounds(self, active: int) -> tuple[np.ndarray, ...]:
+        """Bounds of x and g when the first ``active`` steps are live (cached: at most L sets)."""
+        if active not in self._bounds_cache:
+            self._bounds_cache[active] = self._make_bounds(active)
+        return self._bounds_cache[active]
+
+    def _make_bounds(self, active: int) -> tuple[np.ndarray, ...]:
         sc, L, n, d, r = self.scenario, self.length, self.n, self.d, self.r
         lo, hi = sc.region.lower, sc.region.upper
         s_lo = np.full((L, n, d), -np.inf)
