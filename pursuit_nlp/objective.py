@@ -15,6 +15,8 @@ NumPy, as an independent reference (and for the SLSQP baseline).
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import casadi as ca
 import numpy as np
 
@@ -145,8 +147,13 @@ class CoverageObjective:
         self.nodes = self.quad.nodes
         self.lams = scenario.lambdas
         self.f0s = scenario.f0s
-        self.function = coverage_function(self.nodes, self.lams, self.f0s)
         self._derivatives: tuple[list[ca.Function], bool] | None = None
+
+    @cached_property
+    def function(self) -> ca.Function:
+        """``H(P, W)`` as one mapped CasADi function, differentiable by CasADi's AD
+        (the reference form; the planner uses :meth:`derivatives`)."""
+        return coverage_function(self.nodes, self.lams, self.f0s)
 
     def derivatives(self) -> tuple[list[ca.Function], bool]:
         """``[value, gradient, Hessian]`` functions of ``(P, W)`` (see :func:`coverage_derivatives`),

@@ -81,7 +81,6 @@ class WindowSolution:
     states: np.ndarray   # (L, n, d)
     inputs: np.ndarray   # (L, n, r)
     record: StepRecord
-    x: np.ndarray
 
 
 class WindowProblem:
@@ -128,7 +127,6 @@ class WindowProblem:
                 g_parts += pos
             g_parts += [ca.sumsqr(pos[i] - pos[j]) for i, j in pairs]
             positions.append(pos)
-        self._g_per_step = n * d + (0 if self.identity_position else n * m) + len(pairs)
         g = ca.vertcat(*g_parts)
         p = ca.vertcat(s_prev, ca.vec(W))
 
@@ -216,9 +214,9 @@ class WindowProblem:
         return x[:k].reshape(self.length, self.n, self.d), x[k:].reshape(self.length, self.n, self.r)
 
     def solve(self, s_prev: np.ndarray, weights: np.ndarray, active: int, x0: np.ndarray) -> WindowSolution:
-        """Solve the window from states ``s_prev`` ``(n, d)`` with weights ``(L, K)``.
+        """Solve the window from states ``s_prev`` ``(n, d)`` with weights ``(>= active, K)``.
 
-        Only the first ``active`` steps carry weight and constraints.
+        Only the first ``active`` steps carry weight and constraints (later rows are ignored).
         """
         lbx, ubx, lbg, ubg = self._bounds(active)
         W = np.zeros((self.length, weights.shape[1]))
@@ -241,7 +239,7 @@ class WindowProblem:
         status, raw = st.classify(stats)
         states, inputs = self.unpack(x)
         record = StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed)
-        return WindowSolution(states, inputs, record, x)
+        return WindowSolution(states, inputs, record)
 
 
 def _casadi_reason(text: str) -> str:
@@ -425,8 +423,7 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
     t = 0
     while t < T:
         active = min(L, T - t)
-        Wwin = np.zeros((L, weights.shape[1]))
-        Wwin[:active] = weights[t + 1 : t + 1 + active]
+        Wwin = weights[t + 1 : t + 1 + active]
         sol = problem.solve(states[t], Wwin, active, problem.pack(s_guess, u_guess))
         solve_s += sol.record.solve_s
         if sol.record.status not in st.CONVERGED and t > 0:
