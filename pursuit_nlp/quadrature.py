@@ -15,13 +15,14 @@ How a target's Gaussian becomes node weights depends on how wide it is:
   at the nodes and multiplied by the rule's weight.  For a smooth density the midpoint
   rule converges spectrally, so this is accurate to far below 1e-6.
 * **narrow or singular** (some standard deviation below a cell, down to a point mass
-  or a line): the density is integrated on a lattice in its own eigen-coordinates
-  (spacing at most half a cell in space, half a standard deviation in each direction,
-  a single point along directions without spread), and each lattice point's mass is
-  shared between the nearest nodes by tensor Lagrange (cubic) interpolation weights.
-  The sum then equals the integral of the piecewise-cubic interpolant of
-  ``F`` against the true density, whose error is ``O(h^4)`` however narrow the
-  density is, and the mass lands in the cells where it belongs.
+  or a line): the density is integrated exactly, one axis after another, on pieces of a
+  quarter cell (the marginal of the first axis, then the conditional of each next axis
+  given the pieces before), each piece's mass placed at its exact mean.  The pieces'
+  masses are shared between the nearest nodes by tensor Lagrange (cubic) interpolation
+  weights, so the sum equals the integral of the piecewise-cubic interpolant of ``F``
+  against the density, whose error is ``O(h^4)`` however narrow the density is, and the
+  mass lands in the cells where it belongs.  Every narrow density of a call is handled
+  in one vectorised pass.
 
 The midpoint rule carries end corrections (weights ``1 +- 1/24`` of a cell at the two
 outermost nodes of each axis), which cancel its ``O(h^2)`` error at the faces of Q.
@@ -36,6 +37,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from scipy import sparse
 from scipy.special import ndtr
 
 from .scenario import Grid, Region, Scenario
@@ -133,35 +135,53 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
         return np.zeros(y.size, dtype=np.intp), np.ones((y.size, 1))
     cell = np.searchsorted(axis, y, side="right") - 1
     start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
-    xs = axis[start[:, None] + np.arange(p + 1)[None, :]]          # (npts, p + 1)
-    L = np.ones_like(xs)
+    offsets = np.arange(p + 1)
+    diff = y[:, None] - axis[start[:, None] + offsets[None, :]]     # (npts, p + 1)
+    # denominators prod_{k != j} (x_j - x_k) depend on the stencil's first node only
+    xs = axis[np.arange(axis.size - p)[:, None] + offsets[None, :]]
+    denom = np.ones_like(xs)
+    L = np.ones_like(diff)
     for j in range(p + 1):
         for k in range(p + 1):
             if k != j:
-                L[:, j] *= (y - xs[:, k]) / (xs[:, j] - xs[:, k])
+                denom[:, j] *= xs[:, j] - xs[:, k]
+                L[:, j] *= diff[:, k]
+    L /= denom[start]
     return start, L
 
 
-def _deposit(quad: Quadrature, points: np.ndarray, mass: np.ndarray, order: int = 3) -> np.ndarray:
-    """Share each point's mass between nearby nodes by tensor Lagrange interpolation weights.
+def _deposit(quad: Quadrature, levels: list[tuple[np.ndarray, np.ndarray]], mass: np.ndarray,
+             count: int, order: int = 3) -> np.ndarray:
+    """Share the lattice's masses between nearby nodes by tensor Lagrange interpolation weights.
 
+    ``levels[a] = (parent, coord)``: the points found on axis ``a``, each with its parent
+    on axis ``a - 1`` (on axis 0, the density it belongs to, of ``count``) and its
+    coordinate; ``mass`` is the leaves' (the last axis's points).  Returns ``(count, K)``.
     With these weights ``sum_k W_k g(q_k)`` equals the integral of the degree-``order``
     interpolant of ``g`` through the nodes, which differs from ``g`` by ``O(h^(order+1))``.
+
+    The tensor weights are applied one axis at a time, from the leaves up: each point's
+    mass (or, above the leaves, its children's deposit) goes to ``order + 1`` nodes of
+    its own axis, summed per parent, so no point is expanded to ``(order + 1)^m`` nodes.
     """
-    out = np.zeros(quad.size)
-    if points.shape[0] == 0:
-        return out
-    stencils = [_lagrange_stencils(axis, points[:, a], order) for a, axis in enumerate(quad.axes)]
-    strides = [int(np.prod(quad.shape[a + 1 :])) for a in range(quad.dim)]
-    # outer products over the axes: (npts, s0) -> (npts, s0, s1) -> ...
-    idx = np.zeros((points.shape[0], 1), dtype=np.intp)
-    wgt = mass[:, None]
-    for a, (start, L) in enumerate(stencils):
-        cols = (start[:, None] + np.arange(L.shape[1])[None, :]) * strides[a]
-        idx = (idx[:, :, None] + cols[:, None, :]).reshape(points.shape[0], -1)
-        wgt = (wgt[:, :, None] * L[:, None, :]).reshape(points.shape[0], -1)
-    out += np.bincount(idx.ravel(), weights=wgt.ravel(), minlength=quad.size)
-    return out
+    block: np.ndarray | None = None       # deposit of each point of the level below: (n_a, nodes below)
+    for a in range(quad.dim - 1, -1, -1):
+        parent, coord = levels[a]
+        n_parent = count if a == 0 else levels[a - 1][0].size
+        n_nodes = quad.shape[a]
+        if coord.size == 0:
+            return np.zeros((count, quad.size))
+        start, L = _lagrange_stencils(quad.axes[a], coord, order)
+        rows = (parent[:, None] * n_nodes + start[:, None] + np.arange(L.shape[1])[None, :]).ravel()
+        if block is None:
+            block = np.bincount(rows, weights=(L * mass[:, None]).ravel(),
+                                minlength=n_parent * n_nodes).reshape(n_parent, n_nodes)
+        else:
+            cols = np.repeat(np.arange(coord.size), L.shape[1])
+            spread = sparse.csr_array((L.ravel(), (rows, cols)), shape=(n_parent * n_nodes, coord.size))
+            block = (spread @ block).reshape(n_parent, n_nodes * block.shape[1])
+    assert block is not None
+    return block
 
 
 def gaussian_node_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -179,8 +199,8 @@ _BATCH = 1 << 21
 def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """Node masses of many Gaussians at once: means ``(G, m)``, covariances ``(G, m, m)`` -> ``(G, K)``.
 
-    Resolved densities are evaluated together in vectorised batches; narrow or singular
-    ones go one by one through the exact axis-by-axis integration.
+    Resolved densities are evaluated at the nodes in vectorised batches; narrow or singular
+    ones go, all together, through the exact axis-by-axis integration.
     """
     G = means.shape[0]
     out = np.empty((G, quad.size))
@@ -200,8 +220,9 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
         )
         logdet = np.sum(np.log(s[j]), axis=1)
         out[j] = np.exp(-0.5 * quad_form - 0.5 * logdet[:, None] - norm) * rule
-    for g in np.flatnonzero(~wide):
-        out[g] = _lattice_masses(quad, region, means[g], covs[g])
+    narrow = np.flatnonzero(~wide)
+    if narrow.size:
+        out[narrow] = _lattice_masses(quad, region, means[narrow], covs[narrow])
     return out
 
 
@@ -235,16 +256,22 @@ def _interval_pieces(
         last = np.clip(np.ceil((np.minimum(mean[j] + _Z_MAX * sd[j], c_hi[j]) - lo) / step),
                        1, npieces).astype(np.intp)
         count = np.maximum(last - first, 0)
-        own = np.repeat(j, count)
-        k = np.repeat(first, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
+        # the pieces' edges, cut at the clips; consecutive pieces share one
+        n_edges = np.where(count > 0, count + 1, 0)
+        e_own = np.repeat(np.arange(j.size), n_edges)
+        k = np.repeat(first, n_edges) + (np.arange(n_edges.sum()) - np.repeat(np.cumsum(n_edges) - n_edges, n_edges))
+        edge = np.clip(lo + step * k, c_lo[j][e_own], c_hi[j][e_own])
+        z = (edge - mean[j][e_own]) / sd[j][e_own]
+        cdf = ndtr(z)
+        pdf = np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
+        # piece i lies between edges i and i + 1 of its owner: drop each owner's last edge
+        piece = np.flatnonzero(np.diff(e_own, append=-1) == 0)
+        own = j[e_own[piece]]
         mu, s = mean[own], sd[own]
-        left = np.maximum(lo + step * k, c_lo[own])
-        right = np.minimum(lo + step * (k + 1), c_hi[own])
-        a = (left - mu) / s
-        b = (right - mu) / s
-        mass = np.where(right > left, ndtr(b) - ndtr(a), 0.0)
+        left, right = edge[piece], edge[piece + 1]
+        mass = np.where(right > left, cdf[piece + 1] - cdf[piece], 0.0)
         # mean of the Gaussian restricted to the piece: mu + s (phi(a) - phi(b)) / mass
-        dens = (np.exp(-0.5 * a * a) - np.exp(-0.5 * b * b)) / math.sqrt(2 * math.pi)
+        dens = pdf[piece] - pdf[piece + 1]
         ok = mass > 1e-300
         centre = np.where(ok, mu + s * dens / np.where(ok, mass, 1.0), 0.5 * (left + right))
         centre = np.clip(centre, left, np.maximum(left, right))
@@ -257,16 +284,19 @@ def _interval_pieces(
     return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres)
 
 
-def _conditional(cov: np.ndarray, known: int, b: int) -> tuple[np.ndarray, float]:
-    """Gain and variance of axis ``b`` given axes ``0 .. known-1`` (``cov`` may be singular)."""
+def _conditional(covs: np.ndarray, known: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gains ``(G, known)`` and variances ``(G,)`` of axis ``b`` given axes ``0 .. known-1``.
+
+    ``covs`` ``(G, m, m)`` may be singular (the pseudo-inverse gives the least-squares gain).
+    """
     if known == 0:
-        return np.zeros(0), float(cov[b, b])
-    gain = np.linalg.lstsq(cov[:known, :known], cov[:known, b], rcond=1e-12)[0]
-    return gain, float(cov[b, b] - cov[b, :known] @ gain)
+        return np.zeros((covs.shape[0], 0)), covs[:, b, b].copy()
+    gain = np.einsum("gij,gj->gi", np.linalg.pinv(covs[:, :known, :known], rcond=1e-12), covs[:, :known, b])
+    return gain, covs[:, b, b] - np.einsum("gi,gi->g", covs[:, b, :known], gain)
 
 
-def _lattice_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Node masses of a narrow or singular Gaussian, by exact 1-D masses axis after axis.
+def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """Node masses ``(G, K)`` of narrow or singular Gaussians, by exact 1-D masses axis after axis.
 
     The first axis is split into pieces of a quarter cell, each with its exact mass and
     mean; given a point on the axes before it, the next axis is Gaussian again (the
@@ -275,36 +305,44 @@ def _lattice_masses(quad: Quadrature, region: Region, mean: np.ndarray, cov: np.
     along every axis; a later axis without spread of its own (a singular covariance: the
     mass lies on a line or a plane) is an affine function of the earlier ones, so its
     faces are mapped onto the axis being split and cut there, not at a piece's centre.
+    Every Gaussian's points are carried together, each tagged with its owner.
     """
-    m = quad.dim
-    points = np.zeros((1, 0))
-    mass = np.ones(1)
+    G, m = means.shape
+    owner = np.arange(G)
+    points = np.zeros((G, 0))
+    mass = np.ones(G)
+    levels: list[tuple[np.ndarray, np.ndarray]] = []
     for a in range(m):
         step = 0.25 * float(quad.cell_width[a])
-        gain, var = _conditional(cov, a, a)
-        cmean = mean[a] + (points - mean[:a]) @ gain
-        sd = np.full(points.shape[0], math.sqrt(max(var, 0.0)))
-        clip_lo = np.full(points.shape[0], -np.inf)
-        clip_hi = np.full(points.shape[0], np.inf)
+        gain, var = _conditional(covs, a, a)
+        cmean = means[owner, a] + np.einsum("ki,ki->k", points - means[owner, :a], gain[owner])
+        sd = np.sqrt(np.clip(var, 0.0, None))[owner]
+        clip_lo = np.full(owner.size, -np.inf)
+        clip_hi = np.full(owner.size, np.inf)
         for b in range(a + 1, m):
-            gb, vb = _conditional(cov, a + 1, b)
-            g = float(gb[a])
-            if vb > 1e-12 * (step**2 + cov[b, b]) or abs(g) * step <= 1e-12 * math.sqrt(cov[b, b] + step**2):
-                continue  # axis b keeps a spread (or does not depend on axis a)
-            # x_b = base + g x_a for the points found so far: lower_b <= x_b <= upper_b
-            base = mean[b] + (points - mean[:a]) @ gb[:a] - g * mean[a]
-            ends = np.stack([(region.lower[b] - base) / g, (region.upper[b] - base) / g])
-            clip_lo = np.maximum(clip_lo, ends.min(axis=0))
-            clip_hi = np.minimum(clip_hi, ends.max(axis=0))
+            gb, vb = _conditional(covs, a + 1, b)
+            g = gb[:, a]
+            cbb = covs[:, b, b]
+            # axis b without spread of its own that depends on axis a: x_b = base + g x_a
+            tied = (vb <= 1e-12 * (step**2 + cbb)) & (np.abs(g) * step > 1e-12 * np.sqrt(cbb + step**2))
+            sel = np.flatnonzero(tied[owner])
+            if sel.size == 0:
+                continue
+            o = owner[sel]
+            base = (means[o, b] + np.einsum("ki,ki->k", points[sel] - means[o, :a], gb[o, :a])
+                    - g[o] * means[o, a])
+            ends = np.stack([(region.lower[b] - base) / g[o], (region.upper[b] - base) / g[o]])
+            clip_lo[sel] = np.maximum(clip_lo[sel], ends.min(axis=0))
+            clip_hi[sel] = np.minimum(clip_hi[sel], ends.max(axis=0))
         own, pmass, centre = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd,
                                               clip_lo, clip_hi)
+        levels.append((owner[own] if a == 0 else own, centre))
         points = np.column_stack([points[own], centre])
         mass = mass[own] * pmass
+        owner = owner[own]
         if mass.size == 0:
-            break
-    if mass.size == 0:
-        return np.zeros(quad.size)
-    return _deposit(quad, points, mass)
+            return np.zeros((G, quad.size))
+    return _deposit(quad, levels, mass, G)
 
 
 def target_node_masses(scenario: Scenario, quad: Quadrature, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
