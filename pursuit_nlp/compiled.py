@@ -55,13 +55,7 @@ def compile_functions(functions: list[ca.Function], prefix: str) -> tuple[list[c
             gen.add(f)
         with tempfile.TemporaryDirectory() as tmp:
             src_tmp = Path(tmp) / f"{prefix}.c"
-            # CodeGenerator writes into the working directory; give it a private one
-            cwd = os.getcwd()
-            os.chdir(tmp)
-            try:
-                gen.generate()
-            finally:
-                os.chdir(cwd)
+            gen.generate(str(tmp) + os.sep)
             code = src_tmp.read_bytes()
             key = hashlib.sha256(code + str(getattr(ca, "__version__", "")).encode()).hexdigest()[:20]
             folder = cache_dir()

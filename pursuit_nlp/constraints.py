@@ -37,18 +37,18 @@ def step_violation(scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.
     p = s @ dyn.C.T
     lo, hi = scenario.region.lower, scenario.region.upper
     out = {
-        "dynamics": float(np.max(np.abs(pred - s), initial=0.0)),
-        "input": float(max(np.max(dyn.u_lower - u, initial=0.0), np.max(u - dyn.u_upper, initial=0.0), 0.0)),
-        "region": float(max(np.max(lo - p, initial=0.0), np.max(p - hi, initial=0.0), 0.0)),
+        "dynamics": float(np.abs(pred - s).max(initial=0.0)),
+        "input": max(float((dyn.u_lower - u).max(initial=0.0)), float((u - dyn.u_upper).max(initial=0.0)), 0.0),
+        "region": max(float((lo - p).max(initial=0.0)), float((p - hi).max(initial=0.0)), 0.0),
         "collision": 0.0,
     }
     r = scenario.collision_radius
     n = p.shape[0]
     if r > 0 and n > 1:
-        i, j = np.triu_indices(n, 1)
-        dist = np.linalg.norm(p[i] - p[j], axis=1)
-        out["collision"] = float(max(np.max(r - dist), 0.0))
-    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(u))):
+        gaps = p[:, None, :] - p[None, :, :]
+        dist2 = np.einsum("ijk,ijk->ij", gaps, gaps)[np.triu(np.ones((n, n), dtype=bool), 1)]
+        out["collision"] = max(r - float(np.sqrt(dist2.min())), 0.0)
+    if not (np.isfinite(s).all() and np.isfinite(u).all()):
         out = {k: float("inf") for k in out}
     return out
 

@@ -15,12 +15,13 @@ NumPy, as an independent reference (and for the SLSQP baseline).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import cached_property
 
 import casadi as ca
 import numpy as np
 
-from .compiled import compile_functions
+from .compiled import compile_functions, compiler
 from .quadrature import Quadrature, coverage_weights, integration_grid, step_weights
 from .scenario import Scenario
 from .sensing import joint_detection, joint_detection_at, sensing_function
@@ -31,8 +32,14 @@ __all__ = [
     "coverage_function",
     "coverage_gradient_eq17",
     "coverage_value",
+    "coverage_values",
     "expected_coverage",
 ]
+
+
+#: Compiled derivative functions kept for the process, by grid and sensors (oldest dropped first).
+_DERIVATIVES: dict[tuple[object, ...], tuple[list[ca.Function], bool]] = {}
+_KEEP = 8
 
 
 def coverage_function(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> ca.Function:
@@ -65,13 +72,69 @@ def coverage_function(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> c
     return ca.Function("coverage", [Pm, Wm], [H], ["P", "W"], ["H"])
 
 
-def coverage_derivatives(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> list[ca.Function]:
+def _node_terms(q: list[ca.SX], e: list[ca.SX], w: ca.SX, P: ca.SX, lams: np.ndarray,
+                f0s: np.ndarray) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Value, gradient and Hessian (w.r.t. ``vec(P)``) of ``w F(q, P)`` at one node.
+
+    ``e[a][j] = exp(-lambda_j (q_a - P_aj)^2)`` are the per-axis factors of pursuer ``j``'s
+    detection probability, computed once per axis value outside the node (the sensor is
+    separable: ``f_j = f0_j prod_a e[a][j]``), so a node costs products only, no ``exp``.
+    With ``g_j = 1 - f_j``, ``d_aj = d f_j / d P_aj / f_j = 2 lambda_j (q_a - P_aj)``::
+
+        dH/dP_aj          = w f_j d_aj prod_{l != j} g_l
+        d2H/dP_aj dP_bj   = w f_j (d_aj d_bj - 2 lambda_j [a = b]) prod_{l != j} g_l
+        d2H/dP_aj dP_bl   = -w f_j d_aj f_l d_bl prod_{i != j, l} g_i           (j != l)
+    """
+    m, n = P.shape
+    f = []
+    for j in range(n):
+        fj = ca.SX(float(f0s[j]))
+        for a in range(m):
+            fj = fj * e[a][j]
+        f.append(fj)
+    g = [1 - fj for fj in f]
+    # products of the misses without one (prefix x suffix) and without two
+    prefix = [ca.SX(1.0)]
+    for j in range(n):
+        prefix.append(prefix[-1] * g[j])
+    suffix = [ca.SX(1.0)]
+    for j in reversed(range(n)):
+        suffix.append(suffix[-1] * g[j])
+    suffix.reverse()                               # suffix[j] = prod_{l >= j} g_l
+    others = [prefix[j] * suffix[j + 1] for j in range(n)]
+    value = w * (1 - prefix[n])
+    d = [[2.0 * float(lams[j]) * (q[a] - P[a, j]) for a in range(m)] for j in range(n)]
+    grad = ca.SX(m * n, 1)
+    hess = ca.SX(m * n, m * n)
+    for j in range(n):
+        gj = w * others[j] * f[j]
+        for a in range(m):
+            grad[a + m * j] = gj * d[j][a]
+            for b in range(a, m):
+                h = gj * (d[j][a] * d[j][b] - (2.0 * float(lams[j]) if a == b else 0.0))
+                hess[a + m * j, b + m * j] = h
+                hess[b + m * j, a + m * j] = h
+        between = ca.SX(1.0)                       # prod_{j < i < l} g_i
+        for l in range(j + 1, n):
+            cross = -w * f[j] * f[l] * prefix[j] * between * suffix[l + 1]
+            for a in range(m):
+                for b in range(m):
+                    h = cross * d[j][a] * d[l][b]
+                    hess[a + m * j, b + m * l] = h
+                    hess[b + m * l, a + m * j] = h
+            between = between * g[l]
+    return value, grad, hess
+
+
+def coverage_derivatives(axes: Sequence[np.ndarray], lams: np.ndarray, f0s: np.ndarray) -> list[ca.Function]:
     """Value, gradient and Hessian of ``H(P, W)`` with respect to ``vec(P)``, as three functions.
 
-    The derivatives are taken by CasADi at the level of one node (an ``SX``
-    expression in ``m n`` variables) and then mapped over the nodes with a summing
-    reduction, so each is a short loop -- cheap to evaluate and to compile -- instead
-    of the nested forward-over-reverse sweeps that AD through the map would build.
+    ``axes`` are the node coordinates along each axis of the tensor grid (nodes in C order,
+    as :attr:`~pursuit_nlp.quadrature.Quadrature.nodes`).  The sensor factorises over the
+    axes, so the ``exp`` of each pursuer and axis value is taken once (``n sum_a K_a``
+    of them instead of ``n K``); the nodes then cost products only (:func:`_node_terms`).
+    The nodes are visited by nested ``Function.map`` loops, one per axis, each summing
+    what it returns, so the graphs and the generated code are the same size for any grid.
 
     Returns
     -------
@@ -79,32 +142,82 @@ def coverage_derivatives(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -
         ``coverage_val: (P, W) -> H``, ``coverage_grad: (P, W) -> (H, dH/dvec(P))`` and
         ``coverage_hess: (P, W) -> d2H/dvec(P)2`` (dense ``mn x mn``).
     """
-    K, m = nodes.shape
-    n = len(lams)
-    q = ca.SX.sym("q", m)
+    m, n = len(axes), len(lams)
+    sizes = [len(ax) for ax in axes]
+    q = [ca.SX.sym(f"q{a}") for a in range(m)]
+    e = [ca.SX.sym(f"e{a}", n) for a in range(m)]
     w = ca.SX.sym("w")
     P = ca.SX.sym("P", m, n)
-    x = ca.vec(P)
-    d2 = [ca.sumsqr(q - P[:, i]) for i in range(n)]
-    value = w * joint_detection(d2, lams, f0s, ca)
-    hess, grad = ca.hessian(value, x)
-    Q = ca.DM(nodes.T)
+    value, grad, hess = _node_terms(q, [[e[a][j] for j in range(n)] for a in range(m)], w, P, lams, f0s)
     Pm = ca.MX.sym("P", m, n)
-    Wm = ca.MX.sym("W", K)
-    Wrow = ca.reshape(Wm, 1, K)
+    Wm = ca.MX.sym("W", int(np.prod(sizes)))
+    lam_col = ca.DM(np.asarray(lams, dtype=float).reshape(n, 1))
+    xs = [ca.DM(np.asarray(ax, dtype=float).reshape(1, -1)) for ax in axes]
+    # per-axis factors exp(-lambda_j (x - P_aj)^2): one (n x K_a) matrix per axis
+    E = [ca.exp(-ca.repmat(lam_col, 1, sizes[a]) * (ca.repmat(xs[a], n, 1) - ca.repmat(Pm[a, :].T, 1, sizes[a])) ** 2)
+         for a in range(m)]
     out = []
-    for name, exprs in (("val", [value]), ("grad", [value, grad]), ("hess", [hess])):
-        node = ca.Function(f"coverage_{name}_node", [q, w, P], exprs)
-        mapped = node.map(f"coverage_{name}_sum", "serial", K, [2], list(range(len(exprs))))
-        called = mapped(Q, Wrow, Pm)
-        results = list(called) if isinstance(called, (tuple, list)) else [called]
+    # the Hessian is summed as its upper triangle only (half the work), mirrored at the end
+    for name, exprs in (("val", [value]), ("grad", [value, grad]), ("hess", [ca.triu(hess)])):
+        loop = _nested_sum(name, [P, *q, *e, w], exprs, sizes, n)
+        # outermost call: (P, X_1, E_1, .., X_{m-1}, E_{m-1}, X_0, E_0, W as one row)
+        inner = [v for a in range(1, m) for v in (xs[a], E[a])]
+        call = loop(Pm, *inner, xs[0], E[0], ca.reshape(Wm, 1, Wm.numel()))
+        results = list(call) if isinstance(call, (tuple, list)) else [call]
+        if name == "hess":
+            results = [ca.densify(ca.triu2symm(results[0]))]
         out.append(ca.Function(f"coverage_{name}", [Pm, Wm], results))
     return out
+
+
+def _nested_sum(name: str, symbols: list[ca.SX], exprs: list[ca.SX], sizes: list[int], n: int) -> ca.Function:
+    """Sum a node expression over a tensor grid by one ``Function.map`` per axis.
+
+    ``symbols = [P, q_0 .. q_{m-1}, e_0 .. e_{m-1}, w]``.  The loop over axes ``a ..
+    m-1`` takes ``(P, q_0..q_{a-1}, e_0..e_{a-1}, X_{a+1}, E_{a+1}, .., X_{m-1},
+    E_{m-1}, X_a, E_a, W_a)``: the coordinates and factors fixed by the outer loops, the
+    grid of every inner axis, and, mapped, axis ``a``'s coordinates ``X_a`` (``1 x K_a``),
+    factors ``E_a`` (``n x K_a``) and weights ``W_a`` (one row, C order).
+    """
+    m = len(sizes)
+    P, q, e, w = symbols[0], symbols[1 : m + 1], symbols[m + 1 : 2 * m + 1], symbols[-1]
+    reduce = list(range(len(exprs)))
+    fn = ca.Function(f"coverage_{name}_node", [P, *q[:-1], *e[:-1], q[-1], e[-1], w], exprs)
+    loop = fn.map(f"coverage_{name}_axis{m - 1}", "serial", sizes[-1], list(range(2 * m - 1)), reduce)
+    for a in range(m - 2, -1, -1):
+        Pa = ca.MX.sym("P", P.shape[0], P.shape[1])
+        qa = [ca.MX.sym(f"q{b}") for b in range(a + 1)]
+        ea = [ca.MX.sym(f"e{b}", n) for b in range(a + 1)]
+        grid = [(ca.MX.sym(f"X{b}", 1, sizes[b]), ca.MX.sym(f"E{b}", n, sizes[b])) for b in range(a + 1, m)]
+        wa = ca.MX.sym("w", 1, int(np.prod(sizes[a + 1 :])))
+        deeper = [v for pair in grid[1:] for v in pair]
+        call = loop(Pa, *qa, *ea, *deeper, grid[0][0], grid[0][1], wa)
+        results = list(call) if isinstance(call, (tuple, list)) else [call]
+        fixed_in = [Pa, *qa[:-1], *ea[:-1], *[v for pair in grid for v in pair]]
+        level = ca.Function(f"coverage_{name}_level{a}", [*fixed_in, qa[-1], ea[-1], wa], results)
+        loop = level.map(f"coverage_{name}_axis{a}", "serial", sizes[a], list(range(len(fixed_in))), reduce)
+    return loop
 
 
 def coverage_value(nodes: np.ndarray, weights: np.ndarray, positions: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> float:
     """``sum_k W_k F(q_k, p)`` in NumPy, for positions of shape ``(n, m)``."""
     return float(np.dot(weights, joint_detection_at(nodes, positions, lams, f0s)))
+
+
+def coverage_values(nodes: np.ndarray, weights: np.ndarray, positions: np.ndarray, lams: np.ndarray,
+                    f0s: np.ndarray) -> np.ndarray:
+    """:func:`coverage_value` of many steps at once: weights ``(T, K)``, positions ``(T, n, m)`` -> ``(T,)``."""
+    T = weights.shape[0]
+    out = np.empty(T)
+    chunk = max(1, (1 << 20) // max(1, nodes.shape[0] * positions.shape[1]))
+    lam = np.asarray(lams, dtype=float)[None, :, None]
+    f0 = np.asarray(f0s, dtype=float)[None, :, None]
+    for t in range(0, T, chunk):
+        pos = positions[t : t + chunk]                                              # (c, n, m)
+        d2 = np.sum((nodes[None, None, :, :] - pos[:, :, None, :]) ** 2, axis=-1)  # (c, n, K)
+        detect = 1.0 - np.prod(1.0 - sensing_function(d2, lam, f0), axis=1)        # (c, K), eq. 8
+        out[t : t + chunk] = np.einsum("ck,ck->c", weights[t : t + chunk], detect)
+    return out
 
 
 def coverage_gradient_eq17(
@@ -157,10 +270,22 @@ class CoverageObjective:
 
     def derivatives(self) -> tuple[list[ca.Function], bool]:
         """``[value, gradient, Hessian]`` functions of ``(P, W)`` (see :func:`coverage_derivatives`),
-        compiled to C when a compiler is available, and whether they are compiled."""
+        compiled to C when a compiler is available, and whether they are compiled.
+
+        They depend only on the grid and the sensors, and are kept for the process: a
+        second objective with the same grid and sensors gets the same functions.
+        """
         if self._derivatives is None:
-            funcs = coverage_derivatives(self.nodes, self.lams, self.f0s)
-            self._derivatives = compile_functions(funcs, "coverage")
+            key = (tuple(np.asarray(a, dtype=float).tobytes() for a in self.quad.axes),
+                   np.asarray(self.lams, dtype=float).tobytes(), np.asarray(self.f0s, dtype=float).tobytes(),
+                   compiler())
+            cached = _DERIVATIVES.get(key)
+            if cached is None:
+                funcs = coverage_derivatives(self.quad.axes, self.lams, self.f0s)
+                cached = _DERIVATIVES[key] = compile_functions(funcs, "coverage")
+                while len(_DERIVATIVES) > _KEEP:
+                    _DERIVATIVES.pop(next(iter(_DERIVATIVES)))
+            self._derivatives = cached
         return self._derivatives
 
     def weights(self) -> np.ndarray:
@@ -170,6 +295,10 @@ class CoverageObjective:
     def value(self, weights: np.ndarray, positions: np.ndarray) -> float:
         """``H`` in NumPy for positions ``(n, m)`` and one step's weights."""
         return coverage_value(self.nodes, weights, positions, self.lams, self.f0s)
+
+    def values(self, weights: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """``H`` in NumPy of many steps: weights ``(T, K)``, positions ``(T, n, m)``."""
+        return coverage_values(self.nodes, weights, positions, self.lams, self.f0s)
 
 
 def expected_coverage(scenario: Scenario, t: int, positions: np.ndarray) -> float:

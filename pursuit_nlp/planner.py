@@ -20,6 +20,7 @@ steps).  Solvers: ``ipopt`` and ``sqpmethod``.
 from __future__ import annotations
 
 import re
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -34,7 +35,7 @@ from .exceptions import ScenarioError, SolverWarning
 from .objective import CoverageObjective
 from .scenario import Scenario
 
-__all__ = ["Plan", "StepRecord", "WindowProblem", "check_solver_options", "plan", "solver_defaults"]
+__all__ = ["Plan", "StepRecord", "WindowProblem", "check_solver_options", "plan", "solver_defaults", "window_problem"]
 
 
 def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
@@ -133,12 +134,15 @@ class WindowProblem:
         # The objective -sum_t H(P_t, W_t) and its derivatives, assembled from the
         # coverage functions' own gradient and Hessian: P_t = M_t x is linear in x, so
         # grad = -sum M_t^T dH and hess = -sum M_t^T d2H M_t (block diagonal over steps).
-        f, grad, hess_f = ca.MX(0), ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
+        # The gradient function returns the value as well: grad_f / jac_fg take f from it.
+        f, f_g, grad, hess_f = ca.MX(0), ca.MX(0), ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
         for t, pos in enumerate(positions):
             Pt = ca.horzcat(*pos)
             Mt = ca.DM(ca.Function("M", [x], [ca.jacobian(ca.vec(Pt), x)])(0))
             f = f - val_fn(Pt, W[:, t])
-            grad = grad - ca.mtimes(Mt.T, grad_fn(Pt, W[:, t])[1])
+            h_t, dh_t = grad_fn(Pt, W[:, t])
+            f_g = f_g - h_t
+            grad = grad - ca.mtimes(Mt.T, dh_t)
             hess_f = hess_f - ca.mtimes([Mt.T, hess_fn(Pt, W[:, t]), Mt])
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", g.numel())
@@ -154,11 +158,11 @@ class WindowProblem:
             # second iteration sqpmethod stops on the tiny step before checking them
             opts["min_iter"] = 2
         if pl.solver == "ipopt":
-            opts["grad_f"] = ca.Function("nlp_grad_f", [x, p], [f, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"])
+            opts["grad_f"] = ca.Function("nlp_grad_f", [x, p], [f_g, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"])
             opts["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [ca.triu(hess_l)],
                                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         else:
-            opts["jac_fg"] = ca.Function("nlp_jac_fg", [x, p], [f, ca.densify(grad), g, ca.jacobian(g, x)],
+            opts["jac_fg"] = ca.Function("nlp_jac_fg", [x, p], [f_g, ca.densify(grad), g, ca.jacobian(g, x)],
                                          ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"])
             opts["hess_lag"] = ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [hess_l],
                                            ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
@@ -242,6 +246,46 @@ class WindowProblem:
         return WindowSolution(states, inputs, record)
 
 
+#: Window problems kept for reuse, per thread (a CasADi solver is not re-entrant), oldest dropped first.
+_PROBLEMS = threading.local()
+_KEEP_PROBLEMS = 8
+
+
+def _problem_key(scenario: Scenario, objective: CoverageObjective, length: int) -> tuple[object, ...]:
+    """Everything a :class:`WindowProblem` reads from its scenario and objective."""
+    sc, dyn, pl = scenario, scenario.dynamics, scenario.planner
+    arrays = (dyn.A, dyn.B, dyn.C, dyn.u_lower, dyn.u_upper, sc.region.lower, sc.region.upper,
+              *objective.quad.axes, objective.lams, objective.f0s)
+    return (length, sc.n_pursuers, float(sc.collision_radius), pl.solver, pl.strategy, pl.max_iter,
+            repr(sorted(pl.options.items())), tuple(np.asarray(a, dtype=float).tobytes() for a in arrays),
+            tuple(np.shape(a) for a in arrays))
+
+
+def window_problem(scenario: Scenario, objective: CoverageObjective, length: int) -> WindowProblem:
+    """A :class:`WindowProblem`, built once per problem shape and kept for the thread.
+
+    Solving does not change a window problem (states, weights and warm starts are its
+    inputs), so a later run of the same shape -- the same dynamics, region, sensors,
+    grid, window length and solver settings -- reuses it instead of building it again;
+    its ``build_s`` is then the time of the lookup.
+    """
+    t0 = time.perf_counter()
+    cache: dict[tuple[object, ...], WindowProblem] = getattr(_PROBLEMS, "cache", None) or {}
+    _PROBLEMS.cache = cache
+    key = _problem_key(scenario, objective, length)
+    problem = cache.pop(key, None)
+    if problem is None:
+        problem = WindowProblem(scenario, objective, length)
+        built = problem.build_s
+    else:
+        built = time.perf_counter() - t0
+    cache[key] = problem                       # most recently used last
+    while len(cache) > _KEEP_PROBLEMS:
+        cache.pop(next(iter(cache)))
+    problem.build_s = built
+    return problem
+
+
 def _casadi_reason(text: str) -> str:
     """The informative line of a CasADi error, without its source-file prefix."""
     lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
@@ -302,10 +346,13 @@ class Plan:
     solve_s: float = 0.0
 
 
-def _shift(states: np.ndarray, inputs: np.ndarray, A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The previous window moved one step on: drop the first step, coast at the end."""
-    s = np.concatenate([states[1:], (states[-1] @ A.T)[None]], axis=0)
-    u = np.concatenate([inputs[1:], np.zeros_like(inputs[-1:])], axis=0)
+def _shift(states: np.ndarray, inputs: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The previous window moved one step on: drop the first step, and end it with the
+    window's last input once more (for ``greedy``: the step just taken, repeated; pursuers
+    that follow their targets keep much of their heading, which saves iterations)."""
+    u_last = inputs[-1:]
+    s = np.concatenate([states[1:], (states[-1] @ A.T + u_last[0] @ B.T)[None]], axis=0)
+    u = np.concatenate([inputs[1:], u_last], axis=0)
     return s, u
 
 
@@ -398,7 +445,7 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
     T = sc.steps
     pl = sc.planner
     L = {"greedy": 1, "receding": pl.horizon, "full": T}[pl.strategy]
-    problem = WindowProblem(sc, objective, L)
+    problem = window_problem(sc, objective, L)
     dyn = sc.dynamics
     n, d, r = sc.n_pursuers, dyn.state_dim, dyn.input_dim
     repair = _Repair(sc)
@@ -459,7 +506,7 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
             if progress is not None:
                 progress(t)
         if t < T:
-            s_guess, u_guess = _shift(sol.states, sol.inputs, dyn.A)
+            s_guess, u_guess = _shift(sol.states, sol.inputs, dyn.A, dyn.B)
     failed = [i + 1 for i, rec in enumerate(records) if rec.status not in st.CONVERGED]
     if failed:
         shown = ", ".join(map(str, failed[:10])) + (" ..." if len(failed) > 10 else "")

@@ -69,7 +69,7 @@ def solve(
     p1 = plan(scenario, objective, weights, progress=progress)
     p2 = synthesize_controls(scenario, p1.states)
     positions = p1.states @ scenario.dynamics.C.T
-    values = np.array([objective.value(weights[t], positions[t]) for t in range(1, scenario.steps + 1)])
+    values = objective.values(weights[1:], positions[1:])
     pl = scenario.planner
     return RunResult(
         scenario=scenario.name,

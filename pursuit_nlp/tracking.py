@@ -448,7 +448,7 @@ class EpisodeRunner:
                 statuses.append(rec_status)
                 fallbacks += name is not None
                 states[t + 1] = s_new
-                s_guess, u_guess = _shift(sol.states, sol.inputs, dyn.A)
+                s_guess, u_guess = _shift(sol.states, sol.inputs, dyn.A, dyn.B)
             pos = states[t + 1] @ C.T
             meas = simulate_measurements(sc, noise.truth[t + 1], pos, noise.uniform[t], noise.normal[t])
             belief = flt.update(prior, pos, meas)

@@ -9,7 +9,13 @@ from factories import small_dict
 from scipy.stats import multivariate_normal
 
 import pursuit_nlp as pn
-from pursuit_nlp.objective import CoverageObjective, coverage_gradient_eq17, coverage_value
+from pursuit_nlp.objective import (
+    CoverageObjective,
+    coverage_derivatives,
+    coverage_function,
+    coverage_gradient_eq17,
+    coverage_value,
+)
 from pursuit_nlp.sensing import joint_detection_at
 
 REF_CELLS = 1200
@@ -97,6 +103,31 @@ def test_hessian_matches_finite_differences_of_gradient(fig4: pn.Scenario) -> No
         gm = np.asarray(grad((x0 - e).reshape(2, 3, order="F"), W)).ravel()
         H_fd[:, j] = (gp - gm) / (2 * eps)
     np.testing.assert_allclose(H, H_fd, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("shape", [(7,), (9, 6), (5, 4, 3)])
+def test_separable_derivatives_equal_casadi_ad(shape: tuple[int, ...]) -> None:
+    """The planner's value, gradient and Hessian (per-axis factors, nested loops, hand-written
+    derivatives) against CasADi's AD of the plain per-node function, on uneven grids in 1-3
+    dimensions with pursuers of different sensors."""
+    rng = np.random.default_rng(len(shape))
+    axes = [np.sort(rng.uniform(-1.0, 1.0, k)) for k in shape]
+    nodes = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=-1)
+    m, n = len(shape), 3
+    lams, f0s = np.array([0.7, 2.0, 1.3]), np.array([1.0, 0.6, 0.9])
+    H = coverage_function(nodes, lams, f0s)
+    P, W = ca.MX.sym("P", m, n), ca.MX.sym("W", nodes.shape[0])
+    h, g = ca.hessian(H(P, W), ca.vec(P))
+    reference = ca.Function("ref", [P, W], [H(P, W), g, h])
+    value, gradient, hessian = coverage_derivatives(axes, lams, f0s)
+    for _ in range(3):
+        Pv, Wv = rng.uniform(-1.2, 1.2, (m, n)), rng.uniform(0.0, 1.0, nodes.shape[0])
+        r_val, r_grad, r_hess = (np.asarray(x) for x in reference(Pv, Wv))
+        v2, g2 = gradient(Pv, Wv)
+        np.testing.assert_allclose(float(value(Pv, Wv)), r_val.item(), rtol=1e-13)
+        np.testing.assert_allclose(float(v2), r_val.item(), rtol=1e-13)
+        np.testing.assert_allclose(np.asarray(g2).ravel(), r_grad.ravel(), rtol=1e-11, atol=1e-13)
+        np.testing.assert_allclose(np.asarray(hessian(Pv, Wv)), r_hess, rtol=1e-11, atol=1e-13)
 
 
 def test_graph_does_not_grow_with_targets_or_cells() -> None:

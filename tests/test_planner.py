@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -166,3 +167,26 @@ def test_lambda_sweep_spreads_pursuers_more_for_small_lambda(fig4: pn.Scenario) 
         P = res.positions[-1]
         spread[lam] = np.mean([np.linalg.norm(P[i] - P[j]) for i in range(3) for j in range(i + 1, 3)])
     assert spread[0.25] > spread[2.0]
+
+
+def test_window_problems_are_reused_only_for_the_same_shape(small: pn.Scenario) -> None:
+    """A second run of the same problem shape reuses the built NLP, and gets the same answer
+    as a freshly built one; anything the NLP depends on gives a new one."""
+    from pursuit_nlp.planner import WindowProblem, window_problem
+
+    obj = CoverageObjective(small)
+    first = window_problem(small, obj, 1)
+    assert window_problem(small, CoverageObjective(small), 1) is first
+    assert window_problem(small, obj, 2) is not first
+    changed = [small.with_planner(solver="sqpmethod"), small.with_planner(options={"ipopt.tol": 1e-7}),
+               small.with_planner(max_iter=50)]
+    for sc in changed:
+        assert window_problem(sc, CoverageObjective(sc), 1) is not first
+    wider = dataclasses.replace(small, collision_radius=0.3)
+    assert window_problem(wider, CoverageObjective(wider), 1) is not first
+    W = obj.weights()
+    x0 = first.pack(*pn.planner._coast(small, small.initial_states, 1))
+    fresh = WindowProblem(small, obj, 1).solve(small.initial_states, W[1:2], 1, x0)
+    for _ in range(2):  # reused twice: no state carried over from one solve to the next
+        again = window_problem(small, obj, 1).solve(small.initial_states, W[1:2], 1, x0)
+        np.testing.assert_array_equal(again.inputs, fresh.inputs)
