@@ -13,7 +13,7 @@ from scipy.optimize import minimize
 from pursuit_nlp.objective import coverage_gradient_eq17, coverage_value
 from pursuit_nlp.scenario import Scenario
 
-__all__ = ["slsqp_step", "slsqp_greedy"]
+__all__ = ["slsqp_greedy", "slsqp_step"]
 
 
 def slsqp_step(

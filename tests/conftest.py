@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pytest
+from factories import SCENARIOS, small_dict
 
 import pursuit_nlp as pn
-from factories import SCENARIOS, small_dict
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from factories import small_dict, one_dimensional
+from factories import one_dimensional, small_dict
 from matplotlib.axes import Axes
 from matplotlib.collections import QuadMesh
 from matplotlib.figure import Figure

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from factories import SCENARIOS, small_dict, one_dimensional
+from factories import SCENARIOS, one_dimensional, small_dict
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
