@@ -507,7 +507,7 @@ def _breakdown(problem: Any, calls: Sequence[tuple[Any, ...]]) -> dict[str, floa
         sol = problem.solve(*args)
         outer += time.perf_counter() - t0
         solver += sol.record.solve_s
-        st = problem.solver.stats()
+        st = problem.stats()
         iters += int(st.get("iter_count", 0))
         for k, v in st.items():
             if k.startswith(("t_wall_", "n_call_")) and isinstance(v, (int, float)):

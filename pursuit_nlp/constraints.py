@@ -33,23 +33,24 @@ def step_violation(scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.
         each (0 when satisfied); collision in distance units.
     """
     dyn = scenario.dynamics
-    pred = s_prev @ dyn.A.T + u @ dyn.B.T
+    if not (np.isfinite(s).all() and np.isfinite(u).all()):
+        return dict.fromkeys(("dynamics", "input", "region", "collision"), float("inf"))
     p = s @ dyn.C.T
     lo, hi = scenario.region.lower, scenario.region.upper
     out = {
-        "dynamics": float(np.abs(pred - s).max(initial=0.0)),
-        "input": max(float((dyn.u_lower - u).max(initial=0.0)), float((u - dyn.u_upper).max(initial=0.0)), 0.0),
-        "region": max(float((lo - p).max(initial=0.0)), float((p - hi).max(initial=0.0)), 0.0),
+        "dynamics": float(np.abs(s_prev @ dyn.A.T + u @ dyn.B.T - s).max(initial=0.0)),
+        "input": max(float((dyn.u_lower - u).max(initial=0.0)), float((u - dyn.u_upper).max(initial=0.0))),
+        "region": max(float((lo - p).max(initial=0.0)), float((p - hi).max(initial=0.0))),
         "collision": 0.0,
     }
     r = scenario.collision_radius
     n = p.shape[0]
     if r > 0 and n > 1:
         gaps = p[:, None, :] - p[None, :, :]
-        dist2 = np.einsum("ijk,ijk->ij", gaps, gaps)[np.triu(np.ones((n, n), dtype=bool), 1)]
+        dist2 = (gaps * gaps).sum(axis=-1)
+        idx = np.arange(n)
+        dist2[idx[:, None] >= idx[None, :]] = np.inf      # pairs i < j only
         out["collision"] = max(r - float(np.sqrt(dist2.min())), 0.0)
-    if not (np.isfinite(s).all() and np.isfinite(u).all()):
-        out = {k: float("inf") for k in out}
     return out
 
 

@@ -214,7 +214,7 @@ def coverage_values(nodes: np.ndarray, weights: np.ndarray, positions: np.ndarra
     f0 = np.asarray(f0s, dtype=float)[None, :, None]
     for t in range(0, T, chunk):
         pos = positions[t : t + chunk]                                              # (c, n, m)
-        d2 = np.sum((nodes[None, None, :, :] - pos[:, :, None, :]) ** 2, axis=-1)  # (c, n, K)
+        d2 = sum((nodes[None, None, :, a] - pos[:, :, a, None]) ** 2 for a in range(nodes.shape[1]))  # (c, n, K)
         detect = 1.0 - np.prod(1.0 - sensing_function(d2, lam, f0), axis=1)        # (c, K), eq. 8
         out[t : t + chunk] = np.einsum("ck,ck->c", weights[t : t + chunk], detect)
     return out

@@ -172,7 +172,23 @@ class WindowProblem:
         except RuntimeError as exc:
             raise _option_error(pl.solver, dict(pl.options), str(exc)) from None
         self._bounds_cache: dict[int, tuple[np.ndarray, ...]] = {}
+        # The solver is called through CasADi's buffer interface: its inputs and outputs are
+        # these arrays, read and written in place (a call with NumPy arguments converts every
+        # entry, ~0.4 ms per solve for fig4's 1606 parameters, more than a solver iteration).
+        solver = self.solver
+        self._io = {name: np.zeros(solver.nnz_in(i)) for i, name in enumerate(solver.name_in())}
+        self._io.update({name: np.zeros(solver.nnz_out(i)) for i, name in enumerate(solver.name_out())})
+        buffer, self._evaluate = solver.buffer()
+        for i, name in enumerate(solver.name_in()):
+            buffer.set_arg(i, memoryview(self._io[name]))
+        for i, name in enumerate(solver.name_out()):
+            buffer.set_res(i, memoryview(self._io[name]))
+        self._buffer = buffer
         self.build_s = time.perf_counter() - t0
+
+    def stats(self) -> dict[str, Any]:
+        """The solver's statistics of the last :meth:`solve` (``solver.stats()`` of the buffer's call)."""
+        return dict(self._buffer.stats())
 
     def _bounds(self, active: int) -> tuple[np.ndarray, ...]:
         """Bounds of x and g when the first ``active`` steps are live (cached: at most L sets)."""
@@ -223,20 +239,26 @@ class WindowProblem:
         Only the first ``active`` steps carry weight and constraints (later rows are ignored).
         """
         lbx, ubx, lbg, ubg = self._bounds(active)
-        W = np.zeros((self.length, weights.shape[1]))
+        io = self._io
+        ns = s_prev.size
+        io["p"][:ns] = np.ravel(s_prev)
+        W = io["p"][ns:].reshape(self.length, -1)       # vec of (K, L) = rows of (L, K)
         W[:active] = weights[:active]
-        p = np.concatenate([np.ravel(s_prev), W.ravel()])  # vec of (K, L) = rows of (L, K)
-        x0 = np.clip(x0, lbx, ubx)
+        W[active:] = 0.0
+        np.clip(x0, lbx, ubx, out=io["x0"])
+        x0 = io["x0"].copy()
+        for name, value in zip(("lbx", "ubx", "lbg", "ubg"), (lbx, ubx, lbg, ubg), strict=True):
+            io[name][:] = value
         t0 = time.perf_counter()
         stats: dict[str, Any]
         try:
-            sol = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-            x = np.asarray(sol["x"]).ravel()
+            self._evaluate()
+            x = io["x"].copy()
         except RuntimeError as exc:  # a solver that throws instead of returning a status
             x, stats = x0, {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False}
         else:
             try:
-                stats = dict(self.solver.stats())
+                stats = self.stats()
             except RuntimeError:  # e.g. sqpmethod stopped by a failed convexification
                 stats = {"return_status": "no_status", "success": False}
         elapsed = time.perf_counter() - t0
@@ -457,10 +479,14 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
     u_guess: np.ndarray
     if pl.strategy == "full" and T > 1:
         # one NLP over all steps, started from the greedy plan: a feasible trajectory that
-        # already follows the targets (from a coasting start sqpmethod stalls far away)
+        # already follows the targets (from a coasting start sqpmethod stalls far away).
+        # The greedy plan is only a guess, so it is made by the solver that is fastest on
+        # one-step problems (sqpmethod: a few iterations of ~0.3 ms, where IPOPT's interior
+        # point needs ~10), without the options meant for the main solver.
         with warnings.catch_warnings():  # the warm start's own trouble is not the result's
             warnings.simplefilter("ignore", SolverWarning)
-            warm = plan(sc.with_planner(strategy="greedy", horizon=1), objective, weights)
+            warm = plan(sc.with_planner(strategy="greedy", horizon=1, solver="sqpmethod", options={}),
+                        objective, weights)
         s_guess, u_guess = warm.states[1:].copy(), warm.inputs.copy()
         warm_s = warm.build_s + warm.solve_s
     else:

@@ -54,8 +54,8 @@ __all__ = [
     "target_node_masses",
 ]
 
-#: Half-width of the eigen-lattice, in standard deviations (mass beyond: < 1e-10).
-_Z_MAX = 6.5
+#: Half-width of the pieces of a narrow density, in standard deviations (mass beyond: < 4e-8).
+_Z_MAX = 5.5
 
 
 @dataclass(frozen=True)
@@ -208,18 +208,27 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     sd = np.sqrt(np.clip(s, 0.0, None))
     wide = sd.min(axis=1) >= float(np.max(quad.cell_width))
     idx = np.flatnonzero(wide)
-    nodes, rule = quad.nodes, quad.weights
-    norm = 0.5 * quad.dim * np.log(2 * np.pi)
+    m = quad.dim
+    norm = 0.5 * m * np.log(2 * np.pi)
+    log_rule = [np.log(w) for w in quad.axis_weights]
     chunk = max(1, _BATCH // quad.size)
     for k in range(0, idx.size, chunk):
         j = idx[k : k + chunk]
+        g = j.size
         prec = np.einsum("gad,gd,gbd->gab", V[j], 1.0 / s[j], V[j])       # Sigma^-1, (g, m, m)
-        diff = [nodes[None, :, a] - means[j, a, None] for a in range(quad.dim)]   # (g, K) each
-        quad_form = sum(
-            prec[:, a, b, None] * diff[a] * diff[b] for a in range(quad.dim) for b in range(quad.dim)
-        )
+        d = [quad.axes[a][None, :] - means[j, a, None] for a in range(m)]  # (g, K_a): the grid is a tensor product
+
+        def along(x: np.ndarray, a: int, g: int = g) -> np.ndarray:
+            return x.reshape((g,) + tuple(x.shape[1] if b == a else 1 for b in range(m)))
+
+        # log of density x rule weight: per-axis terms, plus the cross terms of the quadratic form
         logdet = np.sum(np.log(s[j]), axis=1)
-        out[j] = np.exp(-0.5 * quad_form - 0.5 * logdet[:, None] - norm) * rule
+        log_mass = along((-0.5 * logdet - norm)[:, None], 0)
+        for a in range(m):
+            log_mass = log_mass + along(-0.5 * prec[:, a, a, None] * d[a] ** 2 + log_rule[a], a)
+            for b in range(a + 1, m):
+                log_mass = log_mass - along(prec[:, a, b, None] * d[a], a) * along(d[b], b)
+        out[j] = np.exp(np.broadcast_to(log_mass, (g, *quad.shape))).reshape(g, quad.size)
     narrow = np.flatnonzero(~wide)
     if narrow.size:
         out[narrow] = _lattice_masses(quad, region, means[narrow], covs[narrow])

@@ -67,9 +67,21 @@ def lemma2_moments(target: Target, t: int) -> tuple[np.ndarray, np.ndarray]:
 
 def all_target_moments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Moments of every target at every step: shapes ``(T+1, N, m)`` and ``(T+1, N, m, m)``."""
-    pairs = [reach_moments(tg, scenario.steps) for tg in scenario.targets]
-    means = np.stack([mu for mu, _ in pairs], axis=1)
-    covs = np.stack([cv for _, cv in pairs], axis=1)
+    # the recursion of reach_moments, for all targets at once
+    tgs = scenario.targets
+    A = np.stack([tg.A for tg in tgs])                                            # (N, m, m)
+    drift = np.stack([tg.B @ tg.w_mean for tg in tgs])                            # (N, m)
+    noise = np.stack([tg.B @ tg.w_cov @ tg.B.T for tg in tgs])                    # (N, m, m)
+    T, (N, m) = scenario.steps, drift.shape
+    means = np.empty((T + 1, N, m))
+    covs = np.empty((T + 1, N, m, m))
+    means[0] = np.stack([tg.x0 for tg in tgs])
+    covs[0] = 0.0
+    At = A.transpose(0, 2, 1)
+    for t in range(T):
+        means[t + 1] = np.einsum("nij,nj->ni", A, means[t]) + drift
+        c = A @ covs[t] @ At + noise
+        covs[t + 1] = 0.5 * (c + c.transpose(0, 2, 1))
     return means, covs
 
 
