@@ -21,8 +21,10 @@ How a target's Gaussian becomes node weights depends on how wide it is:
   masses are shared between the nearest nodes by tensor Lagrange (cubic) interpolation
   weights, so the sum equals the integral of the piecewise-cubic interpolant of ``F``
   against the density, whose error is ``O(h^4)`` however narrow the density is, and the
-  mass lands in the cells where it belongs.  Every narrow density of a call is handled
-  in one vectorised pass.
+  mass lands in the cells where it belongs.  Along an axis where no face of Q cuts the
+  density (and none cuts it along the later axes), the pieces are replaced by the few
+  points of a Gauss-Hermite rule, which integrate a smooth ``F`` at least as well.  Every
+  narrow density of a call is handled in one vectorised pass.
 
 The midpoint rule carries end corrections (weights ``1 +- 1/24`` of a cell at the two
 outermost nodes of each axis), which cancel its ``O(h^2)`` error at the faces of Q.
@@ -32,6 +34,7 @@ Mass outside Q is not counted (the integral is over Q).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -235,9 +238,20 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     return out
 
 
+_GAUSS_HERMITE = True
+
+
+@functools.lru_cache(maxsize=64)
+def _hermite_rule(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights of the ``k``-point Gauss-Hermite rule for ``N(0, 1)`` (weights sum to 1)."""
+    z, w = np.polynomial.hermite_e.hermegauss(k)
+    return z, w / w.sum()
+
+
 def _interval_pieces(
     lo: float, hi: float, step: float, mean: np.ndarray, sd: np.ndarray,
     clip_lo: np.ndarray | None = None, clip_hi: np.ndarray | None = None,
+    smooth: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split ``[lo, hi]`` into pieces of width ``step`` and give, for each of a set of 1-D
     Gaussians ``N(mean[j], sd[j]^2)``, the mass and the mean of every piece it reaches.
@@ -246,6 +260,11 @@ def _interval_pieces(
     pieces are cut exactly at them.  Returns the owner index ``j``, the piece's mass and the
     Gaussian's mean within the piece (so that integrating a linear function is exact); point
     masses (``sd = 0``) give one piece at ``mean`` when it lies in the interval.
+
+    Where ``smooth[j]`` is true (what follows the axis does not depend sharply on it) and
+    the interval does not cut Gaussian ``j`` within ``_Z_MAX`` standard deviations, its
+    pieces are replaced by the points and weights of a Gauss-Hermite rule of
+    ``4 + ceil(2 sd / cell)`` points (exact for polynomials of degree 7 and more).
     """
     npieces = max(round(float(hi - lo) / step), 1)
     step = (hi - lo) / npieces
@@ -258,7 +277,21 @@ def _interval_pieces(
         owners.append(j)
         masses.append(np.ones(j.size))
         centres.append(mean[j])
-    j = np.flatnonzero(~point & (c_lo < c_hi))
+    spread = ~point & (c_lo < c_hi)
+    if _GAUSS_HERMITE:
+        # Gaussians that the faces do not cut: Gauss-Hermite points instead of pieces
+        free = spread & (mean - _Z_MAX * sd >= c_lo) & (mean + _Z_MAX * sd <= c_hi)
+        if smooth is not None:
+            free &= smooth
+        spread &= ~free
+        counts = np.clip(4 + np.ceil(2.0 * sd / (4.0 * step)), 4, 64).astype(np.intp)
+        for k in np.unique(counts[free]):
+            j = np.flatnonzero(free & (counts == k))
+            z, w = _hermite_rule(int(k))
+            owners.append(np.repeat(j, k))
+            masses.append(np.tile(w, j.size))
+            centres.append((mean[j, None] + sd[j, None] * z[None, :]).ravel())
+    j = np.flatnonzero(spread)
     if j.size:
         first = np.clip(np.floor((np.maximum(mean[j] - _Z_MAX * sd[j], c_lo[j]) - lo) / step),
                         0, npieces - 1).astype(np.intp)
@@ -321,6 +354,8 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     points = np.zeros((G, 0))
     mass = np.ones(G)
     levels: list[tuple[np.ndarray, np.ndarray]] = []
+    marginal_sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
+    inside = (means - _Z_MAX * marginal_sd >= region.lower) & (means + _Z_MAX * marginal_sd <= region.upper)
     for a in range(m):
         step = 0.25 * float(quad.cell_width[a])
         gain, var = _conditional(covs, a, a)
@@ -343,8 +378,11 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
             ends = np.stack([(region.lower[b] - base) / g[o], (region.upper[b] - base) / g[o]])
             clip_lo[sel] = np.maximum(clip_lo[sel], ends.min(axis=0))
             clip_hi[sel] = np.minimum(clip_hi[sel], ends.max(axis=0))
+        # a rule of few points along axis a is safe when no later axis is cut by a face: the
+        # cut would depend on this axis as sharply as the density is narrow
+        smooth = np.all(inside[:, a + 1 :], axis=1)[owner]
         own, pmass, centre = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd,
-                                              clip_lo, clip_hi)
+                                              clip_lo, clip_hi, smooth)
         levels.append((owner[own] if a == 0 else own, centre))
         points = np.column_stack([points[own], centre])
         mass = mass[own] * pmass

@@ -103,3 +103,28 @@ def test_union_aggregate_is_at_most_sum_and_at_least_max() -> None:
     u, s = aggregate_weights(m, "union"), aggregate_weights(m, "sum")
     assert np.all(u <= s + 1e-15) and np.all(u >= m.max(axis=0) - 1e-15)
     np.testing.assert_allclose(u, 1 - np.prod(1 - m, axis=0))
+
+
+@pytest.mark.parametrize("scenario_file", ["paper_fig4.yaml", "paper_table1.yaml"])
+def test_gauss_hermite_points_agree_with_pieces(monkeypatch: pytest.MonkeyPatch, scenario_file: str) -> None:
+    """Narrow densities that no face cuts get Gauss-Hermite points instead of quarter-cell
+    pieces: the same mass, and the same coverage against eq. 8 for random fleets (the two
+    differ by the pieces' own O(h^2 / 384) spread error, ~1e-5 here)."""
+    from factories import SCENARIOS
+
+    import pursuit_nlp as pn
+    from pursuit_nlp import quadrature
+    from pursuit_nlp.sensing import joint_detection_at
+
+    sc = pn.load_scenario(SCENARIOS / scenario_file)
+    quad = integration_grid(sc.region, sc.grid)
+    with_points = quadrature.coverage_weights(sc, quad)
+    monkeypatch.setattr(quadrature, "_GAUSS_HERMITE", False)
+    pieces = quadrature.coverage_weights(sc, quad)
+    assert not np.array_equal(with_points, pieces)           # the points were used
+    np.testing.assert_allclose(with_points.sum(axis=1), pieces.sum(axis=1), atol=1e-6)
+    rng = np.random.default_rng(3)
+    for t in range(1, sc.steps + 1):
+        P = rng.uniform(sc.region.lower, sc.region.upper, (sc.n_pursuers, sc.dim))
+        F = joint_detection_at(quad.nodes, P, sc.lambdas, sc.f0s)
+        assert abs((with_points[t] - pieces[t]) @ F) <= 1e-4
