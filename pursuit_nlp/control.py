@@ -48,8 +48,12 @@ def _block_diagonal(block: np.ndarray, count: int) -> sp.csc_matrix:
                          shape=(count * rows, count * cols))
 
 
-def synthesize_controls(scenario: Scenario, states: np.ndarray) -> ControlSolution:
+def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarray | None = None) -> ControlSolution:
     """Solve P2 for states ``(T+1, n, d)``.
+
+    ``guess`` (optional, ``(T, n, r)``): inputs to warm-start OSQP from, e.g. the planner's.
+    The answer does not depend on it (P2 is strictly convex); OSQP's ADMM only needs fewer
+    iterations when inputs sit on their bounds.
 
     Returns
     -------
@@ -77,6 +81,7 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray) -> ControlSoluti
         sol = qpsolvers.solve_problem(
             problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=4000,
             verbose=False, raise_error=False,
+            initvals=None if guess is None else np.clip(np.asarray(guess, dtype=float).ravel(), problem.lb, problem.ub),
         )
     elapsed = time.perf_counter() - t0
     info = sol.extras.get("info")

@@ -38,6 +38,37 @@ from .scenario import Scenario
 __all__ = ["Plan", "StepRecord", "WindowProblem", "check_solver_options", "plan", "solver_defaults", "window_problem"]
 
 
+#: IPOPT options of the warm-started twin (the scenario's planner.options still come last).
+IPOPT_WARM_START: dict[str, Any] = {
+    "ipopt.warm_start_init_point": "yes",
+    "ipopt.mu_init": 1e-6,
+    "ipopt.warm_start_bound_push": 1e-9,
+    "ipopt.warm_start_mult_bound_push": 1e-9,
+    "ipopt.warm_start_slack_bound_push": 1e-9,
+}
+
+
+class _Buffered:
+    """A CasADi solver called through its buffer interface.
+
+    Its inputs and outputs are the arrays of ``io``, read and written in place: a call with
+    NumPy arguments converts every entry (~0.4 ms per solve for fig4's 1606 parameters,
+    more than an SQP iteration).
+    """
+
+    def __init__(self, solver: ca.Function) -> None:
+        self.io = {name: np.zeros(solver.nnz_in(i)) for i, name in enumerate(solver.name_in())}
+        self.io.update({name: np.zeros(solver.nnz_out(i)) for i, name in enumerate(solver.name_out())})
+        self._buffer, self.evaluate = solver.buffer()
+        for i, name in enumerate(solver.name_in()):
+            self._buffer.set_arg(i, memoryview(self.io[name]))
+        for i, name in enumerate(solver.name_out()):
+            self._buffer.set_res(i, memoryview(self.io[name]))
+
+    def stats(self) -> dict[str, Any]:
+        return dict(self._buffer.stats())
+
+
 def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
     """CasADi options used unless the scenario's ``planner.options`` overrides them."""
     if solver == "ipopt":
@@ -171,24 +202,32 @@ class WindowProblem:
             self.solver = ca.nlpsol(f"p1_window{L}", pl.solver, nlp, opts)
         except RuntimeError as exc:
             raise _option_error(pl.solver, dict(pl.options), str(exc)) from None
+        self._cold = _Buffered(self.solver)
+        self._warm: _Buffered | None = None
+        if pl.solver == "ipopt" and pl.strategy != "full":
+            # A twin that starts from the previous solve's multipliers with a small barrier
+            # parameter: IPOPT then needs about a third fewer iterations per step.
+            self._warm = _Buffered(ca.nlpsol(f"p1_window{L}_warm", "ipopt", nlp,
+                                             {**opts, **IPOPT_WARM_START, **pl.options}))
+        self._last = self._cold
         self._bounds_cache: dict[int, tuple[np.ndarray, ...]] = {}
-        # The solver is called through CasADi's buffer interface: its inputs and outputs are
-        # these arrays, read and written in place (a call with NumPy arguments converts every
-        # entry, ~0.4 ms per solve for fig4's 1606 parameters, more than a solver iteration).
-        solver = self.solver
-        self._io = {name: np.zeros(solver.nnz_in(i)) for i, name in enumerate(solver.name_in())}
-        self._io.update({name: np.zeros(solver.nnz_out(i)) for i, name in enumerate(solver.name_out())})
-        buffer, self._evaluate = solver.buffer()
-        for i, name in enumerate(solver.name_in()):
-            buffer.set_arg(i, memoryview(self._io[name]))
-        for i, name in enumerate(solver.name_out()):
-            buffer.set_res(i, memoryview(self._io[name]))
-        self._buffer = buffer
+        self._g_block = g.numel() // L               # constraints per step
         self.build_s = time.perf_counter() - t0
 
     def stats(self) -> dict[str, Any]:
-        """The solver's statistics of the last :meth:`solve` (``solver.stats()`` of the buffer's call)."""
-        return dict(self._buffer.stats())
+        """The solver's statistics of the last :meth:`solve`."""
+        return self._last.stats()
+
+    def multipliers(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last solve's multipliers of the bounds and of the constraints (copies)."""
+        return self._last.io["lam_x"].copy(), self._last.io["lam_g"].copy()
+
+    def shift_multipliers(self, lam_x: np.ndarray, lam_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Multipliers moved one step on, like :func:`_shift` moves the primal guess."""
+        L, k = self.length, self._nx_states
+        parts = [lam_x[:k].reshape(L, -1), lam_x[k:].reshape(L, -1), lam_g.reshape(L, -1)]
+        moved = [np.concatenate([a[1:], a[-1:]]).ravel() for a in parts]
+        return np.concatenate(moved[:2]), moved[2]
 
     def _bounds(self, active: int) -> tuple[np.ndarray, ...]:
         """Bounds of x and g when the first ``active`` steps are live (cached: at most L sets)."""
@@ -233,13 +272,17 @@ class WindowProblem:
         k = self._nx_states
         return x[:k].reshape(self.length, self.n, self.d), x[k:].reshape(self.length, self.n, self.r)
 
-    def solve(self, s_prev: np.ndarray, weights: np.ndarray, active: int, x0: np.ndarray) -> WindowSolution:
+    def solve(self, s_prev: np.ndarray, weights: np.ndarray, active: int, x0: np.ndarray,
+              warm: tuple[np.ndarray, np.ndarray] | None = None) -> WindowSolution:
         """Solve the window from states ``s_prev`` ``(n, d)`` with weights ``(>= active, K)``.
 
         Only the first ``active`` steps carry weight and constraints (later rows are ignored).
+        ``warm``: multipliers ``(lam_x, lam_g)`` to start from (used by IPOPT's warm-start
+        twin; ignored by solvers without one).
         """
         lbx, ubx, lbg, ubg = self._bounds(active)
-        io = self._io
+        solver = self._cold if warm is None or self._warm is None else self._warm
+        io = solver.io
         ns = s_prev.size
         io["p"][:ns] = np.ravel(s_prev)
         W = io["p"][ns:].reshape(self.length, -1)       # vec of (K, L) = rows of (L, K)
@@ -249,16 +292,19 @@ class WindowProblem:
         x0 = io["x0"].copy()
         for name, value in zip(("lbx", "ubx", "lbg", "ubg"), (lbx, ubx, lbg, ubg), strict=True):
             io[name][:] = value
+        if warm is not None and solver is self._warm:
+            io["lam_x0"][:], io["lam_g0"][:] = warm
+        self._last = solver
         t0 = time.perf_counter()
         stats: dict[str, Any]
         try:
-            self._evaluate()
+            solver.evaluate()
             x = io["x"].copy()
         except RuntimeError as exc:  # a solver that throws instead of returning a status
             x, stats = x0, {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False}
         else:
             try:
-                stats = self.stats()
+                stats = solver.stats()
             except RuntimeError:  # e.g. sqpmethod stopped by a failed convexification
                 stats = {"return_status": "no_status", "success": False}
         elapsed = time.perf_counter() - t0
@@ -493,11 +539,12 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
         s_guess, u_guess = _coast(sc, states[0], L)
         warm_s = 0.0
     solve_s = warm_s
+    lam_guess: tuple[np.ndarray, np.ndarray] | None = None
     t = 0
     while t < T:
         active = min(L, T - t)
         Wwin = weights[t + 1 : t + 1 + active]
-        sol = problem.solve(states[t], Wwin, active, problem.pack(s_guess, u_guess))
+        sol = problem.solve(states[t], Wwin, active, problem.pack(s_guess, u_guess), warm=lam_guess)
         solve_s += sol.record.solve_s
         if sol.record.status not in st.CONVERGED and t > 0:
             # a warm start can leave an SQP stuck; try once more from coasting
@@ -533,6 +580,9 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
                 progress(t)
         if t < T:
             s_guess, u_guess = _shift(sol.states, sol.inputs, dyn.A, dyn.B)
+            # the multipliers are worth starting from only after a clean solve
+            lam_guess = problem.shift_multipliers(*problem.multipliers()) if good and L > 1 else (
+                problem.multipliers() if good else None)
     failed = [i + 1 for i, rec in enumerate(records) if rec.status not in st.CONVERGED]
     if failed:
         shown = ", ".join(map(str, failed[:10])) + (" ..." if len(failed) > 10 else "")

@@ -67,7 +67,7 @@ def solve(
     weights = objective.weights()
     t_weights = time.perf_counter() - t0
     p1 = plan(scenario, objective, weights, progress=progress)
-    p2 = synthesize_controls(scenario, p1.states)
+    p2 = synthesize_controls(scenario, p1.states, guess=p1.inputs)
     positions = p1.states @ scenario.dynamics.C.T
     values = objective.values(weights[1:], positions[1:])
     pl = scenario.planner

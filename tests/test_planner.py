@@ -190,3 +190,27 @@ def test_window_problems_are_reused_only_for_the_same_shape(small: pn.Scenario) 
     for _ in range(2):  # reused twice: no state carried over from one solve to the next
         again = window_problem(small, obj, 1).solve(small.initial_states, W[1:2], 1, x0)
         np.testing.assert_array_equal(again.inputs, fresh.inputs)
+
+
+def test_ipopt_warm_start_from_multipliers_saves_iterations(fig4: pn.Scenario, fig4_runs: dict) -> None:
+    """Each greedy step solved cold and warm (from the previous step's multipliers): the same
+    coverage (the optimum can be flat: inputs may differ by ~1e-5 at equal value), and fewer
+    IPOPT iterations in total warm."""
+    from pursuit_nlp.planner import WindowProblem, _coast
+
+    obj = CoverageObjective(fig4)
+    W = obj.weights()
+    problem = WindowProblem(fig4, obj, 1)
+    states = fig4_runs["greedy", "ipopt"].states
+    cold_its = warm_its = 0
+    problem.solve(states[0], W[1:2], 1, problem.pack(*_coast(fig4, states[0], 1)))
+    for t in range(1, fig4.steps):
+        lam = problem.multipliers()
+        x0 = problem.pack(*_coast(fig4, states[t], 1))
+        warm = problem.solve(states[t], W[t + 1 : t + 2], 1, x0, warm=lam)
+        cold = problem.solve(states[t], W[t + 1 : t + 2], 1, x0)
+        assert warm.record.status in st.CONVERGED and cold.record.status in st.CONVERGED
+        assert obj.value(W[t + 1], warm.states[0]) == pytest.approx(obj.value(W[t + 1], cold.states[0]), rel=1e-10)
+        cold_its += cold.record.iterations
+        warm_its += warm.record.iterations
+    assert warm_its < 0.9 * cold_its
