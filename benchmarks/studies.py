@@ -674,11 +674,12 @@ def profile(repeats: int, out: Path, *, scenario: Scenario | None = None, path: 
         st, s = r["strategy"], r["solver"]
         limit = 0.5 if st == "greedy" else 1.0
         cold_b = next((c.get("build_s") for c in cold_rows if c["strategy"] == st and c["solver"] == s), None)
-        cold_note = f"; first run (empty compile cache): {cold_b:.2f} s" if cold_b is not None else ""
-        tgts.append(target(f"NLP construction (build_s), {st} {s} <= {limit:g} s", r["build_s_median"],
-                           f"<= {limit:g} s", bool(r["build_s_median"] <= limit),
-                           f"min-max {r['build_s_min']:.3f}-{r['build_s_max']:.3f} s (cached compiled code)"
-                           f"{cold_note}"))
+        cold_note = f"; first run (empty compile cache, C compiled): {cold_b:.2f} s" if cold_b is not None else ""
+        tgts.append(target(f"NLP construction, {st} {s} <= {limit:g} s", r["window_build_s_median"],
+                           f"<= {limit:g} s", bool(r["window_build_s_median"] <= limit),
+                           f"a new WindowProblem, compiled code on disk: min-max {r['window_build_s_min']:.3f}-"
+                           f"{r['window_build_s_max']:.3f} s; reused by a later solve() in the process: "
+                           f"{r['build_s_median']:.1e} s{cold_note}"))
     if mem_rows:
         tgts.append(target("peak memory of pursuit-nlp solve paper_fig4.yaml --no-plots <= 300 MB", mem[0],
                            "<= 300 MB", bool(mem[0] <= 300),

@@ -5,12 +5,15 @@
     \\bar H_t(p) = \\int_Q \\mathcal{F}(q, p)\\, \\bar\\Phi_t(q)\\, dq
     \\approx \\sum_k W_{t,k}\\, \\mathcal{F}(q_k, p)
 
-The CasADi function is a per-node expression mapped over the fixed nodes with a
+:func:`coverage_function` is a per-node expression mapped over the fixed nodes with a
 summing reduction (``Function.map`` with ``reduce_out``), so its graph is the same
 size for any number of targets and of grid cells; targets enter only through the
-weights ``W_t``, which are a parameter.  Gradient and Hessian come from CasADi's
-automatic differentiation.  :func:`coverage_gradient_eq17` writes eq. 17 out in
-NumPy, as an independent reference (and for the SLSQP baseline).
+weights ``W_t``, which are a parameter.  It is the reference form, differentiable by
+CasADi's AD.  The planner uses :func:`coverage_derivatives` instead: the same value
+with its gradient and Hessian written out, where the sensor's factorisation over the
+axes of the tensor grid leaves one ``exp`` per pursuer and axis value (tested against
+the AD of the reference).  :func:`coverage_gradient_eq17` writes eq. 17 out in NumPy,
+as an independent reference (and for the SLSQP baseline).
 """
 
 from __future__ import annotations

@@ -6,11 +6,15 @@ inputs; the constraints are the dynamics ``s_{t+1} = A s_t + B u_t`` with
 ``C s`` inside Q, and ``||p_i - p_j||^2 >= r_min^2`` for every pair and step.  The
 objective is ``-sum_t H_t(C s_t)`` (eq. 13).
 
-The NLP is built once per window length; the current states, the coverage weights
-of the window and the warm start change from solve to solve as parameters and
-initial guesses, never by rebuilding.  Steps of a window that lie beyond the last
-step (``receding`` near the end) get zero weights, fixed (coasting) inputs and no
-region or collision constraints, so one NLP serves every window.
+The NLP is built once per problem shape (:func:`window_problem` keeps it for later
+runs in the same thread); the current states, the coverage weights of the window and
+the warm start change from solve to solve as parameters and initial guesses, never by
+rebuilding, and reach the solver through CasADi's buffer interface (in-place arrays,
+no conversion).  Steps of a window that lie beyond the last step (``receding`` near
+the end) get zero weights, fixed (coasting) inputs and no region or collision
+constraints, so one NLP serves every window.  Each window starts from the previous
+one moved on a step, its last input repeated; IPOPT also starts from the previous
+multipliers (a warm-start twin of the solver).
 
 Strategies (see :func:`plan`): ``greedy`` (window 1, as in the paper), ``receding``
 (window ``horizon``, apply the first step, re-solve) and ``full`` (one window of all
@@ -59,14 +63,34 @@ class _Buffered:
     def __init__(self, solver: ca.Function) -> None:
         self.io = {name: np.zeros(solver.nnz_in(i)) for i, name in enumerate(solver.name_in())}
         self.io.update({name: np.zeros(solver.nnz_out(i)) for i, name in enumerate(solver.name_out())})
-        self._buffer, self.evaluate = solver.buffer()
+        self._buffer, self._trigger = solver.buffer()
         for i, name in enumerate(solver.name_in()):
             self._buffer.set_arg(i, memoryview(self.io[name]))
         for i, name in enumerate(solver.name_out()):
             self._buffer.set_res(i, memoryview(self.io[name]))
+        self._totals: dict[str, float] = {}
+        self._stats: dict[str, Any] | None = None
+
+    def evaluate(self) -> None:
+        """Solve with the current ``io`` inputs; the outputs land in ``io``."""
+        self._stats = None
+        self._trigger()
+        try:
+            stats = dict(self._buffer.stats())
+        except RuntimeError:
+            return
+        # the buffer's timers and call counters add up over its calls: keep this call's share
+        for key, value in stats.items():
+            if key.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(value, (int, float)):
+                stats[key] = value - self._totals.get(key, 0)
+                self._totals[key] = value
+        self._stats = stats
 
     def stats(self) -> dict[str, Any]:
-        return dict(self._buffer.stats())
+        """Statistics of the last :meth:`evaluate` (RuntimeError when the solver gave none)."""
+        if self._stats is None:
+            raise RuntimeError("no statistics for the last solve")
+        return dict(self._stats)
 
 
 def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
@@ -79,6 +103,9 @@ def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
             "ipopt.max_iter": max_iter,
             "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6,
+            # the adaptive barrier update needs about half the iterations of the monotone
+            # default on these small problems (fig4 greedy: 99 against 188, same optimum)
+            "ipopt.mu_strategy": "adaptive",
         }
     return {
         "print_time": False,

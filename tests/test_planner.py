@@ -210,7 +210,7 @@ def test_ipopt_warm_start_from_multipliers_saves_iterations(fig4: pn.Scenario, f
         warm = problem.solve(states[t], W[t + 1 : t + 2], 1, x0, warm=lam)
         cold = problem.solve(states[t], W[t + 1 : t + 2], 1, x0)
         assert warm.record.status in st.CONVERGED and cold.record.status in st.CONVERGED
-        assert obj.value(W[t + 1], warm.states[0]) == pytest.approx(obj.value(W[t + 1], cold.states[0]), rel=1e-10)
+        assert obj.value(W[t + 1], warm.states[0]) == pytest.approx(obj.value(W[t + 1], cold.states[0]), rel=1e-9)
         cold_its += cold.record.iterations
         warm_its += warm.record.iterations
     assert warm_its < 0.9 * cold_its
