@@ -60,7 +60,8 @@ RESULTS = Path(__file__).resolve().parent / "results"
 #: The entries of ``RunResult.timings``.
 TIMINGS = ("weights_s", "build_s", "solve_s", "control_s", "total_s")
 #: The metrics of one ``pursuit_nlp.solve`` run (see :func:`run_solve`).
-SOLVE_METRICS = ("wall_s", *TIMINGS, "other_s", "per_solve_s", "objective", "iterations", "failed_steps")
+SOLVE_METRICS = ("wall_s", *TIMINGS, "other_s", "per_solve_s", "per_iteration_s", "objective", "iterations",
+                 "failed_steps")
 
 
 # ---------------------------------------------------------------------------
@@ -279,6 +280,7 @@ def run_solve(sc: Scenario, strategy: str | None = None, horizon: int | None = N
         n_solves=n_solves,
         objective=res.objective_total,
         iterations=int(np.sum(res.iterations)),
+        per_iteration_s=out["solve_s"] / max(int(np.sum(res.iterations)), 1),
         failed_steps=len(res.failed_steps),
         success=bool(res.success),
     )

@@ -250,6 +250,12 @@ def targets(repeats: int, out: Path, *, base: Scenario | None = None, ks: Sequen
                            "<= 1.10", bool(solve[0] <= 1.10),
                            f"min-max {solve[1]:.2f}-{solve[2]:.2f}; the coverage weights, computed once "
                            "before the solves, are the part that grows with the targets"))
+        per_it = _paired_ratio(raw, "targets", hi, lo, s, "per_iteration_s")
+        ratios[s]["per_iteration_s"] = per_it
+        tgts.append(target(f"{hi} targets / {lo} target, P1 time per solver iteration, greedy {s}", per_it[0],
+                           "<= 1.10", bool(per_it[0] <= 1.10),
+                           f"min-max {per_it[1]:.2f}-{per_it[2]:.2f}; what the NLP costs does not depend on the "
+                           "targets, only how many iterations their weights take"))
     _count_plot(out, "targets", summary, "targets", "number of targets (first k of Table I)",
                 f"Fig. 5: runtime vs number of targets ({base.n_pursuers} pursuers, greedy, "
                 f"{base.grid.cells[0]}x{base.grid.cells[1]} cells, {base.steps} steps)",

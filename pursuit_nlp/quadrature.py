@@ -234,7 +234,37 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
         out[j] = np.exp(np.broadcast_to(log_mass, (g, *quad.shape))).reshape(g, quad.size)
     narrow = np.flatnonzero(~wide)
     if narrow.size:
-        out[narrow] = _lattice_masses(quad, region, means[narrow], covs[narrow])
+        out[narrow] = _narrow_masses(quad, region, means[narrow], covs[narrow])
+    return out
+
+
+def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """:func:`_lattice_masses`, each density with its axes in the order that suits it best.
+
+    The axes that a face of Q cuts go first, those it does not cut last: the last ones then
+    take the few Gauss-Hermite points instead of pieces (see :func:`_interval_pieces`).
+    Densities with the same order are handled together.
+    """
+    m = quad.dim
+    if not _GAUSS_HERMITE or m == 1:
+        return _lattice_masses(quad, region, means, covs)
+    sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
+    inside = (means - _Z_MAX * sd >= region.lower) & (means + _Z_MAX * sd <= region.upper)
+    orders = np.argsort(inside, axis=1, kind="stable")          # cut axes (False) first
+    out = np.empty((means.shape[0], quad.size))
+    for order in np.unique(orders, axis=0):
+        sel = np.flatnonzero(np.all(orders == order, axis=1))
+        perm = [int(a) for a in order]
+        if perm == list(range(m)):
+            out[sel] = _lattice_masses(quad, region, means[sel], covs[sel])
+            continue
+        pquad = Quadrature(tuple(quad.axes[a] for a in perm), tuple(quad.axis_weights[a] for a in perm),
+                           quad.cell_width[perm])
+        pregion = Region(region.lower[perm], region.upper[perm])
+        masses = _lattice_masses(pquad, pregion, means[sel][:, perm], covs[sel][:, perm][:, :, perm])
+        # back to the grid's own axis order
+        grid = masses.reshape((sel.size, *pquad.shape)).transpose(0, *(1 + np.argsort(perm)))
+        out[sel] = grid.reshape(sel.size, quad.size)
     return out
 
 

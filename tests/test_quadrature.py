@@ -106,25 +106,39 @@ def test_union_aggregate_is_at_most_sum_and_at_least_max() -> None:
 
 
 @pytest.mark.parametrize("scenario_file", ["paper_fig4.yaml", "paper_table1.yaml"])
-def test_gauss_hermite_points_agree_with_pieces(monkeypatch: pytest.MonkeyPatch, scenario_file: str) -> None:
-    """Narrow densities that no face cuts get Gauss-Hermite points instead of quarter-cell
-    pieces: the same mass, and the same coverage against eq. 8 for random fleets (the two
-    differ by the pieces' own O(h^2 / 384) spread error, ~1e-5 here)."""
+def test_narrow_masses_match_exact_box_probabilities(monkeypatch: pytest.MonkeyPatch, scenario_file: str) -> None:
+    """Every narrow (correlated) density of the shipped scenarios: the mass it leaves in Q
+    against scipy's bivariate normal CDF.  Cut axes go first and the uncut ones take
+    Gauss-Hermite points: where at most one axis is cut this is exact to 1e-6 (quarter-cell
+    pieces in the grid's own order were off by up to 8e-5); where a face cuts both axes
+    (a corner) the pieces leave up to ~2e-4."""
     from factories import SCENARIOS
+    from scipy.stats import multivariate_normal
 
     import pursuit_nlp as pn
     from pursuit_nlp import quadrature
-    from pursuit_nlp.sensing import joint_detection_at
+    from pursuit_nlp.targets import all_target_moments
 
     sc = pn.load_scenario(SCENARIOS / scenario_file)
     quad = integration_grid(sc.region, sc.grid)
-    with_points = quadrature.coverage_weights(sc, quad)
+    means, covs = all_target_moments(sc)
+    M, C = means.reshape(-1, 2), covs.reshape(-1, 2, 2)
+    sd_min = np.sqrt(np.clip(np.linalg.eigvalsh(C)[:, 0], 0.0, None))
+    idx = np.flatnonzero((sd_min > 0) & (sd_min < 0.1))
+    assert idx.size >= 20
+    lo, hi = sc.region.lower, sc.region.upper
+    node_masses = quadrature.gaussian_masses(quad, sc.region, M[idx], C[idx])
     monkeypatch.setattr(quadrature, "_GAUSS_HERMITE", False)
-    pieces = quadrature.coverage_weights(sc, quad)
-    assert not np.array_equal(with_points, pieces)           # the points were used
-    np.testing.assert_allclose(with_points.sum(axis=1), pieces.sum(axis=1), atol=1e-6)
-    rng = np.random.default_rng(3)
-    for t in range(1, sc.steps + 1):
-        P = rng.uniform(sc.region.lower, sc.region.upper, (sc.n_pursuers, sc.dim))
-        F = joint_detection_at(quad.nodes, P, sc.lambdas, sc.f0s)
-        assert abs((with_points[t] - pieces[t]) @ F) <= 1e-4
+    node_pieces = quadrature.gaussian_masses(quad, sc.region, M[idx], C[idx])
+    masses, pieces = node_masses.sum(axis=1), node_pieces.sum(axis=1)
+    # and the mass sits where the pieces put it (first and second moments of the mass in Q)
+    for power in (1, 2):
+        np.testing.assert_allclose((node_masses @ quad.nodes**power) / masses[:, None],
+                                   (node_pieces @ quad.nodes**power) / pieces[:, None], atol=5e-4)
+    sd = np.sqrt(np.einsum("gii->gi", C[idx]))
+    cut = np.sum((M[idx] - 5.5 * sd < lo) | (M[idx] + 5.5 * sd > hi), axis=1)
+    for k, g in enumerate(idx):
+        mv = multivariate_normal(M[g], C[g], maxpts=10**7, abseps=1e-12, releps=1e-12)
+        exact = mv.cdf(hi) - mv.cdf([lo[0], hi[1]]) - mv.cdf([hi[0], lo[1]]) + mv.cdf(lo)
+        assert abs(masses[k] - exact) <= (1e-6 if cut[k] <= 1 else 3e-4)
+        assert abs(masses[k] - exact) <= abs(pieces[k] - exact) + 1e-7
