@@ -241,16 +241,18 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
 def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """:func:`_lattice_masses`, each density with its axes in the order that suits it best.
 
-    The axes that a face of Q cuts go first, those it does not cut last: the last ones then
-    take the few Gauss-Hermite points instead of pieces (see :func:`_interval_pieces`).
+    The axes that a face of Q cuts deepest go first, those it does not cut last: the last
+    ones then take the few Gauss-Hermite points instead of pieces (see
+    :func:`_interval_pieces`).
     Densities with the same order are handled together.
     """
     m = quad.dim
     if not _GAUSS_HERMITE or m == 1:
         return _lattice_masses(quad, region, means, covs)
     sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
-    inside = (means - _Z_MAX * sd >= region.lower) & (means + _Z_MAX * sd <= region.upper)
-    orders = np.argsort(inside, axis=1, kind="stable")          # cut axes (False) first
+    # distance to the nearer face in standard deviations: the most deeply cut axis first
+    depth = np.minimum(means - region.lower, region.upper - means) / np.where(sd > 0, sd, np.inf)
+    orders = np.argsort(np.minimum(depth, _Z_MAX), axis=1, kind="stable")
     out = np.empty((means.shape[0], quad.size))
     for order in np.unique(orders, axis=0):
         sel = np.flatnonzero(np.all(orders == order, axis=1))
@@ -282,9 +284,10 @@ def _interval_pieces(
     lo: float, hi: float, step: float, mean: np.ndarray, sd: np.ndarray,
     clip_lo: np.ndarray | None = None, clip_hi: np.ndarray | None = None,
     smooth: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Split ``[lo, hi]`` into pieces of width ``step`` and give, for each of a set of 1-D
-    Gaussians ``N(mean[j], sd[j]^2)``, the mass and the mean of every piece it reaches.
+    Gaussians ``N(mean[j], sd[j]^2)``, the mass, mean and standard deviation of every piece
+    it reaches.
 
     ``clip_lo[j]``, ``clip_hi[j]`` (optional) narrow Gaussian ``j``'s interval further: its
     pieces are cut exactly at them.  Returns the owner index ``j``, the piece's mass and the
@@ -300,13 +303,14 @@ def _interval_pieces(
     step = (hi - lo) / npieces
     c_lo = np.full(mean.shape, lo) if clip_lo is None else np.maximum(clip_lo, lo)
     c_hi = np.full(mean.shape, hi) if clip_hi is None else np.minimum(clip_hi, hi)
-    owners, masses, centres = [], [], []
+    owners, masses, centres, spreads = [], [], [], []
     point = sd <= 1e-12 * step
     if np.any(point):
         j = np.flatnonzero(point & (mean >= c_lo) & (mean <= c_hi))
         owners.append(j)
         masses.append(np.ones(j.size))
         centres.append(mean[j])
+        spreads.append(np.zeros(j.size))
     spread = ~point & (c_lo < c_hi)
     if _GAUSS_HERMITE:
         # Gaussians that the faces do not cut: Gauss-Hermite points instead of pieces
@@ -321,6 +325,7 @@ def _interval_pieces(
             owners.append(np.repeat(j, k))
             masses.append(np.tile(w, j.size))
             centres.append((mean[j, None] + sd[j, None] * z[None, :]).ravel())
+            spreads.append(np.zeros(j.size * k))
     j = np.flatnonzero(spread)
     if j.size:
         first = np.clip(np.floor((np.maximum(mean[j] - _Z_MAX * sd[j], c_lo[j]) - lo) / step),
@@ -341,19 +346,26 @@ def _interval_pieces(
         own = j[e_own[piece]]
         mu, s = mean[own], sd[own]
         left, right = edge[piece], edge[piece + 1]
+        a, b = z[piece], z[piece + 1]
         mass = np.where(right > left, cdf[piece + 1] - cdf[piece], 0.0)
         # mean of the Gaussian restricted to the piece: mu + s (phi(a) - phi(b)) / mass
         dens = pdf[piece] - pdf[piece + 1]
         ok = mass > 1e-300
         centre = np.where(ok, mu + s * dens / np.where(ok, mass, 1.0), 0.5 * (left + right))
         centre = np.clip(centre, left, np.maximum(left, right))
+        # and its standard deviation within the piece (truncated-normal variance)
+        za = np.where(np.isfinite(a), a, 0.0)
+        zb = np.where(np.isfinite(b), b, 0.0)
+        okm = np.where(ok, mass, 1.0)
+        var = s * s * (1.0 + (za * pdf[piece] - zb * pdf[piece + 1]) / okm - (dens / okm) ** 2)
         keep = mass > 0
         owners.append(own[keep])
         masses.append(mass[keep])
         centres.append(centre[keep])
+        spreads.append(np.sqrt(np.clip(np.where(ok, var, 0.0), 0.0, (right - left) ** 2))[keep])
     if not owners:  # every Gaussian's interval is empty
-        return np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0)
-    return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres)
+        return np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0), np.zeros(0)
+    return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres), np.concatenate(spreads)
 
 
 def _conditional(covs: np.ndarray, known: int, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -365,6 +377,33 @@ def _conditional(covs: np.ndarray, known: int, b: int) -> tuple[np.ndarray, np.n
         return np.zeros((covs.shape[0], 0)), covs[:, b, b].copy()
     gain = np.einsum("gij,gj->gi", np.linalg.pinv(covs[:, :known, :known], rcond=1e-12), covs[:, :known, b])
     return gain, covs[:, b, b] - np.einsum("gi,gi->g", covs[:, b, :known], gain)
+
+
+def _split_near_faces(region: Region, means: np.ndarray, covs: np.ndarray, a: int, points: np.ndarray,
+                      owner: np.ndarray, own: np.ndarray, pmass: np.ndarray, centre: np.ndarray,
+                      spread: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pieces of axis ``a`` after which a later axis reaches a face of Q become two points.
+
+    The later axis's share inside Q then changes across the piece as sharply as the density
+    is narrow; one point at the piece's mean gets it wrong to ``O(w^2)`` (up to 2e-4 of a
+    target's mass in the corners of fig4).  Two points at the mean -/+ the piece's standard
+    deviation, half the mass each, keep its first two moments and leave ``O(w^4)``.
+    """
+    o = owner[own]
+    x = np.column_stack([points[own], centre])                           # coordinates 0..a
+    reach = np.zeros(own.size, dtype=bool)
+    for b in range(a + 1, means.shape[1]):
+        gain, var = _conditional(covs, a + 1, b)
+        mu = means[o, b] + np.einsum("ki,ki->k", x - means[o, : a + 1], gain[o])
+        sd = np.sqrt(np.clip(var, 0.0, None))[o]
+        reach |= (mu - _Z_MAX * sd < region.lower[b]) | (mu + _Z_MAX * sd > region.upper[b])
+    two = np.flatnonzero(reach & (spread > 0))
+    if two.size == 0:
+        return own, pmass, centre
+    one = np.flatnonzero(~(reach & (spread > 0)))
+    return (np.concatenate([own[one], own[two], own[two]]),
+            np.concatenate([pmass[one], 0.5 * pmass[two], 0.5 * pmass[two]]),
+            np.concatenate([centre[one], centre[two] - spread[two], centre[two] + spread[two]]))
 
 
 def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
@@ -411,8 +450,10 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
         # a rule of few points along axis a is safe when no later axis is cut by a face: the
         # cut would depend on this axis as sharply as the density is narrow
         smooth = np.all(inside[:, a + 1 :], axis=1)[owner]
-        own, pmass, centre = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd,
-                                              clip_lo, clip_hi, smooth)
+        own, pmass, centre, spread = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd,
+                                                      clip_lo, clip_hi, smooth)
+        if a < m - 1:
+            own, pmass, centre = _split_near_faces(region, means, covs, a, points, owner, own, pmass, centre, spread)
         levels.append((owner[own] if a == 0 else own, centre))
         points = np.column_stack([points[own], centre])
         mass = mass[own] * pmass
