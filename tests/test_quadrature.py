@@ -108,10 +108,8 @@ def test_union_aggregate_is_at_most_sum_and_at_least_max() -> None:
 @pytest.mark.parametrize("scenario_file", ["paper_fig4.yaml", "paper_table1.yaml"])
 def test_narrow_masses_match_exact_box_probabilities(monkeypatch: pytest.MonkeyPatch, scenario_file: str) -> None:
     """Every narrow (correlated) density of the shipped scenarios: the mass it leaves in Q
-    against scipy's bivariate normal CDF.  Cut axes go first and the uncut ones take
-    Gauss-Hermite points: where at most one axis is cut this is exact to 1e-6 (quarter-cell
-    pieces in the grid's own order were off by up to 8e-5); where a face cuts both axes
-    (a corner) the pieces leave up to ~2e-4."""
+    against scipy's bivariate normal CDF, to 1e-6 (2e-7 measured).  Before the deepest-cut
+    axis went first and pieces next to a face were split in two, corners were off by 2e-4."""
     from factories import SCENARIOS
     from scipy.stats import multivariate_normal
 
@@ -135,10 +133,8 @@ def test_narrow_masses_match_exact_box_probabilities(monkeypatch: pytest.MonkeyP
     for power in (1, 2):
         np.testing.assert_allclose((node_masses @ quad.nodes**power) / masses[:, None],
                                    (node_pieces @ quad.nodes**power) / pieces[:, None], atol=5e-4)
-    sd = np.sqrt(np.einsum("gii->gi", C[idx]))
-    cut = np.sum((M[idx] - 5.5 * sd < lo) | (M[idx] + 5.5 * sd > hi), axis=1)
     for k, g in enumerate(idx):
         mv = multivariate_normal(M[g], C[g], maxpts=10**7, abseps=1e-12, releps=1e-12)
         exact = mv.cdf(hi) - mv.cdf([lo[0], hi[1]]) - mv.cdf([hi[0], lo[1]]) + mv.cdf(lo)
-        assert abs(masses[k] - exact) <= (1e-6 if cut[k] <= 1 else 3e-4)
-        assert abs(masses[k] - exact) <= abs(pieces[k] - exact) + 1e-7
+        assert abs(masses[k] - exact) <= 1e-6
+        assert abs(pieces[k] - exact) <= 1e-6       # the pieces alone (no Gauss-Hermite points)
