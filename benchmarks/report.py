@@ -120,9 +120,12 @@ def _section_profile(d: dict[str, Any], rel: str) -> list[str]:
                      _g(r.get("iterations_median")), _t(r, "ms_per_solve"), _t(r, "ms_per_iteration"),
                      _pct(r.get("share_fn_eval_median")), _pct(r.get("share_qp_median")),
                      _pct(r.get("share_convexify_median")), _pct(r.get("share_internals_median")),
-                     _t(r, "wrapper_s", 1e3), _t(r, "build_s")])
+                     _t(r, "wrapper_s", 1e3), _t(r, "window_build_s"), _t(r, "build_s")])
     lines += _table(["run", "solves", "iterations", "ms / solve", "ms / iteration", "fn. evals", "QP",
-                     "convexify", "other internals", "wrapper [ms]", "build_s [s]"], rows)
+                     "convexify", "other internals", "wrapper [ms]", "new NLP [s]", "reused NLP [s]"], rows)
+    lines += [("'new NLP': a `WindowProblem` built in a warm process, the compiled objective on disk; "
+               "'reused NLP': `build_s` of a later `solve()` of the same problem shape, which takes "
+               "the one kept by `pursuit_nlp.planner.window_problem`."), ""]
     calls = []
     for r in s:
         entries = [k[len("us_per_call_"):-len("_median")] for k in r if k.startswith("us_per_call_")
@@ -273,7 +276,7 @@ This README is rewritten from the JSON files after every study.
 From the repository root, with the package installed (`pip install -e .`):
 
 ```
-python -m benchmarks all                    # every study below (about 15 minutes)
+python -m benchmarks all                    # every study below (about 4 minutes)
 python -m benchmarks baseline               # SLSQP greedy vs solve(), alternating runs
 python -m benchmarks profile                # where the time goes, build_s, peak memory
 python -m benchmarks targets                # Fig. 5: 5 pursuers, 1-10 targets

@@ -737,8 +737,10 @@ def _profile_plot(out: Path, sc: Scenario, summary: Sequence[dict[str, Any]], co
     axes[0].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3)
 
     x = np.arange(len(summary))
-    bars(axes[1], x, summary, "build_s", horizontal=False, color=[COLORS.get(r["solver"], "k") for r in summary],
-         label="cached compiled code (median, min-max)")
+    bars(axes[1], x, summary, "window_build_s", horizontal=False, color=[COLORS.get(r["solver"], "k") for r in summary],
+         label="new WindowProblem, compiled code on disk (median, min-max)")
+    axes[1].plot(x, [r["build_s_median"] for r in summary], "k.", markersize=8,
+                 label="reused by a later solve() in the process")
     labelled = False
     for i, r in enumerate(summary):
         first = next((c for c in cold_rows if c["strategy"] == r["strategy"] and c["solver"] == r["solver"]), None)
@@ -750,7 +752,7 @@ def _profile_plot(out: Path, sc: Scenario, summary: Sequence[dict[str, Any]], co
     axes[1].axhline(1.0, color="tab:red", ls=":", lw=1, label="target full 1 s")
     axes[1].set_xticks(x, [f"{r['strategy']}\n{r['solver']}" for r in summary], fontsize=8)
     log_axis(axes[1])
-    axes[1].set_ylabel("NLP construction, build_s [s] (log)")
+    axes[1].set_ylabel("NLP construction [s] (log)")
     axes[1].set_title(f"NLP construction; CLI peak memory {mem[0]:.0f} MB")
     axes[1].legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)
     axes[1].grid(True, axis="y", which="both", alpha=0.3)
