@@ -75,7 +75,7 @@ def coverage_function(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> c
     return ca.Function("coverage", [Pm, Wm], [H], ["P", "W"], ["H"])
 
 
-def _node_terms(q: list[ca.SX], e: list[ca.SX], w: ca.SX, P: ca.SX, lams: np.ndarray,
+def _node_terms(q: list[ca.SX], e: list[list[ca.SX]], w: ca.SX, P: ca.SX, lams: np.ndarray,
                 f0s: np.ndarray) -> tuple[ca.SX, ca.SX, ca.SX]:
     """Value, gradient and Hessian (w.r.t. ``vec(P)``) of ``w F(q, P)`` at one node.
 

@@ -27,7 +27,9 @@ import re
 import threading
 import time
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -43,13 +45,13 @@ __all__ = ["Plan", "StepRecord", "WindowProblem", "check_solver_options", "plan"
 
 
 #: IPOPT options of the warm-started twin (the scenario's planner.options still come last).
-IPOPT_WARM_START: dict[str, Any] = {
+IPOPT_WARM_START: Mapping[str, Any] = MappingProxyType({
     "ipopt.warm_start_init_point": "yes",
     "ipopt.mu_init": 1e-6,
     "ipopt.warm_start_bound_push": 1e-9,
     "ipopt.warm_start_mult_bound_push": 1e-9,
     "ipopt.warm_start_slack_bound_push": 1e-9,
-}
+})
 
 
 class _Buffered:
@@ -64,10 +66,11 @@ class _Buffered:
         self.io = {name: np.zeros(solver.nnz_in(i)) for i, name in enumerate(solver.name_in())}
         self.io.update({name: np.zeros(solver.nnz_out(i)) for i, name in enumerate(solver.name_out())})
         self._buffer, self._trigger = solver.buffer()
+        # (CasADi's stubs spell out the C signature (pointer, size); Python passes a memoryview)
         for i, name in enumerate(solver.name_in()):
-            self._buffer.set_arg(i, memoryview(self.io[name]))
+            self._buffer.set_arg(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
         for i, name in enumerate(solver.name_out()):
-            self._buffer.set_res(i, memoryview(self.io[name]))
+            self._buffer.set_res(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
         self._totals: dict[str, float] = {}
         self._stats: dict[str, Any] | None = None
 
