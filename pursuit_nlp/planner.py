@@ -241,7 +241,6 @@ class WindowProblem:
                                              {**opts, **IPOPT_WARM_START, **pl.options}))
         self._last = self._cold
         self._bounds_cache: dict[int, tuple[np.ndarray, ...]] = {}
-        self._g_block = g.numel() // L               # constraints per step
         self.build_s = time.perf_counter() - t0
 
     def stats(self) -> dict[str, Any]:
@@ -610,9 +609,10 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
                 progress(t)
         if t < T:
             s_guess, u_guess = _shift(sol.states, sol.inputs, dyn.A, dyn.B)
-            # the multipliers are worth starting from only after a clean solve
-            lam_guess = problem.shift_multipliers(*problem.multipliers()) if good and L > 1 else (
-                problem.multipliers() if good else None)
+            lam_guess = None              # the multipliers are worth starting from only after a clean solve
+            if good:
+                lam = problem.multipliers()
+                lam_guess = problem.shift_multipliers(*lam) if L > 1 else lam
     failed = [i + 1 for i, rec in enumerate(records) if rec.status not in st.CONVERGED]
     if failed:
         shown = ", ".join(map(str, failed[:10])) + (" ..." if len(failed) > 10 else "")
