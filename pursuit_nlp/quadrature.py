@@ -15,10 +15,10 @@ How a target's Gaussian becomes node weights depends on how wide it is:
   at the nodes and multiplied by the rule's weight.  For a smooth density the midpoint
   rule converges spectrally, so this is accurate to far below 1e-6.
 * **narrow or singular** (some standard deviation below a cell, down to a point mass
-  or a line): the density is integrated exactly, one axis after another, on pieces of a
-  quarter cell (the marginal of the first axis, then the conditional of each next axis
-  given the pieces before), each piece's mass placed at its exact mean.  The pieces'
-  masses are shared between the nearest nodes by tensor Lagrange (cubic) interpolation
+  or a line): the density is integrated exactly, one axis after another, on pieces of
+  half a cell (the marginal of the first axis, then the conditional of each next axis
+  given the pieces before), each piece's mass carried by two points that keep its exact
+  mean and variance.  The points' masses are shared between the nearest nodes by tensor Lagrange (cubic) interpolation
   weights, so the sum equals the integral of the piecewise-cubic interpolant of ``F``
   against the density, whose error is ``O(h^4)`` however narrow the density is, and the
   mass lands in the cells where it belongs.  Along an axis where no face of Q cuts the
@@ -284,15 +284,15 @@ def _interval_pieces(
     lo: float, hi: float, step: float, mean: np.ndarray, sd: np.ndarray,
     clip_lo: np.ndarray | None = None, clip_hi: np.ndarray | None = None,
     smooth: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split ``[lo, hi]`` into pieces of width ``step`` and give, for each of a set of 1-D
-    Gaussians ``N(mean[j], sd[j]^2)``, the mass, mean and standard deviation of every piece
-    it reaches.
+    Gaussians ``N(mean[j], sd[j]^2)``, points carrying the mass of every piece it reaches.
 
     ``clip_lo[j]``, ``clip_hi[j]`` (optional) narrow Gaussian ``j``'s interval further: its
-    pieces are cut exactly at them.  Returns the owner index ``j``, the piece's mass and the
-    Gaussian's mean within the piece (so that integrating a linear function is exact); point
-    masses (``sd = 0``) give one piece at ``mean`` when it lies in the interval.
+    pieces are cut exactly at them.  Returns, per point, the owner index ``j``, its mass and
+    its position: each piece gives two points, half its mass each, at the Gaussian's mean
+    within the piece -/+ its standard deviation there (so that integrating a quadratic is
+    exact); point masses (``sd = 0``) give one point at ``mean`` when it lies in the interval.
 
     Where ``smooth[j]`` is true (what follows the axis does not depend sharply on it) and
     the interval does not cut Gaussian ``j`` within ``_Z_MAX`` standard deviations, its
@@ -303,14 +303,13 @@ def _interval_pieces(
     step = (hi - lo) / npieces
     c_lo = np.full(mean.shape, lo) if clip_lo is None else np.maximum(clip_lo, lo)
     c_hi = np.full(mean.shape, hi) if clip_hi is None else np.minimum(clip_hi, hi)
-    owners, masses, centres, spreads = [], [], [], []
+    owners, masses, centres = [], [], []
     point = sd <= 1e-12 * step
     if np.any(point):
         j = np.flatnonzero(point & (mean >= c_lo) & (mean <= c_hi))
         owners.append(j)
         masses.append(np.ones(j.size))
         centres.append(mean[j])
-        spreads.append(np.zeros(j.size))
     spread = ~point & (c_lo < c_hi)
     if _GAUSS_HERMITE:
         # Gaussians that the faces do not cut: Gauss-Hermite points instead of pieces
@@ -318,14 +317,13 @@ def _interval_pieces(
         if smooth is not None:
             free &= smooth
         spread &= ~free
-        counts = np.clip(4 + np.ceil(2.0 * sd / (4.0 * step)), 4, 64).astype(np.intp)
+        counts = np.clip(4 + np.ceil(sd / step), 4, 64).astype(np.intp)   # 4 + ceil(2 sd / cell)
         for k in np.unique(counts[free]):
             j = np.flatnonzero(free & (counts == k))
             z, w = _hermite_rule(int(k))
             owners.append(np.repeat(j, k))
             masses.append(np.tile(w, j.size))
             centres.append((mean[j, None] + sd[j, None] * z[None, :]).ravel())
-            spreads.append(np.zeros(j.size * k))
     j = np.flatnonzero(spread)
     if j.size:
         first = np.clip(np.floor((np.maximum(mean[j] - _Z_MAX * sd[j], c_lo[j]) - lo) / step),
@@ -358,14 +356,17 @@ def _interval_pieces(
         zb = np.where(np.isfinite(b), b, 0.0)
         okm = np.where(ok, mass, 1.0)
         var = s * s * (1.0 + (za * pdf[piece] - zb * pdf[piece + 1]) / okm - (dens / okm) ** 2)
+        piece_sd = np.sqrt(np.clip(np.where(ok, var, 0.0), 0.0, (right - left) ** 2))
+        # two points at the piece's mean -/+ its standard deviation, half the mass each:
+        # the piece's first two moments, so its own spread costs O(w^4), not O(w^2)
         keep = mass > 0
-        owners.append(own[keep])
-        masses.append(mass[keep])
-        centres.append(centre[keep])
-        spreads.append(np.sqrt(np.clip(np.where(ok, var, 0.0), 0.0, (right - left) ** 2))[keep])
+        for sign in (-1.0, 1.0):
+            owners.append(own[keep])
+            masses.append(0.5 * mass[keep])
+            centres.append(np.clip(centre + sign * piece_sd, left, np.maximum(left, right))[keep])
     if not owners:  # every Gaussian's interval is empty
-        return np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0), np.zeros(0)
-    return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres), np.concatenate(spreads)
+        return np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0)
+    return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres)
 
 
 def _conditional(covs: np.ndarray, known: int, b: int) -> tuple[np.ndarray, np.ndarray]:
@@ -379,38 +380,11 @@ def _conditional(covs: np.ndarray, known: int, b: int) -> tuple[np.ndarray, np.n
     return gain, covs[:, b, b] - np.einsum("gi,gi->g", covs[:, b, :known], gain)
 
 
-def _split_near_faces(region: Region, means: np.ndarray, covs: np.ndarray, a: int, points: np.ndarray,
-                      owner: np.ndarray, own: np.ndarray, pmass: np.ndarray, centre: np.ndarray,
-                      spread: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pieces of axis ``a`` after which a later axis reaches a face of Q become two points.
-
-    The later axis's share inside Q then changes across the piece as sharply as the density
-    is narrow; one point at the piece's mean gets it wrong to ``O(w^2)`` (up to 2e-4 of a
-    target's mass in the corners of fig4).  Two points at the mean -/+ the piece's standard
-    deviation, half the mass each, keep its first two moments and leave ``O(w^4)``.
-    """
-    o = owner[own]
-    x = np.column_stack([points[own], centre])                           # coordinates 0..a
-    reach = np.zeros(own.size, dtype=bool)
-    for b in range(a + 1, means.shape[1]):
-        gain, var = _conditional(covs, a + 1, b)
-        mu = means[o, b] + np.einsum("ki,ki->k", x - means[o, : a + 1], gain[o])
-        sd = np.sqrt(np.clip(var, 0.0, None))[o]
-        reach |= (mu - _Z_MAX * sd < region.lower[b]) | (mu + _Z_MAX * sd > region.upper[b])
-    two = np.flatnonzero(reach & (spread > 0))
-    if two.size == 0:
-        return own, pmass, centre
-    one = np.flatnonzero(~(reach & (spread > 0)))
-    return (np.concatenate([own[one], own[two], own[two]]),
-            np.concatenate([pmass[one], 0.5 * pmass[two], 0.5 * pmass[two]]),
-            np.concatenate([centre[one], centre[two] - spread[two], centre[two] + spread[two]]))
-
-
 def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """Node masses ``(G, K)`` of narrow or singular Gaussians, by exact 1-D masses axis after axis.
 
-    The first axis is split into pieces of a quarter cell, each with its exact mass and
-    mean; given a point on the axes before it, the next axis is Gaussian again (the
+    The first axis is split into pieces of half a cell, each with its exact mass, mean and
+    variance (two points); given a point on the axes before it, the next axis is Gaussian again (the
     conditional distribution), and is split the same way.  The points' masses are then
     shared between nodes by :func:`_deposit`.  Truncation at the faces of Q is exact
     along every axis; a later axis without spread of its own (a singular covariance: the
@@ -426,7 +400,7 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     marginal_sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
     inside = (means - _Z_MAX * marginal_sd >= region.lower) & (means + _Z_MAX * marginal_sd <= region.upper)
     for a in range(m):
-        step = 0.25 * float(quad.cell_width[a])
+        step = 0.5 * float(quad.cell_width[a])
         gain, var = _conditional(covs, a, a)
         cmean = means[owner, a] + np.einsum("ki,ki->k", points - means[owner, :a], gain[owner])
         sd = np.sqrt(np.clip(var, 0.0, None))[owner]
@@ -450,10 +424,8 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
         # a rule of few points along axis a is safe when no later axis is cut by a face: the
         # cut would depend on this axis as sharply as the density is narrow
         smooth = np.all(inside[:, a + 1 :], axis=1)[owner]
-        own, pmass, centre, spread = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd,
-                                                      clip_lo, clip_hi, smooth)
-        if a < m - 1:
-            own, pmass, centre = _split_near_faces(region, means, covs, a, points, owner, own, pmass, centre, spread)
+        own, pmass, centre = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd,
+                                              clip_lo, clip_hi, smooth)
         levels.append((owner[own] if a == 0 else own, centre))
         points = np.column_stack([points[own], centre])
         mass = mass[own] * pmass

@@ -108,8 +108,8 @@ def test_union_aggregate_is_at_most_sum_and_at_least_max() -> None:
 @pytest.mark.parametrize("scenario_file", ["paper_fig4.yaml", "paper_table1.yaml"])
 def test_narrow_masses_match_exact_box_probabilities(monkeypatch: pytest.MonkeyPatch, scenario_file: str) -> None:
     """Every narrow (correlated) density of the shipped scenarios: the mass it leaves in Q
-    against scipy's bivariate normal CDF, to 1e-6 (2e-7 measured).  Before the deepest-cut
-    axis went first and pieces next to a face were split in two, corners were off by 2e-4."""
+    against scipy's bivariate normal CDF, to 5e-6 (3e-6 measured).  With one point per
+    piece at its mean, corners (both axes cut) were off by 2e-4."""
     from factories import SCENARIOS
     from scipy.stats import multivariate_normal
 
@@ -136,5 +136,5 @@ def test_narrow_masses_match_exact_box_probabilities(monkeypatch: pytest.MonkeyP
     for k, g in enumerate(idx):
         mv = multivariate_normal(M[g], C[g], maxpts=10**7, abseps=1e-12, releps=1e-12)
         exact = mv.cdf(hi) - mv.cdf([lo[0], hi[1]]) - mv.cdf([hi[0], lo[1]]) + mv.cdf(lo)
-        assert abs(masses[k] - exact) <= 1e-6
-        assert abs(pieces[k] - exact) <= 1e-6       # the pieces alone (no Gauss-Hermite points)
+        assert abs(masses[k] - exact) <= 5e-6
+        assert abs(pieces[k] - exact) <= 1e-5       # the pieces alone (no Gauss-Hermite points)

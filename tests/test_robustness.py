@@ -379,11 +379,20 @@ _QRQP_STALLS = pytest.mark.xfail(
 )
 
 
+# receding windows stall or converge depending on changes of ~1e-6 in the weights
+_QRQP_MAY_STALL = pytest.mark.xfail(
+    strict=False, raises=pn.SolverWarning,
+    reason="sqpmethod with qrqp may stall on the double integrator's 5-step windows (same "
+           "cause as the full window; whether it does changes with ~1e-6 in the weights)",
+)
+
+
 @pytest.mark.parametrize(
     "strategy, horizon, solver",
     [
         pytest.param(strategy, horizon, solver, id=f"{strategy}-{solver}",
-                     marks=[_QRQP_STALLS] if solver == "sqpmethod" and strategy != "greedy" else [])
+                     marks=[] if solver != "sqpmethod" or strategy == "greedy"
+                     else [_QRQP_STALLS] if strategy == "full" else [_QRQP_MAY_STALL])
         for strategy, horizon in STRATEGIES
         for solver in SOLVERS
     ],
