@@ -224,14 +224,20 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
         def along(x: np.ndarray, a: int, g: int = g) -> np.ndarray:
             return x.reshape((g,) + tuple(x.shape[1] if b == a else 1 for b in range(m)))
 
-        # log of density x rule weight: per-axis terms, plus the cross terms of the quadratic form
+        # log of density x rule weight: per-axis terms (the constant folded into axis 0's),
+        # plus the cross terms of the quadratic form; built in one array, in place
         logdet = np.sum(np.log(s[j]), axis=1)
-        log_mass = along((-0.5 * logdet - norm)[:, None], 0)
+        terms = [-0.5 * prec[:, a, a, None] * d[a] ** 2 + log_rule[a] for a in range(m)]
+        terms[0] += (-0.5 * logdet - norm)[:, None]
+        log_mass = np.empty((g, *quad.shape))
+        log_mass[...] = along(terms[0], 0)
+        for a in range(1, m):
+            log_mass += along(terms[a], a)
         for a in range(m):
-            log_mass = log_mass + along(-0.5 * prec[:, a, a, None] * d[a] ** 2 + log_rule[a], a)
             for b in range(a + 1, m):
-                log_mass = log_mass - along(prec[:, a, b, None] * d[a], a) * along(d[b], b)
-        out[j] = np.exp(np.broadcast_to(log_mass, (g, *quad.shape))).reshape(g, quad.size)
+                log_mass -= along(prec[:, a, b, None] * d[a], a) * along(d[b], b)
+        np.exp(log_mass, out=log_mass)
+        out[j] = log_mass.reshape(g, quad.size)
     narrow = np.flatnonzero(~wide)
     if narrow.size:
         out[narrow] = _narrow_masses(quad, region, means[narrow], covs[narrow])
