@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from benchmarks import harness, report, studies
@@ -93,3 +94,16 @@ def test_stats_and_summary() -> None:
 def test_extra_pursuers_are_valid() -> None:
     sc = studies.table1(5, 10)  # load_scenario checks the region and the collision radius
     assert sc.n_pursuers == 10
+
+
+def test_solver_floor_toy_is_solved_alike_by_both_solvers() -> None:
+    """The toy of ``benchmarks.solver_floor``: IPOPT and sqpmethod reach the same point (so the
+    per-iteration times compare like with like), IPOPT in more iterations."""
+    from benchmarks.solver_floor import _toy
+
+    toys = {s: _toy(s) for s in ("ipopt", "sqpmethod")}
+    for toy in toys.values():
+        toy.evaluate()
+    np.testing.assert_allclose(toys["ipopt"].io["x"], toys["sqpmethod"].io["x"], atol=1e-6)
+    its = {s: t.stats()["iter_count"] for s, t in toys.items()}
+    assert its["ipopt"] > its["sqpmethod"] >= 1
