@@ -316,13 +316,13 @@ def _interval_pieces(
         owners.append(j)
         masses.append(np.ones(j.size))
         centres.append(mean[j])
-    spread = ~point & (c_lo < c_hi)
+    pieced = ~point & (c_lo < c_hi)
     if _GAUSS_HERMITE:
         # Gaussians that the faces do not cut: Gauss-Hermite points instead of pieces
-        free = spread & (mean - _Z_MAX * sd >= c_lo) & (mean + _Z_MAX * sd <= c_hi)
+        free = pieced & (mean - _Z_MAX * sd >= c_lo) & (mean + _Z_MAX * sd <= c_hi)
         if smooth is not None:
             free &= smooth
-        spread &= ~free
+        pieced &= ~free
         counts = np.clip(4 + np.ceil(sd / step), 4, 64).astype(np.intp)   # 4 + ceil(2 sd / cell)
         for k in np.unique(counts[free]):
             j = np.flatnonzero(free & (counts == k))
@@ -330,7 +330,7 @@ def _interval_pieces(
             owners.append(np.repeat(j, k))
             masses.append(np.tile(w, j.size))
             centres.append((mean[j, None] + sd[j, None] * z[None, :]).ravel())
-    j = np.flatnonzero(spread)
+    j = np.flatnonzero(pieced)
     if j.size:
         first = np.clip(np.floor((np.maximum(mean[j] - _Z_MAX * sd[j], c_lo[j]) - lo) / step),
                         0, npieces - 1).astype(np.intp)
@@ -362,7 +362,9 @@ def _interval_pieces(
         zb = np.where(np.isfinite(b), b, 0.0)
         okm = np.where(ok, mass, 1.0)
         var = s * s * (1.0 + (za * pdf[piece] - zb * pdf[piece + 1]) / okm - (dens / okm) ** 2)
-        piece_sd = np.sqrt(np.clip(np.where(ok, var, 0.0), 0.0, (right - left) ** 2))
+        # (far in a tail the formula cancels: keep it finite and within the piece's bound w^2/4)
+        var = np.where(ok & np.isfinite(var), var, 0.0)
+        piece_sd = np.sqrt(np.clip(var, 0.0, 0.25 * (right - left) ** 2))
         # two points at the piece's mean -/+ its standard deviation, half the mass each:
         # the piece's first two moments, so its own spread costs O(w^4), not O(w^2)
         keep = mass > 0
