@@ -7,7 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from pursuit_nlp.quadrature import aggregate_weights, gaussian_node_masses, integration_grid
+from pursuit_nlp.quadrature import (
+    aggregate_weights,
+    gaussian_masses,
+    gaussian_node_masses,
+    integration_grid,
+)
 from pursuit_nlp.scenario import Grid, Region
 
 REGION = Region(np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
@@ -138,3 +143,17 @@ def test_narrow_masses_match_exact_box_probabilities(monkeypatch: pytest.MonkeyP
         exact = mv.cdf(hi) - mv.cdf([lo[0], hi[1]]) - mv.cdf([hi[0], lo[1]]) + mv.cdf(lo)
         assert abs(masses[k] - exact) <= 5e-6
         assert abs(pieces[k] - exact) <= 1e-5       # the pieces alone (no Gauss-Hermite points)
+
+
+@pytest.mark.parametrize("sd", [1e-9, 1e-6, 1e-3, 0.05])
+def test_correlated_densities_at_a_face_keep_their_exact_mass(sd: float) -> None:
+    """Correlated densities whose narrow axis sits on, or 3-5.45 sd outside, the face x = -2:
+    finite node masses, and the mass inside Q is the exact 1-D tail probability."""
+    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
+    offsets = np.array([-5.45, -5.0, -3.0, 0.0])
+    means = np.column_stack([-2.0 + offsets * sd, np.full(offsets.size, 0.3)])
+    cov = np.array([[sd**2, 0.9 * sd * 0.05], [0.9 * sd * 0.05, 0.05**2]])
+    masses = gaussian_masses(quad, REGION, means, np.broadcast_to(cov, (offsets.size, 2, 2)).copy())
+    assert np.all(np.isfinite(masses))
+    exact = [1.0 - _phi(-o) for o in offsets]      # P(x > -2) for x ~ N(-2 + o sd, sd^2)
+    np.testing.assert_allclose(masses.sum(axis=1), exact, atol=1e-8)
