@@ -213,12 +213,10 @@ def coverage_values(nodes: np.ndarray, weights: np.ndarray, positions: np.ndarra
     T = weights.shape[0]
     out = np.empty(T)
     chunk = max(1, (1 << 20) // max(1, nodes.shape[0] * positions.shape[1]))
-    lam = np.asarray(lams, dtype=float)[None, :, None]
-    f0 = np.asarray(f0s, dtype=float)[None, :, None]
     for t in range(0, T, chunk):
         pos = positions[t : t + chunk]                                              # (c, n, m)
         d2 = sum((nodes[None, None, :, a] - pos[:, :, a, None]) ** 2 for a in range(nodes.shape[1]))  # (c, n, K)
-        detect = 1.0 - np.prod(1.0 - sensing_function(d2, lam, f0), axis=1)        # (c, K), eq. 8
+        detect = joint_detection(list(d2.transpose(1, 0, 2)), lams, f0s)           # (c, K), eq. 8
         out[t : t + chunk] = np.einsum("ck,ck->c", weights[t : t + chunk], detect)
     return out
 

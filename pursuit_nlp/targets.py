@@ -31,6 +31,24 @@ __all__ = [
 ]
 
 
+def _recursion(A: np.ndarray, drift: np.ndarray, noise: np.ndarray, x0: np.ndarray,
+               steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """``mu_{t+1} = A mu_t + drift``, ``Sigma_{t+1} = A Sigma_t A^T + noise`` for a batch of
+    targets: ``A``, ``noise`` ``(N, m, m)``, ``drift``, ``x0`` ``(N, m)`` -> ``(steps + 1, N, m)``
+    and ``(steps + 1, N, m, m)``."""
+    N, m = drift.shape
+    means = np.empty((steps + 1, N, m))
+    covs = np.empty((steps + 1, N, m, m))
+    means[0] = x0
+    covs[0] = 0.0
+    At = A.transpose(0, 2, 1)
+    for t in range(steps):
+        means[t + 1] = np.einsum("nij,nj->ni", A, means[t]) + drift
+        c = A @ covs[t] @ At + noise
+        covs[t + 1] = 0.5 * (c + c.transpose(0, 2, 1))
+    return means, covs
+
+
 def reach_moments(target: Target, steps: int) -> tuple[np.ndarray, np.ndarray]:
     """Means and covariances of one target at ``t = 0 .. steps`` (Lemma 2, by recursion).
 
@@ -39,19 +57,9 @@ def reach_moments(target: Target, steps: int) -> tuple[np.ndarray, np.ndarray]:
     means : ndarray, shape (steps + 1, m)
     covs : ndarray, shape (steps + 1, m, m)
     """
-    A, B = target.A, target.B
-    m = A.shape[0]
-    drift = B @ target.w_mean
-    noise = B @ target.w_cov @ B.T
-    means = np.empty((steps + 1, m))
-    covs = np.empty((steps + 1, m, m))
-    means[0] = target.x0
-    covs[0] = 0.0
-    for t in range(steps):
-        means[t + 1] = A @ means[t] + drift
-        c = A @ covs[t] @ A.T + noise
-        covs[t + 1] = 0.5 * (c + c.T)
-    return means, covs
+    means, covs = _recursion(target.A[None], (target.B @ target.w_mean)[None],
+                             (target.B @ target.w_cov @ target.B.T)[None], target.x0[None], steps)
+    return means[:, 0], covs[:, 0]
 
 
 def lemma2_moments(target: Target, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -67,22 +75,10 @@ def lemma2_moments(target: Target, t: int) -> tuple[np.ndarray, np.ndarray]:
 
 def all_target_moments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Moments of every target at every step: shapes ``(T+1, N, m)`` and ``(T+1, N, m, m)``."""
-    # the recursion of reach_moments, for all targets at once
-    tgs = scenario.targets
-    A = np.stack([tg.A for tg in tgs])                                            # (N, m, m)
-    drift = np.stack([tg.B @ tg.w_mean for tg in tgs])                            # (N, m)
-    noise = np.stack([tg.B @ tg.w_cov @ tg.B.T for tg in tgs])                    # (N, m, m)
-    T, (N, m) = scenario.steps, drift.shape
-    means = np.empty((T + 1, N, m))
-    covs = np.empty((T + 1, N, m, m))
-    means[0] = np.stack([tg.x0 for tg in tgs])
-    covs[0] = 0.0
-    At = A.transpose(0, 2, 1)
-    for t in range(T):
-        means[t + 1] = np.einsum("nij,nj->ni", A, means[t]) + drift
-        c = A @ covs[t] @ At + noise
-        covs[t + 1] = 0.5 * (c + c.transpose(0, 2, 1))
-    return means, covs
+    tgts = scenario.targets
+    return _recursion(np.stack([tg.A for tg in tgts]), np.stack([tg.B @ tg.w_mean for tg in tgts]),
+                      np.stack([tg.B @ tg.w_cov @ tg.B.T for tg in tgts]), np.stack([tg.x0 for tg in tgts]),
+                      scenario.steps)
 
 
 def target_moments(scenario: Scenario, t: int) -> tuple[np.ndarray, np.ndarray]:
