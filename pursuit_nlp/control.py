@@ -39,15 +39,6 @@ class ControlSolution:
     osqp_status: str = ""
 
 
-def _block_diagonal(block: np.ndarray, count: int) -> sp.csc_matrix:
-    """``count`` copies of ``block`` on the diagonal, as a CSC matrix (``kron(I, block)``)."""
-    rows, cols = block.shape
-    i, j = np.nonzero(block)
-    offset = np.arange(count)[:, None]
-    return sp.csc_matrix((np.tile(block[i, j], count), ((offset * rows + i).ravel(), (offset * cols + j).ravel())),
-                         shape=(count * rows, count * cols))
-
-
 def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarray | None = None) -> ControlSolution:
     """Solve P2 for states ``(T+1, n, d)``.
 
@@ -66,8 +57,9 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarra
     blocks = T * n
     delta = (states[1:] - states[:-1] @ dyn.A.T).reshape(blocks * d)
     # a tiny ridge keeps the QP strictly convex when the weight is only semidefinite
-    P = _block_diagonal(2.0 * np.asarray(scenario.control_weight, dtype=float) + 1e-12 * np.eye(r), blocks)
-    A = _block_diagonal(np.asarray(dyn.B, dtype=float), blocks)
+    weight = 2.0 * np.asarray(scenario.control_weight, dtype=float) + 1e-12 * np.eye(r)
+    P = sp.kron(sp.identity(blocks), sp.csc_matrix(weight), format="csc")
+    A = sp.kron(sp.identity(blocks), sp.csc_matrix(dyn.B), format="csc")
     # bounds widened by a hair, so that round-off in the states cannot make the QP infeasible;
     # the answer is clipped back into U and the residual reports what that costs
     slack = 1e-9 * np.maximum(1.0, np.abs(np.concatenate([dyn.u_lower, dyn.u_upper])).max())

@@ -367,8 +367,7 @@ def window_problem(scenario: Scenario, objective: CoverageObjective, length: int
     its ``build_s`` is then the time of the lookup.
     """
     t0 = time.perf_counter()
-    cache: dict[tuple[object, ...], WindowProblem] = getattr(_PROBLEMS, "cache", None) or {}
-    _PROBLEMS.cache = cache
+    cache: dict[tuple[object, ...], WindowProblem] = _PROBLEMS.__dict__.setdefault("cache", {})
     key = _problem_key(scenario, objective, length)
     problem = cache.pop(key, None)
     if problem is None:

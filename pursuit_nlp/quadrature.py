@@ -18,8 +18,8 @@ How a target's Gaussian becomes node weights depends on how wide it is:
   or a line): the density is integrated exactly, one axis after another, on pieces of
   half a cell (the marginal of the first axis, then the conditional of each next axis
   given the pieces before), each piece's mass carried by two points that keep its exact
-  mean and variance.  The points' masses are shared between the nearest nodes by tensor Lagrange (cubic) interpolation
-  weights, so the sum equals the integral of the piecewise-cubic interpolant of ``F``
+  mean and variance.  The points' masses are shared between the nearest nodes by tensor
+  Lagrange (cubic) interpolation weights, so the sum equals the integral of the piecewise-cubic interpolant of ``F``
   against the density, whose error is ``O(h^4)`` however narrow the density is, and the
   mass lands in the cells where it belongs.  Along an axis where no face of Q cuts the
   density (and none cuts it along the later axes), the pieces are replaced by the few
@@ -276,6 +276,8 @@ def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np
     return out
 
 
+#: Gauss-Hermite points along axes no face cuts (False: pieces everywhere, in the grid's
+#: own axis order; the tests compare the two).
 _GAUSS_HERMITE = True
 
 
