@@ -60,6 +60,9 @@ __all__ = [
 #: Half-width of the pieces of a narrow density, in standard deviations (mass beyond: < 4e-8).
 _Z_MAX = 5.5
 
+#: Width of those pieces, in cells (each carried by two points; see :func:`_interval_pieces`).
+_PIECE = 0.5
+
 
 @dataclass(frozen=True)
 class Quadrature:
@@ -410,7 +413,7 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     marginal_sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
     inside = (means - _Z_MAX * marginal_sd >= region.lower) & (means + _Z_MAX * marginal_sd <= region.upper)
     for a in range(m):
-        step = 0.5 * float(quad.cell_width[a])
+        step = _PIECE * float(quad.cell_width[a])
         gain, var = _conditional(covs, a, a)
         cmean = means[owner, a] + np.einsum("ki,ki->k", points - means[owner, :a], gain[owner])
         sd = np.sqrt(np.clip(var, 0.0, None))[owner]

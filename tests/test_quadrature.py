@@ -157,3 +157,27 @@ def test_correlated_densities_at_a_face_keep_their_exact_mass(sd: float) -> None
     assert np.all(np.isfinite(masses))
     exact = [1.0 - _phi(-o) for o in offsets]      # P(x > -2) for x ~ N(-2 + o sd, sd^2)
     np.testing.assert_allclose(masses.sum(axis=1), exact, atol=1e-8)
+
+
+def test_half_cell_pieces_agree_with_pieces_four_times_finer(monkeypatch: pytest.MonkeyPatch) -> None:
+    """fig4's weights with half-cell pieces against eighth-of-a-cell pieces: the coverage of
+    random fleets differs by at most 1e-5 at any step (3e-6 measured; one point per
+    quarter-cell piece, as before, differed by 5e-5)."""
+    from factories import SCENARIOS
+
+    import pursuit_nlp as pn
+    from pursuit_nlp import quadrature
+    from pursuit_nlp.sensing import joint_detection_at
+
+    sc = pn.load_scenario(SCENARIOS / "paper_fig4.yaml")
+    quad = integration_grid(sc.region, sc.grid)
+    weights = quadrature.coverage_weights(sc, quad)
+    monkeypatch.setattr(quadrature, "_PIECE", 0.125)
+    fine = quadrature.coverage_weights(sc, quad)
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for t in range(1, sc.steps + 1):
+        for _ in range(5):
+            P = rng.uniform(sc.region.lower, sc.region.upper, (sc.n_pursuers, sc.dim))
+            worst = max(worst, abs((weights[t] - fine[t]) @ joint_detection_at(quad.nodes, P, sc.lambdas, sc.f0s)))
+    assert 0.0 < worst <= 1e-5
