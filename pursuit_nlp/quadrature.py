@@ -11,9 +11,11 @@ costs the same for one target or a hundred.
 
 How a target's Gaussian becomes node weights depends on how wide it is:
 
-* **resolved** (every standard deviation at least one cell): the density is evaluated
-  at the nodes and multiplied by the rule's weight.  For a smooth density the midpoint
-  rule converges spectrally, so this is accurate to far below 1e-6.
+* **resolved** (every standard deviation at least one cell; on the midpoint rule's
+  lattice also a correlated density that no face cuts and that no lattice vector sees
+  narrow, see :func:`_resolved`): the density is evaluated at the nodes and multiplied
+  by the rule's weight.  For a smooth density the midpoint rule converges spectrally,
+  so this is accurate to far below 1e-6.
 * **narrow or singular** (some standard deviation below a cell, down to a point mass
   or a line): the density is integrated exactly, one axis after another, on pieces of
   half a cell (the marginal of the first axis, then the conditional of each next axis
@@ -102,6 +104,12 @@ class Quadrature:
         return np.stack([g.ravel() for g in mesh], axis=-1)
 
     @cached_property
+    def lattice(self) -> bool:
+        """True when the nodes along every axis are one cell apart (the midpoint rule)."""
+        return all(a.size < 2 or np.allclose(np.diff(a), h, rtol=1e-9, atol=0.0)
+                   for a, h in zip(self.axes, self.cell_width, strict=True))
+
+    @cached_property
     def weights(self) -> np.ndarray:
         """The rule's weight of each node (its share of the volume), shape ``(K,)``."""
         w = self.axis_weights[0]
@@ -139,21 +147,36 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
     p = min(order, axis.size - 1)
     if p == 0:
         return np.zeros(y.size, dtype=np.intp), np.ones((y.size, 1))
-    cell = np.searchsorted(axis, y, side="right") - 1
-    start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
     offsets = np.arange(p + 1)
-    diff = y[:, None] - axis[start[:, None] + offsets[None, :]]     # (npts, p + 1)
-    # denominators prod_{k != j} (x_j - x_k) depend on the stencil's first node only
-    xs = axis[np.arange(axis.size - p)[:, None] + offsets[None, :]]
-    denom = np.ones_like(xs)
-    L = np.ones_like(diff)
-    for j in range(p + 1):
-        for k in range(p + 1):
-            if k != j:
-                denom[:, j] *= xs[:, j] - xs[:, k]
-                L[:, j] *= diff[:, k]
-    L /= denom[start]
-    return start, L
+    h = (axis[-1] - axis[0]) / (axis.size - 1)
+    if np.allclose(np.diff(axis), h, rtol=1e-9, atol=0.0):
+        # evenly spaced nodes (the midpoint rule): the cell by division, and the weights
+        # in units of the spacing, prod_{k != j} (t - k) / prod_{k != j} (j - k)
+        u = (y - axis[0]) / h
+        cell = np.floor(np.clip(u, -1.0, axis.size)).astype(np.intp)
+        start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
+        diff = (u - start)[None, :] - offsets[:, None]                 # (p + 1, npts): rows contiguous
+        gaps = offsets[:, None] - offsets[None, :] + np.eye(p + 1, dtype=np.intp)
+        denom = np.broadcast_to(gaps.prod(axis=1).astype(float), (axis.size - p, p + 1))
+    else:
+        cell = np.searchsorted(axis, y, side="right") - 1
+        start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
+        diff = y[None, :] - axis[start[None, :] + offsets[:, None]]
+        # denominators prod_{k != j} (x_j - x_k) depend on the stencil's first node only
+        xs = axis[np.arange(axis.size - p)[:, None] + offsets[None, :]]
+        gaps = xs[:, :, None] - xs[:, None, :]
+        gaps[:, offsets, offsets] = 1.0
+        denom = gaps.prod(axis=2)
+    # numerators prod_{k != j} (y - x_k): products of the factors before j and after j
+    before = np.ones_like(diff)
+    after = np.ones_like(diff)
+    for j in range(1, p + 1):
+        np.multiply(before[j - 1], diff[j - 1], out=before[j])
+        np.multiply(after[p - j + 1], diff[p - j + 1], out=after[p - j])
+    L = before
+    L *= after
+    L /= denom[start].T
+    return start, L.T
 
 
 def _deposit(quad: Quadrature, levels: list[tuple[np.ndarray, np.ndarray]], mass: np.ndarray,
@@ -211,8 +234,7 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     G = means.shape[0]
     out = np.empty((G, quad.size))
     s, V = np.linalg.eigh(covs)
-    sd = np.sqrt(np.clip(s, 0.0, None))
-    wide = sd.min(axis=1) >= float(np.max(quad.cell_width))
+    wide = _resolved(quad, region, means, covs, s)
     idx = np.flatnonzero(wide)
     m = quad.dim
     norm = 0.5 * m * np.log(2 * np.pi)
@@ -245,6 +267,50 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     if narrow.size:
         out[narrow] = _narrow_masses(quad, region, means[narrow], covs[narrow])
     return out
+
+
+#: Integer vectors ``k`` (one of each pair ``+-k``) searched for the lattice test of
+#: :func:`_resolved`, per dimension.
+@functools.lru_cache(maxsize=4)
+def _lattice_vectors(m: int, reach: int = 3) -> np.ndarray:
+    grid = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * m, indexing="ij"), axis=-1).reshape(-1, m)
+    first = np.argmax(grid != 0, axis=1)                     # keep k whose first nonzero entry is positive
+    keep = np.any(grid != 0, axis=1) & (grid[np.arange(grid.shape[0]), first] > 0)
+    return grid[keep].astype(float)
+
+
+def _resolved(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray,
+              eigvals: np.ndarray) -> np.ndarray:
+    """Which Gaussians the node values integrate accurately (``(G,)`` booleans).
+
+    Always those whose every standard deviation is at least one cell.  On the midpoint
+    rule's lattice (nodes one cell apart), also the correlated ones that no face of Q cuts
+    within ``_Z_MAX`` standard deviations and whose covariance in cell units ``S`` has
+    ``k^T S k >= 1`` for every integer ``k != 0``: by Poisson summation the node sum of
+    such a density differs from its integral by ``sum_k exp(-2 pi^2 k^T S k)``, at most
+    a few times ``exp(-2 pi^2) = 2.7e-9``, as for the densities of the first kind.  (A
+    density stretched along a diagonal is narrow across it, yet its lattice sum is just
+    as accurate as long as no lattice vector sees it narrow.)
+    """
+    sd = np.sqrt(np.clip(eigvals, 0.0, None))
+    h = np.asarray(quad.cell_width, dtype=float)
+    wide = sd.min(axis=1) >= float(np.max(h))
+    if not quad.lattice or np.all(wide):
+        return wide
+    m = quad.dim
+    marginal = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
+    inside = np.all((means - _Z_MAX * marginal >= region.lower) & (means + _Z_MAX * marginal <= region.upper), axis=1)
+    cand = np.flatnonzero(~wide & inside & (eigvals.min(axis=1) > 0))
+    if cand.size == 0:
+        return wide
+    S = covs[cand] / np.outer(h, h)[None]
+    # k^T S k < 1 needs |k_a| < sqrt((S^-1)_aa) (Cauchy-Schwarz): beyond the searched reach, give up
+    reach = np.sqrt(np.einsum("gii->gi", np.linalg.inv(S)))
+    K = _lattice_vectors(m)
+    searched = np.all(reach < K.max() + 1, axis=1)
+    lowest = np.einsum("kd,gde,ke->gk", K, S, K).min(axis=1)
+    wide[cand] = searched & (lowest >= 1.0)
+    return wide
 
 
 def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:

@@ -181,3 +181,44 @@ def test_half_cell_pieces_agree_with_pieces_four_times_finer(monkeypatch: pytest
             P = rng.uniform(sc.region.lower, sc.region.upper, (sc.n_pursuers, sc.dim))
             worst = max(worst, abs((weights[t] - fine[t]) @ joint_detection_at(quad.nodes, P, sc.lambdas, sc.f0s)))
     assert 0.0 < worst <= 1e-5
+
+
+def _gaussian_product_integral(mean: np.ndarray, cov: np.ndarray, centre: np.ndarray, prec: np.ndarray) -> float:
+    """Closed form of the integral over R^m of N(q; mean, cov) exp(-(q - c)^T prec (q - c) / 2)."""
+    m = mean.size
+    S = cov + np.linalg.inv(prec)
+    d = mean - centre
+    return float(np.exp(-0.5 * d @ np.linalg.solve(S, d)) / np.sqrt(np.linalg.det(np.eye(m) + cov @ prec)))
+
+
+@pytest.mark.parametrize("a", [1.2, 1.5, 2.5])
+def test_correlated_densities_resolved_on_the_lattice_are_evaluated_at_the_nodes(a: float) -> None:
+    """Table I's covariance shape a [[1, 1.5], [1.5, 3]] (cells): its narrow axis is below a
+    cell for a < 5.07, yet k^T S k >= a >= 1 for every integer k != 0, so by Poisson
+    summation the node values are accurate.  They go that way (not through the pieces),
+    and integrate a smooth function to 1e-8 of the closed form; the same density with
+    a = 0.8 (k = (1, 0) sees it narrow) is still pieced."""
+    from pursuit_nlp import quadrature
+
+    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
+    h = float(quad.cell_width[0])
+    shape = np.array([[1.0, 1.5], [1.5, 3.0]])
+    mean = np.array([0.13, -0.21])
+    centre, prec = np.array([0.4, -0.1]), np.array([[3.0, 0.5], [0.5, 2.0]])
+    g = np.exp(-0.5 * np.einsum("ki,ij,kj->k", quad.nodes - centre, prec, quad.nodes - centre))
+    for scale, resolved in ((a, True), (0.8, False)):
+        cov = scale * h * h * shape
+        eig = np.linalg.eigvalsh(cov)
+        assert np.sqrt(eig.min()) < h                              # the old test: narrow
+        got = quadrature._resolved(quad, REGION, mean[None], cov[None], eig[None])
+        assert bool(got[0]) is resolved
+        if resolved:
+            masses = gaussian_node_masses(quad, REGION, mean, cov)
+            exact = _gaussian_product_integral(mean, cov, centre, prec)
+            assert abs(masses @ g - exact) <= 1e-8 * exact
+    # a face within 5.5 sd, or the Gauss-Legendre rule (no lattice): pieced as before
+    cov = a * h * h * shape
+    eig = np.linalg.eigvalsh(cov)[None]
+    assert not quadrature._resolved(quad, REGION, np.array([[-1.95, 0.0]]), cov[None], eig)[0]
+    gl = integration_grid(REGION, Grid((40, 40), "gauss-legendre"))
+    assert not gl.lattice and not quadrature._resolved(gl, REGION, mean[None], cov[None], eig)[0]
