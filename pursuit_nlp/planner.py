@@ -233,6 +233,12 @@ class WindowProblem:
         except RuntimeError as exc:
             raise _option_error(pl.solver, dict(pl.options), str(exc)) from None
         self._cold = _Buffered(self.solver)
+        # sqpmethod stops on absolute tolerances (tol_du on the Lagrangian's gradient), so
+        # its windows are solved with the weights scaled to one expected target in Q per
+        # step: the same relative accuracy, and about as many iterations, for 1 target or
+        # 10.  A positive factor does not move the optimum.  IPOPT's test already scales
+        # the dual infeasibility by the multipliers' size; there it gained nothing.
+        self.normalise = pl.solver == "sqpmethod"
         self._warm: _Buffered | None = None
         if pl.solver == "ipopt" and pl.strategy != "full":
             # A twin that starts from the previous solve's multipliers with a small barrier
@@ -317,6 +323,10 @@ class WindowProblem:
         W = io["p"][ns:].reshape(self.length, -1)       # vec of (K, L) = rows of (L, K)
         W[:active] = weights[:active]
         W[active:] = 0.0
+        if self.normalise:
+            mass = float(W[:active].sum()) / active
+            if mass > 0.0:
+                W[:active] *= 1.0 / mass
         np.clip(x0, lbx, ubx, out=io["x0"])
         x0 = io["x0"].copy()
         for name, value in zip(("lbx", "ubx", "lbg", "ubg"), (lbx, ubx, lbg, ubg), strict=True):

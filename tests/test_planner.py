@@ -214,3 +214,30 @@ def test_ipopt_warm_start_from_multipliers_saves_iterations(fig4: pn.Scenario, f
         cold_its += cold.record.iterations
         warm_its += warm.record.iterations
     assert warm_its < 0.9 * cold_its
+
+
+def test_sqpmethod_answer_does_not_depend_on_the_units_of_the_weights(fig4: pn.Scenario) -> None:
+    """sqpmethod's tolerances are absolute, so its windows are solved on weights scaled to
+    one expected target per step: weights 1000 times larger (as from 1000 times as many
+    identical targets) give the same iterates, step for step; with the scaling switched
+    off they would take other iterations."""
+    from pursuit_nlp.planner import WindowProblem, _coast
+
+    sc = fig4.with_planner(solver="sqpmethod")
+    obj = CoverageObjective(sc)
+    W = obj.weights()
+    problem = WindowProblem(sc, obj, 1)
+    states = sc.initial_states
+    its: dict[bool, list[tuple[int, int]]] = {True: [], False: []}
+    for normalise in (True, False):
+        problem.normalise = normalise
+        for t in range(0, sc.steps, 6):
+            x0 = problem.pack(*_coast(sc, states, 1))
+            one = problem.solve(states, W[t + 1 : t + 2], 1, x0)
+            many = problem.solve(states, 1000.0 * W[t + 1 : t + 2], 1, x0)
+            assert one.record.status in st.CONVERGED and many.record.status in st.CONVERGED
+            if normalise:
+                np.testing.assert_allclose(many.inputs, one.inputs, rtol=0, atol=1e-9)
+            its[normalise].append((one.record.iterations, many.record.iterations))
+    assert all(a == b for a, b in its[True])
+    assert any(a != b for a, b in its[False])
