@@ -236,37 +236,92 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     s, V = np.linalg.eigh(covs)
     wide = _resolved(quad, region, means, covs, s)
     idx = np.flatnonzero(wide)
-    m = quad.dim
-    norm = 0.5 * m * np.log(2 * np.pi)
-    log_rule = [np.log(w) for w in quad.axis_weights]
     chunk = max(1, _BATCH // quad.size)
     for k in range(0, idx.size, chunk):
         j = idx[k : k + chunk]
-        g = j.size
-        prec = np.einsum("gad,gd,gbd->gab", V[j], 1.0 / s[j], V[j])       # Sigma^-1, (g, m, m)
-        d = [quad.axes[a][None, :] - means[j, a, None] for a in range(m)]  # (g, K_a): the grid is a tensor product
-
-        def along(x: np.ndarray, a: int, g: int = g) -> np.ndarray:
-            return x.reshape((g,) + tuple(x.shape[1] if b == a else 1 for b in range(m)))
-
-        # log of density x rule weight: per-axis terms (the constant folded into axis 0's),
-        # plus the cross terms of the quadratic form; built in one array, in place
-        logdet = np.sum(np.log(s[j]), axis=1)
-        terms = [-0.5 * prec[:, a, a, None] * d[a] ** 2 + log_rule[a] for a in range(m)]
-        terms[0] += (-0.5 * logdet - norm)[:, None]
-        log_mass = np.empty((g, *quad.shape))
-        log_mass[...] = along(terms[0], 0)
-        for a in range(1, m):
-            log_mass += along(terms[a], a)
-        for a in range(m):
-            for b in range(a + 1, m):
-                log_mass -= along(prec[:, a, b, None] * d[a], a) * along(d[b], b)
-        np.exp(log_mass, out=log_mass)
-        out[j] = log_mass.reshape(g, quad.size)
+        out[j] = _node_masses(quad, means[j], s[j], V[j])
     narrow = np.flatnonzero(~wide)
     if narrow.size:
         out[narrow] = _narrow_masses(quad, region, means[narrow], covs[narrow])
     return out
+
+
+#: Evaluate the resolved densities along the lattice's last axis by running products
+#: (False: every node by its own exp; the tests compare the two).
+_RUNNING_PRODUCTS = True
+
+
+def _node_masses(quad: Quadrature, means: np.ndarray, eigvals: np.ndarray, eigvecs: np.ndarray) -> np.ndarray:
+    """Density x rule weight at every node for Gaussians ``(g, m)`` given by their
+    eigen-decompositions (all eigenvalues positive): ``(g, K)``.
+
+    The log of a node's mass is a quadratic form in its offsets from the mean, a sum of
+    per-axis terms and cross terms (the grid is a tensor product).  On the lattice, along
+    the last axis the log grows by a per-axis increment plus a cross increment that is
+    constant along the axis, so the masses of a line are a running product of factors
+    that cost one exp per line and one per node of the last axis, instead of one per
+    node.  The product is exact to a few ulps per node; a line whose first mass would
+    underflow, or whose factors would overflow, is evaluated node by node instead.
+    """
+    g, m = means.shape
+    prec = np.einsum("gad,gd,gbd->gab", eigvecs, 1.0 / eigvals, eigvecs)   # Sigma^-1, (g, m, m)
+    d = [quad.axes[a][None, :] - means[:, a, None] for a in range(m)]      # (g, K_a)
+
+    def along(x: np.ndarray, a: int, ndim: int = m) -> np.ndarray:
+        return x.reshape((x.shape[0],) + tuple(x.shape[1] if b == a else 1 for b in range(ndim)))
+
+    # per-axis terms (the rule's weight in log, the constant folded into axis 0's)
+    norm = 0.5 * m * np.log(2 * np.pi)
+    terms = [-0.5 * prec[:, a, a, None] * d[a] ** 2 + np.log(quad.axis_weights[a]) for a in range(m)]
+    terms[0] += (-0.5 * np.sum(np.log(eigvals), axis=1) - norm)[:, None]
+    last = m - 1
+    if _RUNNING_PRODUCTS and quad.lattice and quad.shape[last] > 1:
+        lead_shape = quad.shape[:last]
+        # log mass at the first node of every line, and the cross increment along the line
+        lead = np.zeros((g, *lead_shape))
+        step = np.zeros((g, *lead_shape))
+        for a in range(last):
+            lead += along(terms[a], a, last)
+            for b in range(a + 1, last):
+                lead -= along(prec[:, a, b, None] * d[a], a, last) * along(d[b], b, last)
+            tilt = along(prec[:, a, last, None] * d[a], a, last)
+            lead -= tilt * d[last][:, :1].reshape((g,) + (1,) * last)
+            step -= tilt
+        lead += terms[last][:, :1].reshape((g,) + (1,) * last)
+        step *= float(quad.cell_width[last])
+        rise = np.diff(terms[last], axis=1)                                 # (g, K_last - 1)
+        safe = ((lead.reshape(g, -1).min(axis=1) > -700.0) & (np.abs(step.reshape(g, -1)).max(axis=1) < 300.0)
+                & (np.abs(rise).max(axis=1) < 300.0))
+        masses = np.empty((g, *lead_shape, quad.shape[last]))
+        np.exp(lead, out=masses[..., 0])
+        np.multiply(np.exp(step)[..., None], np.exp(rise).reshape((g,) + (1,) * last + (-1,)), out=masses[..., 1:])
+        np.multiply.accumulate(masses, axis=-1, out=masses)
+        out = masses.reshape(g, quad.size)
+        if np.all(safe):
+            return out
+        rest = np.flatnonzero(~safe)
+        out[rest] = _node_masses_by_exp(quad, [t[rest] for t in terms], prec[rest], [x[rest] for x in d])
+        return out
+    return _node_masses_by_exp(quad, terms, prec, d)
+
+
+def _node_masses_by_exp(quad: Quadrature, terms: list[np.ndarray], prec: np.ndarray,
+                        d: list[np.ndarray]) -> np.ndarray:
+    """:func:`_node_masses` with one exp per node: the log masses built in one array, in place."""
+    g, m = prec.shape[0], quad.dim
+
+    def along(x: np.ndarray, a: int) -> np.ndarray:
+        return x.reshape((g,) + tuple(x.shape[1] if b == a else 1 for b in range(m)))
+
+    log_mass = np.empty((g, *quad.shape))
+    log_mass[...] = along(terms[0], 0)
+    for a in range(1, m):
+        log_mass += along(terms[a], a)
+    for a in range(m):
+        for b in range(a + 1, m):
+            log_mass -= along(prec[:, a, b, None] * d[a], a) * along(d[b], b)
+    np.exp(log_mass, out=log_mass)
+    return log_mass.reshape(g, quad.size)
 
 
 #: Integer vectors ``k`` (one of each pair ``+-k``) searched for the lattice test of

@@ -222,3 +222,28 @@ def test_correlated_densities_resolved_on_the_lattice_are_evaluated_at_the_nodes
     assert not quadrature._resolved(quad, REGION, np.array([[-1.95, 0.0]]), cov[None], eig)[0]
     gl = integration_grid(REGION, Grid((40, 40), "gauss-legendre"))
     assert not gl.lattice and not quadrature._resolved(gl, REGION, mean[None], cov[None], eig)[0]
+
+
+@pytest.mark.parametrize(("cells", "seed"), [((50,), 0), ((40, 40), 1), ((30, 60), 2), ((12, 15, 10), 3)])
+def test_running_products_equal_one_exp_per_node(monkeypatch: pytest.MonkeyPatch, cells: tuple[int, ...],
+                                                 seed: int) -> None:
+    """Resolved densities (random, correlated, some far outside Q so that lines start
+    underflowing) by running products along the last axis: the same node masses as one
+    exp per node, to 1e-12 of each mass."""
+    from pursuit_nlp import quadrature
+
+    rng = np.random.default_rng(seed)
+    m = len(cells)
+    region = Region(np.full(m, -2.0), np.full(m, 2.0))
+    quad = integration_grid(region, Grid(cells, "midpoint"))
+    A = rng.normal(size=(120, m, m))
+    covs = A @ A.transpose(0, 2, 1) * rng.uniform(0.003, 0.5, (120, 1, 1)) + 0.005 * np.eye(m)
+    means = rng.uniform(-4.0, 4.0, (120, m))
+    s, V = np.linalg.eigh(covs)
+    fast = quadrature._node_masses(quad, means, s, V)
+    monkeypatch.setattr(quadrature, "_RUNNING_PRODUCTS", False)
+    slow = quadrature._node_masses(quad, means, s, V)
+    assert np.all(fast >= 0.0)
+    big = slow > 1e-250
+    np.testing.assert_allclose(fast[big], slow[big], rtol=1e-12, atol=0)
+    assert np.all(np.abs(fast[~big] - slow[~big]) <= 1e-240)
