@@ -623,6 +623,13 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
                 lam = problem.multipliers()
                 lam_guess = problem.shift_multipliers(*lam) if L > 1 else lam
     failed = [i + 1 for i, rec in enumerate(records) if rec.status not in st.CONVERGED]
+    if failed and pl.strategy == "full" and T > 1:
+        # a full window that did not converge may end below the greedy plan it started
+        # from (a stalled SQP, say); that plan is feasible, so the better of the two is kept
+        C = dyn.C.T
+        if objective.values(weights[1:], warm.states[1:] @ C).sum() > objective.values(weights[1:], states[1:] @ C).sum():
+            states, inputs = warm.states.copy(), warm.inputs.copy()
+            records = [StepRecord(r.status, r.raw_status, r.iterations, r.solve_s, "warm_start") for r in records]
     if failed:
         shown = ", ".join(map(str, failed[:10])) + (" ..." if len(failed) > 10 else "")
         warnings.warn(f"{len(failed)} of {len(records)} steps did not converge (steps {shown})", SolverWarning, stacklevel=2)

@@ -47,7 +47,9 @@ class RunResult:
     status : list of str
         The same in pursuit-nlp's vocabulary (:mod:`pursuit_nlp.status`).
     fallback : list of str
-        ``""`` when the solver's step was applied, else which feasible fallback was used.
+        ``""`` when the solver's step was applied, else which feasible fallback was used
+        (``iterate_feasible``, ``previous_plan``, ``hold``, ``repair``, ``none_feasible``,
+        or ``warm_start``: a ``full`` window kept the greedy plan it started from).
     iterations : ndarray (T,)
         Solver iterations of each applied step (0 for steps of a ``full`` plan after the first).
     control_residual : float

@@ -133,6 +133,27 @@ def test_forced_failure_stays_feasible_and_says_where(solver: str) -> None:
     _assert_feasible(sc, res)
 
 
+def test_full_window_that_ends_below_its_greedy_start_keeps_the_greedy_plan(fig4: pn.Scenario) -> None:
+    """IPOPT stopped after one iteration of fig4's 30-step window ends below the greedy plan
+    it started from (123.907 against 123.924): the run keeps that plan, which is feasible,
+    says so in ``fallback``, and still reports the window as not converged."""
+    from pursuit_nlp.planner import plan
+
+    sc = fig4.with_planner(strategy="full", horizon=fig4.steps, solver="ipopt", max_iter=1)
+    obj = CoverageObjective(sc)
+    W = obj.weights()
+    with warnings.catch_warnings():  # the start, with max_iter 1 too, has failed steps of its own
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        start = plan(sc.with_planner(strategy="greedy", horizon=1, solver="sqpmethod", options={}), obj, W)
+    with pytest.warns(pn.SolverWarning, match="did not converge"):
+        res = pn.solve(sc)
+    assert not res.success and set(res.status) == {st.MAX_ITER}
+    assert res.fallback == ["warm_start"] * sc.steps
+    np.testing.assert_array_equal(res.states, start.states)
+    assert res.objective_total == pytest.approx(obj.values(W[1:], start.states[1:] @ sc.dynamics.C.T).sum(), rel=1e-12)
+    _assert_feasible(sc, res)
+
+
 def test_impossible_warm_start_is_recovered(small: pn.Scenario) -> None:
     """Pursuers that start exactly r_min apart, pressed together by the targets' pull:
     every step still ends feasible."""
