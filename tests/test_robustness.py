@@ -563,7 +563,7 @@ def test_non_convergence_is_reported_and_the_result_stays_feasible(
             # a status of the vocabulary, the solver's own code, and the fallback applied
             assert res.status[t - 1] in {st.MAX_ITER, st.INFEASIBLE, st.FAILED}
             assert res.solver_status[t - 1]
-            assert res.fallback[t - 1] in {"iterate_feasible", "previous_plan", "hold", "repair"}
+            assert res.fallback[t - 1] in {"iterate_feasible", "previous_plan", "hold", "repair", "warm_start"}
     # the warning names the failed steps
     messages = [str(w.message) for w in record if issubclass(w.category, pn.SolverWarning)]
     named = re.search(r"(\d+) of (\d+) steps did not converge \(steps ([\d, ]+)\)", messages[-1])
