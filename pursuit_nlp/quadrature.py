@@ -19,8 +19,8 @@ How a target's Gaussian becomes node weights depends on how wide it is:
 * **narrow or singular** (some standard deviation below a cell, down to a point mass
   or a line): the density is integrated exactly, one axis after another, on pieces of
   half a cell (the marginal of the first axis, then the conditional of each next axis
-  given the pieces before), each piece's mass carried by two points that keep its exact
-  mean and variance.  The points' masses are shared between the nearest nodes by tensor
+  given the pieces before), each piece's mass carried by the two points of its own Gauss
+  rule (exact mass, mean, variance and third moment).  The points' masses are shared between the nearest nodes by tensor
   Lagrange (cubic) interpolation weights, so the sum equals the integral of the piecewise-cubic interpolant of ``F``
   against the density, whose error is ``O(h^4)`` however narrow the density is, and the
   mass lands in the cells where it belongs.  Along an axis where no face of Q cuts the
@@ -422,9 +422,10 @@ def _interval_pieces(
 
     ``clip_lo[j]``, ``clip_hi[j]`` (optional) narrow Gaussian ``j``'s interval further: its
     pieces are cut exactly at them.  Returns, per point, the owner index ``j``, its mass and
-    its position: each piece gives two points, half its mass each, at the Gaussian's mean
-    within the piece -/+ its standard deviation there (so that integrating a quadratic is
-    exact); point masses (``sd = 0``) give one point at ``mean`` when it lies in the interval.
+    its position: each piece gives the two points and weights of the 2-point Gauss rule of
+    the Gaussian restricted to it (exact for cubics over the piece, which lies between two
+    nodes, where the interpolant of :func:`_deposit` is one cubic); point masses
+    (``sd = 0``) give one point at ``mean`` when it lies in the interval.
 
     Where ``smooth[j]`` is true (what follows the axis does not depend sharply on it) and
     the interval does not cut Gaussian ``j`` within ``_Z_MAX`` standard deviations, its
@@ -483,21 +484,34 @@ def _interval_pieces(
         ok = mass > 1e-300
         centre = np.where(ok, mu + s * dens / np.where(ok, mass, 1.0), 0.5 * (left + right))
         centre = np.clip(centre, left, np.maximum(left, right))
-        # and its standard deviation within the piece (truncated-normal variance)
+        # its variance and third central moment within the piece (truncated normal, in units
+        # of s: E z^k from M_k = (k - 1) M_(k-2) + a^(k-1) phi(a) - b^(k-1) phi(b))
         za = np.where(np.isfinite(a), a, 0.0)
         zb = np.where(np.isfinite(b), b, 0.0)
+        pa, pb = pdf[piece], pdf[piece + 1]
         okm = np.where(ok, mass, 1.0)
-        var = s * s * (1.0 + (za * pdf[piece] - zb * pdf[piece + 1]) / okm - (dens / okm) ** 2)
-        # (far in a tail the formula cancels: keep it finite and within the piece's bound w^2/4)
+        m1 = dens / okm
+        ez2 = 1.0 + (za * pa - zb * pb) / okm
+        vz = ez2 - m1 * m1
+        m3 = 2.0 * m1 + (za * za * pa - zb * zb * pb) / okm - 3.0 * m1 * ez2 + 2.0 * m1**3
+        var = s * s * vz
+        # (far in a tail the formulas cancel: keep them finite and within the piece's bound w^2/4)
         var = np.where(ok & np.isfinite(var), var, 0.0)
         piece_sd = np.sqrt(np.clip(var, 0.0, 0.25 * (right - left) ** 2))
-        # two points at the piece's mean -/+ its standard deviation, half the mass each:
-        # the piece's first two moments, so its own spread costs O(w^4), not O(w^2)
+        spread = vz > 1e-150
+        skew = np.where(spread & np.isfinite(m3), m3 / np.where(spread, vz, 1.0) ** 1.5, 0.0)
+        skew = np.clip(skew, -2.0, 2.0)   # a truncated normal's skewness lies within +-2 (the exponential's)
+        # the piece's 2-point Gauss rule: nodes at centre + piece_sd t with t1 t2 = -1,
+        # t1 + t2 = skew, weights t2 / (t2 - t1) and -t1 / (t2 - t1).  It keeps the piece's
+        # first four moments (0..3), so a cubic is integrated exactly over it
+        root = np.sqrt(skew * skew + 4.0)
+        t_lo, t_hi = 0.5 * (skew - root), 0.5 * (skew + root)
         keep = mass > 0
-        for sign in (-1.0, 1.0):
+        top = np.maximum(left, right)
+        for t, share in ((t_lo, t_hi / root), (t_hi, -t_lo / root)):
             owners.append(own[keep])
-            masses.append(0.5 * mass[keep])
-            centres.append(np.clip(centre + sign * piece_sd, left, np.maximum(left, right))[keep])
+            masses.append((mass * share)[keep])
+            centres.append(np.clip(centre + t * piece_sd, left, top)[keep])
     if not owners:  # every Gaussian's interval is empty
         return np.zeros(0, dtype=np.intp), np.zeros(0), np.zeros(0)
     return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres)
@@ -517,8 +531,8 @@ def _conditional(covs: np.ndarray, known: int, b: int) -> tuple[np.ndarray, np.n
 def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """Node masses ``(G, K)`` of narrow or singular Gaussians, by exact 1-D masses axis after axis.
 
-    The first axis is split into pieces of half a cell, each with its exact mass, mean and
-    variance (two points); given a point on the axes before it, the next axis is Gaussian again (the
+    The first axis is split into pieces of half a cell, each with its exact mass and first
+    three moments (two points); given a point on the axes before it, the next axis is Gaussian again (the
     conditional distribution), and is split the same way.  The points' masses are then
     shared between nodes by :func:`_deposit`.  Truncation at the faces of Q is exact
     along every axis; a later axis without spread of its own (a singular covariance: the

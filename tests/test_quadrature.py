@@ -161,8 +161,9 @@ def test_correlated_densities_at_a_face_keep_their_exact_mass(sd: float) -> None
 
 def test_half_cell_pieces_agree_with_pieces_four_times_finer(monkeypatch: pytest.MonkeyPatch) -> None:
     """fig4's weights with half-cell pieces against eighth-of-a-cell pieces: the coverage of
-    random fleets differs by at most 1e-5 at any step (3e-6 measured; one point per
-    quarter-cell piece, as before, differed by 5e-5)."""
+    random fleets differs by at most 1e-5 at any step (8.3e-7 measured with each piece's
+    2-point Gauss rule, 2.8e-6 with its mean -/+ its standard deviation, 5e-5 with one
+    point per quarter-cell piece)."""
     from factories import SCENARIOS
 
     import pursuit_nlp as pn
@@ -247,3 +248,28 @@ def test_running_products_equal_one_exp_per_node(monkeypatch: pytest.MonkeyPatch
     big = slow > 1e-250
     np.testing.assert_allclose(fast[big], slow[big], rtol=1e-12, atol=0)
     assert np.all(np.abs(fast[~big] - slow[~big]) <= 1e-240)
+
+
+@pytest.mark.parametrize("sd_cells", [0.05, 0.3])
+@pytest.mark.parametrize("depth", [0.0, 0.5, 2.0])
+def test_pieces_integrate_a_cubic_exactly_at_a_face(sd_cells: float, depth: float) -> None:
+    """1-D narrow densities on or near the face x = -2: the cubic interpolant of a cubic is
+    the cubic itself, and each half-cell piece's 2-point Gauss rule integrates it exactly,
+    so the node masses integrate it to 1e-9 of scipy's quad (what is left is the tail
+    beyond 5.5 sd); the piece's mean -/+ its standard deviation, as before, erred by up
+    to 5e-8."""
+    from scipy import integrate
+    from scipy.stats import norm
+
+    region = Region(np.array([-2.0]), np.array([2.0]))
+    quad = integration_grid(region, Grid((40,), "midpoint"))
+    sd = sd_cells * float(quad.cell_width[0])
+    mu = -2.0 + depth * sd
+
+    def cubic(x: np.ndarray) -> np.ndarray:
+        return 1.0 + 0.5 * x - 0.8 * x**2 + 0.3 * x**3
+
+    masses = gaussian_masses(quad, region, np.array([[mu]]), np.array([[[sd * sd]]]))[0]
+    exact = integrate.quad(lambda x: norm.pdf(x, mu, sd) * cubic(x), -2.0, mu + 12 * sd,
+                           epsabs=1e-15, epsrel=1e-13, limit=200)[0]
+    assert abs(masses @ cubic(quad.axes[0]) - exact) <= 1e-9 * abs(exact)

@@ -417,16 +417,38 @@ def test_double_integrator_sqpmethod_failures_stay_feasible() -> None:
     _assert_sound(sc, res, converged=False)
 
 
-def test_a_solve_without_a_status_keeps_its_iterate() -> None:
-    """CasADi's own max_iter_eig (50) makes sqpmethod stop in its 2nd iteration with no
-    status; the step is rightly 'failed', but the first iteration's progress must be kept."""
-    sc = _load(_double_integrator(n=2, solver="sqpmethod", options={"max_iter_eig": 50}))
+def test_a_solve_without_a_status_is_failed_and_stays_sound() -> None:
+    """CasADi's own max_iter_eig (5 here; its default is 50) makes sqpmethod stop on the
+    double integrator's Hessian with no status: every such step is 'failed', and the
+    trajectory stays feasible."""
+    sc = _load(_double_integrator(n=2, solver="sqpmethod", options={"max_iter_eig": 5}))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pn.SolverWarning)
         res = pn.solve(sc)
-        coast = pn.solve(sc.with_planner(options={"max_iter": 0}))
     _assert_sound(sc, res, converged=False)
-    assert res.objective_total > coast.objective_total + 0.1
+    assert set(res.solver_status) == {"no_status"} and set(res.status) == {st.FAILED}
+
+
+def test_a_solve_without_a_status_keeps_its_iterate(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A solver that ends without statistics (as sqpmethod does when its convexification
+    fails after some iterations): the step is 'failed', but its iterate, when feasible,
+    is what is applied, not a coasting or holding step."""
+    from pursuit_nlp import planner
+
+    sc = _load(_double_integrator(n=2, solver="sqpmethod"))
+    good = pn.solve(sc)
+    assert good.success
+
+    def no_stats(self: object) -> dict[str, object]:
+        raise RuntimeError("no statistics for the last solve")
+
+    monkeypatch.setattr(planner._Buffered, "stats", no_stats)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+    _assert_sound(sc, res, converged=False)
+    assert set(res.status) == {st.FAILED} and set(res.fallback) == {"iterate_feasible"}
+    np.testing.assert_allclose(res.states, good.states, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
