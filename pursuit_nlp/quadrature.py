@@ -149,7 +149,7 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
         return np.zeros(y.size, dtype=np.intp), np.ones((y.size, 1))
     offsets = np.arange(p + 1)
     h = (axis[-1] - axis[0]) / (axis.size - 1)
-    if np.allclose(np.diff(axis), h, rtol=1e-9, atol=0.0):
+    if float(np.max(np.abs(np.diff(axis) - h))) <= 1e-9 * abs(h):
         # evenly spaced nodes (the midpoint rule): the cell by division, and the weights
         # in units of the spacing, prod_{k != j} (t - k) / prod_{k != j} (j - k)
         u = (y - axis[0]) / h
@@ -157,7 +157,7 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
         start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
         diff = (u - start)[None, :] - offsets[:, None]                 # (p + 1, npts): rows contiguous
         gaps = offsets[:, None] - offsets[None, :] + np.eye(p + 1, dtype=np.intp)
-        denom = np.broadcast_to(gaps.prod(axis=1).astype(float), (axis.size - p, p + 1))
+        denom = gaps.prod(axis=1).astype(float)[:, None]            # the same for every stencil
     else:
         cell = np.searchsorted(axis, y, side="right") - 1
         start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
@@ -166,7 +166,7 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
         xs = axis[np.arange(axis.size - p)[:, None] + offsets[None, :]]
         gaps = xs[:, :, None] - xs[:, None, :]
         gaps[:, offsets, offsets] = 1.0
-        denom = gaps.prod(axis=2)
+        denom = gaps.prod(axis=2)[start].T
     # numerators prod_{k != j} (y - x_k): products of the factors before j and after j
     before = np.ones_like(diff)
     after = np.ones_like(diff)
@@ -175,7 +175,7 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
         np.multiply(after[p - j + 1], diff[p - j + 1], out=after[p - j])
     L = before
     L *= after
-    L /= denom[start].T
+    L /= denom
     return start, L.T
 
 
