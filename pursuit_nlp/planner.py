@@ -145,6 +145,11 @@ class WindowSolution:
     record: StepRecord
 
 
+#: Expected targets in Q per step below which sqpmethod's weights are left unscaled: they
+#: are then at the level of the quadrature's round-off, which scaling would only amplify.
+_NORMALISE_FLOOR = 1e-9
+
+
 class WindowProblem:
     """P1 over a window of ``length`` steps, built once and re-solved with parameters.
 
@@ -156,6 +161,12 @@ class WindowProblem:
         Its coverage objective (shared by every window).
     length
         Number of steps ``L`` in the window.
+
+    Attributes
+    ----------
+    normalise
+        Whether :meth:`solve` scales a window's weights to one expected target in Q per
+        step (True for sqpmethod, whose tolerances are absolute).
     """
 
     def __init__(self, scenario: Scenario, objective: CoverageObjective, length: int) -> None:
@@ -325,7 +336,7 @@ class WindowProblem:
         W[active:] = 0.0
         if self.normalise:
             mass = float(W[:active].sum()) / active
-            if mass > 0.0:
+            if mass > _NORMALISE_FLOOR:
                 W[:active] *= 1.0 / mass
         np.clip(x0, lbx, ubx, out=io["x0"])
         x0 = io["x0"].copy()

@@ -20,16 +20,23 @@ How a target's Gaussian becomes node weights depends on how wide it is:
   or a line): the density is integrated exactly, one axis after another, on pieces of
   half a cell (the marginal of the first axis, then the conditional of each next axis
   given the pieces before), each piece's mass carried by the two points of its own Gauss
-  rule (exact mass, mean, variance and third moment).  The points' masses are shared between the nearest nodes by tensor
-  Lagrange (cubic) interpolation weights, so the sum equals the integral of the piecewise-cubic interpolant of ``F``
-  against the density, whose error is ``O(h^4)`` however narrow the density is, and the
-  mass lands in the cells where it belongs.  Along an axis where no face of Q cuts the
+  rule (exact mass, mean, variance and third moment).  The points' masses are shared
+  between the nearest nodes by tensor Lagrange (cubic) interpolation weights, so the sum
+  equals the integral of the piecewise-cubic interpolant of ``F`` against the density,
+  whose error is ``O(h^4)`` however narrow the density is, and the mass lands in the
+  cells where it belongs.  Along an axis where no face of Q cuts the
   density (and none cuts it along the later axes), the pieces are replaced by the few
   points of a Gauss-Hermite rule, which integrate a smooth ``F`` at least as well.  Every
   narrow density of a call is handled in one vectorised pass.
 
 The midpoint rule carries end corrections (weights ``1 +- 1/24`` of a cell at the two
 outermost nodes of each axis), which cancel its ``O(h^2)`` error at the faces of Q.
+What is left there is ``O(h^3)`` in the density's derivatives, the largest error of these
+weights: a resolved density standing on a face, with a standard deviation of one to four
+cells, is integrated against a smooth ``F`` to 2e-2 to 6e-4 of the value (the pieces
+would give 5e-5).  Summed over the targets, the coverage of fig4 and Table I stays
+within 1.1e-4 of a 1500 x 1500 reference at every step; piecing every face-cut density
+narrower than eight cells brings that to 5e-6 but makes the weights 45 times slower.
 
 Mass outside Q is not counted (the integral is over Q).
 """
