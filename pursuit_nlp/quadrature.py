@@ -253,6 +253,18 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     return out
 
 
+def _along(x: np.ndarray, a: int, ndim: int) -> np.ndarray:
+    """Per-axis values ``(g, K_a)`` shaped to broadcast along axis ``a`` of ``(g, K_0, ..., K_(ndim-1))``."""
+    return x.reshape((x.shape[0],) + tuple(x.shape[1] if b == a else 1 for b in range(ndim)))
+
+
+def _uncut(region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """``(G, m)``: whether no face of Q lies within ``_Z_MAX`` marginal standard deviations
+    of Gaussian ``g``'s mean along axis ``a``."""
+    sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
+    return (means - _Z_MAX * sd >= region.lower) & (means + _Z_MAX * sd <= region.upper)
+
+
 #: Evaluate the resolved densities along the lattice's last axis by running products
 #: (False: every node by its own exp; the tests compare the two).
 _RUNNING_PRODUCTS = True
@@ -274,9 +286,6 @@ def _node_masses(quad: Quadrature, means: np.ndarray, eigvals: np.ndarray, eigve
     prec = np.einsum("gad,gd,gbd->gab", eigvecs, 1.0 / eigvals, eigvecs)   # Sigma^-1, (g, m, m)
     d = [quad.axes[a][None, :] - means[:, a, None] for a in range(m)]      # (g, K_a)
 
-    def along(x: np.ndarray, a: int, ndim: int = m) -> np.ndarray:
-        return x.reshape((x.shape[0],) + tuple(x.shape[1] if b == a else 1 for b in range(ndim)))
-
     # per-axis terms (the rule's weight in log, the constant folded into axis 0's)
     norm = 0.5 * m * np.log(2 * np.pi)
     terms = [-0.5 * prec[:, a, a, None] * d[a] ** 2 + np.log(quad.axis_weights[a]) for a in range(m)]
@@ -288,10 +297,10 @@ def _node_masses(quad: Quadrature, means: np.ndarray, eigvals: np.ndarray, eigve
         lead = np.zeros((g, *lead_shape))
         step = np.zeros((g, *lead_shape))
         for a in range(last):
-            lead += along(terms[a], a, last)
+            lead += _along(terms[a], a, last)
             for b in range(a + 1, last):
-                lead -= along(prec[:, a, b, None] * d[a], a, last) * along(d[b], b, last)
-            tilt = along(prec[:, a, last, None] * d[a], a, last)
+                lead -= _along(prec[:, a, b, None] * d[a], a, last) * _along(d[b], b, last)
+            tilt = _along(prec[:, a, last, None] * d[a], a, last)
             lead -= tilt * d[last][:, :1].reshape((g,) + (1,) * last)
             step -= tilt
         lead += terms[last][:, :1].reshape((g,) + (1,) * last)
@@ -316,17 +325,13 @@ def _node_masses_by_exp(quad: Quadrature, terms: list[np.ndarray], prec: np.ndar
                         d: list[np.ndarray]) -> np.ndarray:
     """:func:`_node_masses` with one exp per node: the log masses built in one array, in place."""
     g, m = prec.shape[0], quad.dim
-
-    def along(x: np.ndarray, a: int) -> np.ndarray:
-        return x.reshape((g,) + tuple(x.shape[1] if b == a else 1 for b in range(m)))
-
     log_mass = np.empty((g, *quad.shape))
-    log_mass[...] = along(terms[0], 0)
+    log_mass[...] = _along(terms[0], 0, m)
     for a in range(1, m):
-        log_mass += along(terms[a], a)
+        log_mass += _along(terms[a], a, m)
     for a in range(m):
         for b in range(a + 1, m):
-            log_mass -= along(prec[:, a, b, None] * d[a], a) * along(d[b], b)
+            log_mass -= _along(prec[:, a, b, None] * d[a], a, m) * _along(d[b], b, m)
     np.exp(log_mass, out=log_mass)
     return log_mass.reshape(g, quad.size)
 
@@ -360,8 +365,7 @@ def _resolved(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndar
     if not quad.lattice or np.all(wide):
         return wide
     m = quad.dim
-    marginal = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
-    inside = np.all((means - _Z_MAX * marginal >= region.lower) & (means + _Z_MAX * marginal <= region.upper), axis=1)
+    inside = np.all(_uncut(region, means, covs), axis=1)
     cand = np.flatnonzero(~wide & inside & (eigvals.min(axis=1) > 0))
     if cand.size == 0:
         return wide
@@ -552,8 +556,7 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     points = np.zeros((G, 0))
     mass = np.ones(G)
     levels: list[tuple[np.ndarray, np.ndarray]] = []
-    marginal_sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
-    inside = (means - _Z_MAX * marginal_sd >= region.lower) & (means + _Z_MAX * marginal_sd <= region.upper)
+    inside = _uncut(region, means, covs)
     for a in range(m):
         step = _PIECE * float(quad.cell_width[a])
         gain, var = _conditional(covs, a, a)
