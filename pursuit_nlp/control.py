@@ -7,6 +7,12 @@
 
 with ``P_t = I_n kron W`` (``W`` the scenario's ``control.weight``).  One sparse QP over
 every step and pursuer, solved by OSQP through :func:`qpsolvers.solve_problem`.
+
+When ``B_p`` has full column rank (as in the paper, and for the double integrator) the
+equality constraints leave a single feasible input per step and pursuer, so that point is
+the QP's answer whatever the weight: it is computed directly (least squares) and used
+when it lies in U and reproduces the plan; otherwise, and whenever ``B_p`` has more
+columns than rank, OSQP solves the QP.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp  # qpsolvers depends on scipy; OSQP takes sparse matrices
 
-from .scenario import Scenario
+from .scenario import PursuerDynamics, Scenario
 
 __all__ = ["RESIDUAL_TOL", "ControlSolution", "synthesize_controls"]
 
@@ -36,15 +42,17 @@ class ControlSolution:
     residual: float          # max |B u_t - (s_t - A s_{t-1})|
     effort: np.ndarray       # (n,) 2-norm of each pursuer's input sequence
     solve_s: float
-    osqp_status: str = ""
+    osqp_status: str = ""    # OSQP's status, or "unique" when B's full column rank pinned the inputs
 
 
-def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarray | None = None) -> ControlSolution:
+def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarray | None = None, *,
+                        qp: bool = False) -> ControlSolution:
     """Solve P2 for states ``(T+1, n, d)``.
 
     ``guess`` (optional, ``(T, n, r)``): inputs to warm-start OSQP from, e.g. the planner's.
     The answer does not depend on it (P2 is strictly convex); OSQP's ADMM only needs fewer
-    iterations when inputs sit on their bounds.
+    iterations when inputs sit on their bounds.  ``qp``: solve the QP with OSQP even when
+    ``B``'s full column rank pins the inputs (the module's docstring).
 
     Returns
     -------
@@ -56,13 +64,21 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarra
     d, r = dyn.state_dim, dyn.input_dim
     blocks = T * n
     delta = (states[1:] - states[:-1] @ dyn.A.T).reshape(blocks * d)
+    # bounds widened by a hair, so that round-off in the states cannot make the QP infeasible;
+    # the answer is clipped back into U and the residual reports what that costs
+    slack = 1e-9 * np.maximum(1.0, np.abs(np.concatenate([dyn.u_lower, dyn.u_upper])).max())
+    t0 = time.perf_counter()
+    if not qp and np.linalg.matrix_rank(dyn.B) == r:
+        # the constraints pin every u_t: no optimisation is left to do
+        pinned = np.linalg.lstsq(dyn.B, delta.reshape(blocks, d).T, rcond=None)[0].T.reshape(T, n, r)
+        if np.all((pinned >= dyn.u_lower - slack) & (pinned <= dyn.u_upper + slack)):
+            solution = _solution(dyn, states, pinned, time.perf_counter() - t0, "unique")
+            if solution.found:
+                return solution
     # a tiny ridge keeps the QP strictly convex when the weight is only semidefinite
     weight = 2.0 * np.asarray(scenario.control_weight, dtype=float) + 1e-12 * np.eye(r)
     P = sp.kron(sp.identity(blocks), sp.csc_matrix(weight), format="csc")
     A = sp.kron(sp.identity(blocks), sp.csc_matrix(dyn.B), format="csc")
-    # bounds widened by a hair, so that round-off in the states cannot make the QP infeasible;
-    # the answer is clipped back into U and the residual reports what that costs
-    slack = 1e-9 * np.maximum(1.0, np.abs(np.concatenate([dyn.u_lower, dyn.u_upper])).max())
     problem = qpsolvers.Problem(
         P, np.zeros(blocks * r), A=A, b=delta,
         lb=np.tile(dyn.u_lower - slack, blocks), ub=np.tile(dyn.u_upper + slack, blocks),
@@ -81,10 +97,16 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarra
     if sol.x is None or not np.all(np.isfinite(sol.x)):
         u = np.full((T, n, r), np.nan)
         return ControlSolution(u, False, float("inf"), np.full(n, np.nan), elapsed, osqp_status)
-    u = np.clip(sol.x.reshape(T, n, r), dyn.u_lower, dyn.u_upper)
-    residual = float(np.max(np.abs(u @ dyn.B.T - (states[1:] - states[:-1] @ dyn.A.T)), initial=0.0))
-    effort = np.linalg.norm(u.transpose(1, 0, 2).reshape(n, -1), axis=1)
+    solution = _solution(dyn, states, sol.x.reshape(T, n, r), elapsed, osqp_status)
     # OSQP calls tight tolerances 'solved inaccurate' when it cannot certify them; the
-    # answer counts when its own residual (checked here, independently) is small
-    found = bool(sol.found) or residual <= RESIDUAL_TOL
-    return ControlSolution(u, found, residual, effort, elapsed, osqp_status)
+    # answer counts when its own residual (checked independently) is small
+    solution.found = solution.found or bool(sol.found)
+    return solution
+
+
+def _solution(dyn: PursuerDynamics, states: np.ndarray, u: np.ndarray, elapsed: float, status: str) -> ControlSolution:
+    """Inputs ``(T, n, r)`` clipped into U, with the residual, effort and ``found`` they give."""
+    u = np.clip(u, dyn.u_lower, dyn.u_upper)
+    residual = float(np.max(np.abs(u @ dyn.B.T - (states[1:] - states[:-1] @ dyn.A.T)), initial=0.0))
+    effort = np.linalg.norm(u.transpose(1, 0, 2).reshape(u.shape[1], -1), axis=1)
+    return ControlSolution(u, residual <= RESIDUAL_TOL, residual, effort, elapsed, status)

@@ -93,6 +93,39 @@ def test_p2_agrees_with_the_planner_inputs(fig4_runs: dict) -> None:
         np.testing.assert_allclose(res.controls, res.plan_controls, atol=1e-7)
 
 
+def test_p2_pinned_inputs_equal_the_qp_solution(fig4: pn.Scenario, fig4_runs: dict) -> None:
+    """B has full column rank (fig4; a double integrator too), so P2's constraints pin the
+    inputs: taken directly they equal OSQP's solution of the QP to 1e-8, with a residual
+    that OSQP's tolerances cannot reach."""
+    from pursuit_nlp.control import synthesize_controls
+
+    for sc, states in ((fig4, fig4_runs["greedy", "ipopt"].states),
+                       (pn.load_scenario(_double_integrator()), None)):
+        if states is None:
+            states = pn.solve(sc).states
+        pinned = synthesize_controls(sc, states)
+        solved = synthesize_controls(sc, states, qp=True)
+        assert pinned.osqp_status == "unique" and solved.osqp_status != "unique"
+        assert pinned.found and solved.found
+        np.testing.assert_allclose(pinned.controls, solved.controls, rtol=0, atol=1e-8)
+        assert pinned.residual <= 1e-12
+
+
+def test_p2_with_redundant_inputs_solves_the_qp_for_least_effort() -> None:
+    """Three inputs acting on a 2-D position (B 2 x 3, rank 2): many inputs fly the plan,
+    so OSQP's QP picks the least-effort one; it reproduces the plan and costs no more
+    effort than the planner's own inputs, by a margin (the planner does not minimise it)."""
+    d = small_dict(steps=6)
+    d["pursuers"]["dynamics"] = {"A": [[1.0, 0.0], [0.0, 1.0]], "B": [[0.1, 0.0, 0.05], [0.0, 0.1, 0.05]],
+                                 "u_lower": [-1.0, -1.0, -1.0], "u_upper": [1.0, 1.0, 1.0]}
+    sc = pn.load_scenario(d)
+    res = pn.solve(sc)
+    assert res.success and res.control_found and res.control_residual < 1e-8
+    plan_effort = np.linalg.norm(res.plan_controls.transpose(1, 0, 2).reshape(sc.n_pursuers, -1), axis=1)
+    effort = np.linalg.norm(res.controls.transpose(1, 0, 2).reshape(sc.n_pursuers, -1), axis=1)
+    assert np.all(effort <= plan_effort + 1e-9) and np.any(effort < plan_effort - 1e-3)
+
+
 def _double_integrator(**planner: object) -> dict:
     dt = 0.2
     d = small_dict(steps=8)

@@ -618,7 +618,9 @@ def test_solves_stopped_before_their_first_iteration_stay_feasible(
 
 def test_p2_failure_is_reported_and_the_plan_is_kept(monkeypatch: pytest.MonkeyPatch) -> None:
     """If OSQP fails, the controls are NaN and control_found False: the planned trajectory
-    and its inputs (``plan_controls``) stay feasible, ``verify`` flags the controls."""
+    and its inputs (``plan_controls``) stay feasible, ``verify`` flags the controls.  (Three
+    inputs on a 2-D position, so that P2 is a QP: a B of full column rank pins the inputs
+    and needs no OSQP.)"""
     from pursuit_nlp import control
 
     real = control.qpsolvers.solve_problem
@@ -629,7 +631,10 @@ def test_p2_failure_is_reported_and_the_plan_is_kept(monkeypatch: pytest.MonkeyP
         return sol
 
     monkeypatch.setattr(control.qpsolvers, "solve_problem", failing)
-    sc = _load(small_dict(steps=3))
+    d = small_dict(steps=3)
+    d["pursuers"]["dynamics"] = {"A": [[1.0, 0.0], [0.0, 1.0]], "B": [[0.1, 0.0, 0.05], [0.0, 0.1, 0.05]],
+                                 "u_lower": [-1.0, -1.0, -1.0], "u_upper": [1.0, 1.0, 1.0]}
+    sc = _load(d)
     res = pn.solve(sc)
     assert not res.success and not res.control_found and res.failed_steps == []
     assert np.all(np.isnan(res.controls))
