@@ -285,6 +285,7 @@ python -m benchmarks horizon                # receding horizons 1-30 and full
 python -m benchmarks scale                  # 10 pursuers x 100^2 cells x 100 steps; full with 10
 python -m benchmarks report                 # rewrite this README from results/*.json
 python -m benchmarks.solver_floor           # fixed cost of an IPOPT / sqpmethod iteration; the GIL
+python -m benchmarks.accuracy               # coverage weights against fine references; cost of more accuracy
 python -m benchmarks targets --repeats 3 --out /tmp/bench   # fewer repeats, elsewhere
 ```
 

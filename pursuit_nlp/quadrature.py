@@ -36,7 +36,8 @@ weights: a resolved density standing on a face, with a standard deviation of one
 cells, is integrated against a smooth ``F`` to 2e-2 to 6e-4 of the value (the pieces
 would give 5e-5).  Summed over the targets, the coverage of fig4 and Table I stays
 within 1.1e-4 of a 1500 x 1500 reference at every step; piecing every face-cut density
-narrower than eight cells brings that to 5e-6 but makes the weights 45 times slower.
+narrower than eight cells brings that to 5e-6 but makes the weights 45 times slower
+(``python -m benchmarks.accuracy`` measures all three).
 
 Mass outside Q is not counted (the integral is over Q).
 """

@@ -107,3 +107,16 @@ def test_solver_floor_toy_is_solved_alike_by_both_solvers() -> None:
     np.testing.assert_allclose(toys["ipopt"].io["x"], toys["sqpmethod"].io["x"], atol=1e-6)
     its = {s: t.stats()["iter_count"] for s, t in toys.items()}
     assert its["ipopt"] > its["sqpmethod"] >= 1
+
+
+def test_accuracy_study_shows_the_face_error_that_the_pieces_remove() -> None:
+    """``benchmarks.accuracy``'s first table, on a coarser reference (1500^2): a density of
+    one cell standing on a face errs by more than 1e-3 with the node values and by less
+    than 1e-4 with the pieces; five standard deviations in, both are within 1e-4."""
+    from benchmarks.accuracy import face_errors
+
+    rows = {(label, depth): (nodes, pieces) for label, depth, nodes, pieces in face_errors(ref_cells=1500)}
+    nodes, pieces = rows["sd 1 cell", 0.0]
+    assert abs(nodes) > 1e-3 and abs(pieces) < 1e-4
+    for label in ("sd 1 cell", "sd 2 cells", "sd 4 cells"):
+        assert all(abs(e) < 1e-4 for e in rows[label, 5.0])
