@@ -145,11 +145,6 @@ class WindowSolution:
     record: StepRecord
 
 
-#: Expected targets in Q per step below which sqpmethod's weights are left unscaled: they
-#: are then at the level of the quadrature's round-off, which scaling would only amplify.
-_NORMALISE_FLOOR = 1e-9
-
-
 class WindowProblem:
     """P1 over a window of ``length`` steps, built once and re-solved with parameters.
 
@@ -165,8 +160,9 @@ class WindowProblem:
     Attributes
     ----------
     normalise
-        Whether :meth:`solve` scales a window's weights to one expected target in Q per
-        step (True for sqpmethod, whose tolerances are absolute).
+        Whether :meth:`solve` scales a window's weights down to one expected target in Q
+        per step where more are expected (True for sqpmethod, whose tolerances are
+        absolute).
     """
 
     def __init__(self, scenario: Scenario, objective: CoverageObjective, length: int) -> None:
@@ -245,10 +241,12 @@ class WindowProblem:
             raise _option_error(pl.solver, dict(pl.options), str(exc)) from None
         self._cold = _Buffered(self.solver)
         # sqpmethod stops on absolute tolerances (tol_du on the Lagrangian's gradient), so
-        # its windows are solved with the weights scaled to one expected target in Q per
-        # step: the same relative accuracy, and about as many iterations, for 1 target or
-        # 10.  A positive factor does not move the optimum.  IPOPT's test already scales
-        # the dual infeasibility by the multipliers' size; there it gained nothing.
+        # where more than one target is expected in Q per step its windows are solved with
+        # the weights scaled down to one: the same accuracy per target, and about as many
+        # iterations, for 1 target or 10.  A positive factor does not move the optimum.
+        # (Scaling up as well would only chase targets that have all but left Q.)  IPOPT's
+        # test already scales the dual infeasibility by the multipliers' size; there it
+        # gained nothing.
         self.normalise = pl.solver == "sqpmethod"
         self._warm: _Buffered | None = None
         if pl.solver == "ipopt" and pl.strategy != "full":
@@ -336,7 +334,7 @@ class WindowProblem:
         W[active:] = 0.0
         if self.normalise:
             mass = float(W[:active].sum()) / active
-            if mass > _NORMALISE_FLOOR:
+            if mass > 1.0:
                 W[:active] *= 1.0 / mass
         np.clip(x0, lbx, ubx, out=io["x0"])
         x0 = io["x0"].copy()

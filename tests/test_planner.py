@@ -271,8 +271,8 @@ def test_ipopt_warm_start_from_multipliers_saves_iterations(fig4: pn.Scenario, f
 
 
 def test_sqpmethod_answer_does_not_depend_on_the_units_of_the_weights(fig4: pn.Scenario) -> None:
-    """sqpmethod's tolerances are absolute, so its windows are solved on weights scaled to
-    one expected target per step: weights 1000 times larger (as from 1000 times as many
+    """sqpmethod's tolerances are absolute, so its windows are solved on weights scaled down
+    to one expected target per step (fig4 expects 2.8 to 5.2): weights 1000 times larger (as from 1000 times as many
     identical targets) give the same iterates, step for step; with the scaling switched
     off they would take other iterations."""
     from pursuit_nlp.planner import WindowProblem, _coast
