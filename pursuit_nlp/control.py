@@ -72,7 +72,7 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarra
         # the constraints pin every u_t: no optimisation is left to do
         pinned = np.linalg.lstsq(dyn.B, delta.reshape(blocks, d).T, rcond=None)[0].T.reshape(T, n, r)
         if np.all((pinned >= dyn.u_lower - slack) & (pinned <= dyn.u_upper + slack)):
-            solution = _solution(dyn, states, pinned, time.perf_counter() - t0, "unique")
+            solution = _solution(dyn, delta.reshape(T, n, d), pinned, time.perf_counter() - t0, "unique")
             if solution.found:
                 return solution
     # a tiny ridge keeps the QP strictly convex when the weight is only semidefinite
@@ -97,16 +97,17 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarra
     if sol.x is None or not np.all(np.isfinite(sol.x)):
         u = np.full((T, n, r), np.nan)
         return ControlSolution(u, False, float("inf"), np.full(n, np.nan), elapsed, osqp_status)
-    solution = _solution(dyn, states, sol.x.reshape(T, n, r), elapsed, osqp_status)
+    solution = _solution(dyn, delta.reshape(T, n, d), sol.x.reshape(T, n, r), elapsed, osqp_status)
     # OSQP calls tight tolerances 'solved inaccurate' when it cannot certify them; the
     # answer counts when its own residual (checked independently) is small
     solution.found = solution.found or bool(sol.found)
     return solution
 
 
-def _solution(dyn: PursuerDynamics, states: np.ndarray, u: np.ndarray, elapsed: float, status: str) -> ControlSolution:
-    """Inputs ``(T, n, r)`` clipped into U, with the residual, effort and ``found`` they give."""
+def _solution(dyn: PursuerDynamics, delta: np.ndarray, u: np.ndarray, elapsed: float, status: str) -> ControlSolution:
+    """Inputs ``(T, n, r)`` clipped into U, with the residual against ``delta`` ``(T, n, d)``
+    (``s_t - A s_(t-1)``), their effort and whether they reproduce the plan."""
     u = np.clip(u, dyn.u_lower, dyn.u_upper)
-    residual = float(np.max(np.abs(u @ dyn.B.T - (states[1:] - states[:-1] @ dyn.A.T)), initial=0.0))
+    residual = float(np.max(np.abs(u @ dyn.B.T - delta), initial=0.0))
     effort = np.linalg.norm(u.transpose(1, 0, 2).reshape(u.shape[1], -1), axis=1)
     return ControlSolution(u, residual <= RESIDUAL_TOL, residual, effort, elapsed, status)
