@@ -36,6 +36,7 @@ __all__ = [
     "coverage_gradient_eq17",
     "coverage_value",
     "coverage_values",
+    "coverage_values_on_grid",
     "expected_coverage",
 ]
 
@@ -221,6 +222,31 @@ def coverage_values(nodes: np.ndarray, weights: np.ndarray, positions: np.ndarra
     return out
 
 
+def coverage_values_on_grid(axes: Sequence[np.ndarray], weights: np.ndarray, positions: np.ndarray,
+                            lams: np.ndarray, f0s: np.ndarray) -> np.ndarray:
+    """:func:`coverage_values` on the tensor grid of ``axes`` (nodes in C order over them).
+
+    The sensor factorises over the axes, ``exp(-lam |q - p|^2) = prod_a exp(-lam (q_a - p_a)^2)``,
+    so an exp is taken once per pursuer and axis value, and a node costs products only.
+    """
+    T, n, m = positions.shape
+    K = int(np.prod([a.size for a in axes]))
+    lam = np.asarray(lams, dtype=float)[None, :, None]
+    f0 = np.asarray(f0s, dtype=float)[None, :, None]
+    out = np.empty(T)
+    chunk = max(1, (1 << 20) // max(1, K * n))
+    for t in range(0, T, chunk):
+        pos = positions[t : t + chunk]                                               # (c, n, m)
+        c = pos.shape[0]
+        f = f0 * np.exp(-lam * (axes[0][None, None, :] - pos[:, :, 0, None]) ** 2)   # (c, n, K_0)
+        for a in range(1, m):
+            e = np.exp(-lam * (axes[a][None, None, :] - pos[:, :, a, None]) ** 2)    # (c, n, K_a)
+            f = (f[:, :, :, None] * e[:, :, None, :]).reshape(c, n, -1)
+        detect = 1.0 - np.prod(1.0 - f, axis=1)                                       # (c, K), eq. 8
+        out[t : t + chunk] = np.einsum("ck,ck->c", weights[t : t + chunk], detect)
+    return out
+
+
 def coverage_gradient_eq17(
     nodes: np.ndarray, weights: np.ndarray, positions: np.ndarray, lams: np.ndarray, f0s: np.ndarray
 ) -> np.ndarray:
@@ -299,7 +325,7 @@ class CoverageObjective:
 
     def values(self, weights: np.ndarray, positions: np.ndarray) -> np.ndarray:
         """``H`` in NumPy of many steps: weights ``(T, K)``, positions ``(T, n, m)``."""
-        return coverage_values(self.nodes, weights, positions, self.lams, self.f0s)
+        return coverage_values_on_grid(self.quad.axes, weights, np.asarray(positions, dtype=float), self.lams, self.f0s)
 
 
 def expected_coverage(scenario: Scenario, t: int, positions: np.ndarray) -> float:

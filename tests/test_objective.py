@@ -156,3 +156,22 @@ def test_coverage_value_limits() -> None:
     lams, f0s = np.array([2.0]), np.array([1.0])
     assert coverage_value(nodes, np.zeros(2), np.array([[0.0, 0.0]]), lams, f0s) == 0.0
     assert coverage_value(nodes, np.array([1.0, 0.0]), np.array([[0.0, 0.0]]), lams, f0s) == 1.0
+
+
+@pytest.mark.parametrize("cells", [(30,), (17, 23), (6, 7, 5)])
+def test_values_on_the_grid_equal_eq8_at_every_node(cells: tuple[int, ...]) -> None:
+    """The factorised sensor of ``coverage_values_on_grid`` (one exp per pursuer and axis
+    value) against eq. 8 at every node (``coverage_values``), with pursuers of their own
+    lambda and f0, some outside Q, over several steps: equal to 1e-12."""
+    from pursuit_nlp.objective import coverage_values, coverage_values_on_grid
+    from pursuit_nlp.quadrature import integration_grid
+    from pursuit_nlp.scenario import Grid, Region
+
+    rng = np.random.default_rng(len(cells))
+    m = len(cells)
+    quad = integration_grid(Region(np.full(m, -2.0), np.full(m, 2.0)), Grid(cells, "midpoint"))
+    W = rng.uniform(0.0, 1.0, (7, quad.size))
+    P = rng.uniform(-2.5, 2.5, (7, 4, m))
+    lams, f0s = np.array([0.25, 1.0, 2.0, 0.5]), np.array([1.0, 0.8, 0.95, 0.6])
+    np.testing.assert_allclose(coverage_values_on_grid(quad.axes, W, P, lams, f0s),
+                               coverage_values(quad.nodes, W, P, lams, f0s), rtol=1e-12, atol=0)
