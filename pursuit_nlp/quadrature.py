@@ -485,7 +485,9 @@ def _interval_pieces(
         cdf = ndtr(z)
         pdf = np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi)
         # piece i lies between edges i and i + 1 of its owner: drop each owner's last edge
-        piece = np.flatnonzero(np.diff(e_own, append=-1) == 0)
+        last_edge = np.zeros(e_own.size, dtype=bool)
+        last_edge[np.cumsum(n_edges)[n_edges > 0] - 1] = True
+        piece = np.flatnonzero(~last_edge)
         own = j[e_own[piece]]
         mu, s = mean[own], sd[own]
         left, right = edge[piece], edge[piece + 1]
@@ -505,13 +507,14 @@ def _interval_pieces(
         m1 = dens / okm
         ez2 = 1.0 + (za * pa - zb * pb) / okm
         vz = ez2 - m1 * m1
-        m3 = 2.0 * m1 + (za * za * pa - zb * zb * pb) / okm - 3.0 * m1 * ez2 + 2.0 * m1**3
+        m3 = 2.0 * m1 + (za * za * pa - zb * zb * pb) / okm - 3.0 * m1 * ez2 + 2.0 * m1 * m1 * m1
         var = s * s * vz
         # (far in a tail the formulas cancel: keep them finite and within the piece's bound w^2/4)
         var = np.where(ok & np.isfinite(var), var, 0.0)
         piece_sd = np.sqrt(np.clip(var, 0.0, 0.25 * (right - left) ** 2))
         spread = vz > 1e-150
-        skew = np.where(spread & np.isfinite(m3), m3 / np.where(spread, vz, 1.0) ** 1.5, 0.0)
+        vs = np.where(spread, vz, 1.0)
+        skew = np.where(spread & np.isfinite(m3), m3 / (vs * np.sqrt(vs)), 0.0)
         skew = np.clip(skew, -2.0, 2.0)   # a truncated normal's skewness lies within +-2 (the exponential's)
         # the piece's 2-point Gauss rule: nodes at centre + piece_sd t with t1 t2 = -1,
         # t1 + t2 = skew, weights t2 / (t2 - t1) and -t1 / (t2 - t1).  It keeps the piece's
