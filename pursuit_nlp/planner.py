@@ -537,7 +537,7 @@ class _Repair:
 
 
 def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
-         progress: Any = None) -> Plan:
+         progress: Any = None, *, steps: int | None = None) -> Plan:
     """Solve P1 with the scenario's planner settings.
 
     Parameters
@@ -550,6 +550,8 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
         Coverage weights of every step, shape ``(T+1, K)``.
     progress
         Optional callable ``progress(n_steps_done)`` called after each applied step.
+    steps
+        Plan only the first ``T = steps`` steps (default: the scenario's ``steps``).
 
     Returns
     -------
@@ -557,9 +559,9 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
         States ``(T+1, n, d)``, inputs ``(T, n, r)`` and one record per applied step.
     """
     sc = scenario
-    T = sc.steps
+    T = sc.steps if steps is None else min(int(steps), sc.steps)
     pl = sc.planner
-    L = {"greedy": 1, "receding": pl.horizon, "full": T}[pl.strategy]
+    L = {"greedy": 1, "receding": min(pl.horizon, T), "full": T}[pl.strategy]
     problem = window_problem(sc, objective, L)
     dyn = sc.dynamics
     n, d, r = sc.n_pursuers, dyn.state_dim, dyn.input_dim
@@ -570,16 +572,18 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
     records: list[StepRecord] = []
     s_guess: np.ndarray
     u_guess: np.ndarray
-    if pl.strategy == "full" and T > 1:
-        # one NLP over all steps, started from the greedy plan: a feasible trajectory that
-        # already follows the targets (from a coasting start sqpmethod stalls far away).
-        # The greedy plan is only a guess, so it is made by the solver that is fastest on
-        # one-step problems (sqpmethod: a few iterations of ~0.3 ms, where IPOPT's interior
-        # point needs ~10), without the options meant for the main solver.
+    if L > 1:
+        # a window of several steps (full's one, receding's first) starts from the greedy
+        # plan over its steps: a feasible trajectory that already follows the targets.
+        # From a coasting start sqpmethod stalls far away on long windows (fig4 receding
+        # h = 30: 16 s, 3 steps not converged, below greedy).  The greedy plan is only a
+        # guess, so it is made by the solver that is fastest on one-step problems
+        # (sqpmethod: a few iterations of ~0.3 ms, where IPOPT's interior point needs ~10),
+        # without the options meant for the main solver.
         with warnings.catch_warnings():  # the warm start's own trouble is not the result's
             warnings.simplefilter("ignore", SolverWarning)
             warm = plan(sc.with_planner(strategy="greedy", horizon=1, solver="sqpmethod", options={}),
-                        objective, weights)
+                        objective, weights, steps=L)
         s_guess, u_guess = warm.states[1:].copy(), warm.inputs.copy()
         warm_s = warm.build_s + warm.solve_s
     else:
@@ -593,8 +597,9 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
         Wwin = weights[t + 1 : t + 1 + active]
         sol = problem.solve(states[t], Wwin, active, problem.pack(s_guess, u_guess), warm=lam_guess)
         solve_s += sol.record.solve_s
-        if sol.record.status not in st.CONVERGED and t > 0:
-            # a warm start can leave an SQP stuck; try once more from coasting
+        if sol.record.status not in st.CONVERGED and (t > 0 or pl.strategy == "receding"):
+            # a warm start (the shifted plan, or receding's first greedy guess) can leave an
+            # SQP stuck; try once more from coasting
             retry = problem.solve(states[t], Wwin, active, problem.pack(*_coast(sc, states[t], L)))
             solve_s += retry.record.solve_s
             retry.record.iterations += sol.record.iterations

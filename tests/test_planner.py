@@ -295,3 +295,12 @@ def test_sqpmethod_answer_does_not_depend_on_the_units_of_the_weights(fig4: pn.S
             its[normalise].append((one.record.iterations, many.record.iterations))
     assert all(a == b for a, b in its[True])
     assert any(a != b for a, b in its[False])
+
+
+def test_long_receding_windows_start_from_the_greedy_plan(fig4: pn.Scenario, fig4_runs: dict) -> None:
+    """sqpmethod's first receding window of 20 steps starts, like ``full``'s, from the
+    greedy plan over its steps: it converges to full's optimum (from coasting it stopped
+    at 124.007, below the 10-step windows' 124.2456)."""
+    res = pn.solve(fig4, strategy="receding", horizon=20, solver="sqpmethod")
+    assert res.success
+    assert res.objective_total == pytest.approx(fig4_runs["full", "sqpmethod"].objective_total, rel=1e-7)
