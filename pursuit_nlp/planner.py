@@ -597,7 +597,7 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
         Wwin = weights[t + 1 : t + 1 + active]
         sol = problem.solve(states[t], Wwin, active, problem.pack(s_guess, u_guess), warm=lam_guess)
         solve_s += sol.record.solve_s
-        if sol.record.status not in st.CONVERGED and (t > 0 or pl.strategy == "receding"):
+        if sol.record.status not in st.CONVERGED and (t > 0 or (L > 1 and pl.strategy == "receding")):
             # a warm start (the shifted plan, or receding's first greedy guess) can leave an
             # SQP stuck; try once more from coasting
             retry = problem.solve(states[t], Wwin, active, problem.pack(*_coast(sc, states[t], L)))
@@ -637,11 +637,11 @@ def plan(scenario: Scenario, objective: CoverageObjective, weights: np.ndarray,
                 lam = problem.multipliers()
                 lam_guess = problem.shift_multipliers(*lam) if L > 1 else lam
     failed = [i + 1 for i, rec in enumerate(records) if rec.status not in st.CONVERGED]
-    if failed and pl.strategy == "full" and T > 1:
+    if failed and pl.strategy == "full" and L > 1:
         # a full window that did not converge may end below the greedy plan it started
         # from (a stalled SQP, say); that plan is feasible, so the better of the two is kept
-        C = dyn.C.T
-        if objective.values(weights[1:], warm.states[1:] @ C).sum() > objective.values(weights[1:], states[1:] @ C).sum():
+        C, W = dyn.C.T, weights[1 : T + 1]
+        if objective.values(W, warm.states[1:] @ C).sum() > objective.values(W, states[1:] @ C).sum():
             states, inputs = warm.states.copy(), warm.inputs.copy()
             records = [StepRecord(r.status, r.raw_status, r.iterations, r.solve_s, "warm_start") for r in records]
     if failed:
