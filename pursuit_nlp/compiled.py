@@ -20,7 +20,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["cache_dir", "compile_functions", "compiler"]
+__all__ = ["build_library", "cache_dir", "compile_functions", "compiler"]
 
 
 def cache_dir() -> Path:
@@ -40,38 +40,57 @@ def compiler() -> str | None:
     return shutil.which(cc) or shutil.which("gcc")
 
 
+def build_library(code: bytes, prefix: str, flags: tuple[str, ...] = ("-O1",)) -> Path | None:
+    """The shared library compiled from C source ``code``, kept in :func:`cache_dir`.
+
+    The file is keyed by a hash of the code, the flags and CasADi's version, so the same
+    source is compiled once per machine.  Returns None (nothing written) when compiling is
+    off or impossible, or the compiler fails.
+    """
+    cc = compiler()
+    if cc is None:
+        return None
+    try:
+        key = hashlib.sha256(code + " ".join(flags).encode() + str(getattr(ca, "__version__", "")).encode())
+        folder = cache_dir()
+        lib = folder / f"{prefix}_{key.hexdigest()[:20]}.so"
+        if lib.exists():
+            return lib
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            src = Path(tmp) / f"{prefix}.c"
+            src.write_bytes(code)
+            part = Path(tmp) / "lib.so"
+            subprocess.run([cc, *flags, "-fPIC", "-shared", str(src), "-o", str(part), "-lm"],
+                           check=True, capture_output=True, timeout=300)
+            staged = folder / f".{lib.name}.{os.getpid()}.part"
+            shutil.copyfile(part, staged)
+            os.replace(staged, lib)  # atomic: concurrent runs never load half a library
+        return lib
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 def compile_functions(functions: list[ca.Function], prefix: str) -> tuple[list[ca.Function], bool]:
     """Compiled versions of ``functions`` (same names and signatures), and whether it worked.
 
     Any failure (no compiler, a compiler error, an unwritable cache) falls back to the
     functions as given.
     """
-    cc = compiler()
-    if cc is None:
+    if compiler() is None:
         return functions, False
     try:
         gen = ca.CodeGenerator(f"{prefix}.c", {"with_header": False})
         for f in functions:
             gen.add(f)
         with tempfile.TemporaryDirectory() as tmp:
-            src_tmp = Path(tmp) / f"{prefix}.c"
             gen.generate(str(tmp) + os.sep)
-            code = src_tmp.read_bytes()
-            key = hashlib.sha256(code + str(getattr(ca, "__version__", "")).encode()).hexdigest()[:20]
-            folder = cache_dir()
-            folder.mkdir(parents=True, exist_ok=True)
-            lib = folder / f"{prefix}_{key}.so"
-            if not lib.exists():
-                part = Path(tmp) / "lib.so"
-                # -O1: compiles in ~0.38 s against ~0.62 s for -O3 (fig4's objective), and the
-                # whole greedy solve() is within 1-4% of the -O3 build (benchmarks, 9 runs each)
-                subprocess.run(
-                    [cc, "-O1", "-fPIC", "-shared", str(src_tmp), "-o", str(part), "-lm"],
-                    check=True, capture_output=True, timeout=300,
-                )
-                staged = folder / f".{lib.name}.{os.getpid()}.part"
-                shutil.copyfile(part, staged)
-                os.replace(staged, lib)  # atomic: concurrent runs never load half a library
+            code = (Path(tmp) / f"{prefix}.c").read_bytes()
+        # -O1: compiles in ~0.38 s against ~0.62 s for -O3 (fig4's objective), and the
+        # whole greedy solve() is within 1-4% of the -O3 build (benchmarks, 9 runs each)
+        lib = build_library(code, prefix)
+        if lib is None:
+            return functions, False
         return [ca.external(f.name(), str(lib)) for f in functions], True
-    except (OSError, subprocess.SubprocessError, RuntimeError):
+    except (OSError, RuntimeError):
         return functions, False

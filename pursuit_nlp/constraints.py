@@ -6,6 +6,9 @@ Used by the planner to decide whether a solver's answer may be applied, and by
 
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 
 from .scenario import Scenario
@@ -33,25 +36,29 @@ def step_violation(scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.
         each (0 when satisfied); collision in distance units.
     """
     dyn = scenario.dynamics
-    if not (np.isfinite(s).all() and np.isfinite(u).all()):
+    if not math.isfinite(float(s.sum()) + float(u.sum())):   # (a NaN or an inf anywhere)
         return dict.fromkeys(("dynamics", "input", "region", "collision"), float("inf"))
     p = s @ dyn.C.T
     lo, hi = scenario.region.lower, scenario.region.upper
     out = {
         "dynamics": float(np.abs(s_prev @ dyn.A.T + u @ dyn.B.T - s).max(initial=0.0)),
-        "input": max(float((dyn.u_lower - u).max(initial=0.0)), float((u - dyn.u_upper).max(initial=0.0))),
-        "region": max(float((lo - p).max(initial=0.0)), float((p - hi).max(initial=0.0))),
+        "input": float(np.maximum(dyn.u_lower - u, u - dyn.u_upper).max(initial=0.0)),
+        "region": float(np.maximum(lo - p, p - hi).max(initial=0.0)),
         "collision": 0.0,
     }
     r = scenario.collision_radius
     n = p.shape[0]
     if r > 0 and n > 1:
-        gaps = p[:, None, :] - p[None, :, :]
-        dist2 = (gaps * gaps).sum(axis=-1)
-        idx = np.arange(n)
-        dist2[idx[:, None] >= idx[None, :]] = np.inf      # pairs i < j only
-        out["collision"] = max(r - float(np.sqrt(dist2.min())), 0.0)
+        i, j = _pairs(n)
+        gaps = p[i] - p[j]
+        out["collision"] = max(r - math.sqrt(float((gaps * gaps).sum(axis=1).min())), 0.0)
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices ``i < j`` of every pair of ``n`` pursuers."""
+    return np.triu_indices(n, 1)
 
 
 def trajectory_violations(scenario: Scenario, states: np.ndarray, controls: np.ndarray) -> dict[str, float]:

@@ -40,19 +40,31 @@ narrower than eight cells brings that to 5e-6 but makes the weights 45 times slo
 (``python -m benchmarks.accuracy`` measures all three).
 
 Mass outside Q is not counted (the integral is over Q).
+
+The per-node and per-point work of both regimes is done by the C kernel of ``_masses.c``
+when a C compiler is available (compiled once per machine and cached, see
+:mod:`pursuit_nlp.compiled`; off with ``PURSUIT_NLP_COMPILE=0``), and by the NumPy code of
+this module otherwise.  Python keeps what depends on a density only (its eigen-decomposition,
+its regime, its axis order, its conditional gains); the kernel adds each density's masses
+to the row of its step, so a step's weights are summed as they are computed.  The two agree
+to 1e-11 per node (``tests/test_masses_kernel.py``); on Table I's ten targets the kernel
+makes the weights about three times faster.
 """
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 from scipy import sparse
 from scipy.special import ndtr
 
+from .compiled import build_library
 from .scenario import Grid, Region, Scenario
 from .targets import all_target_moments, target_moments
 
@@ -240,18 +252,48 @@ def gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     ones go, all together, through the exact axis-by-axis integration.
     """
     G = means.shape[0]
-    out = np.empty((G, quad.size))
+    out = np.zeros((G, quad.size))
+    add_gaussian_masses(quad, region, means, covs, np.arange(G), out)
+    return out
+
+
+def add_gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray,
+                        rows: np.ndarray, out: np.ndarray) -> None:
+    """Add the node masses of Gaussian ``g`` to ``out[rows[g]]`` (``out``: ``(R, K)``, C order).
+
+    What :func:`gaussian_masses` computes, summed into rows on the way (a step's targets
+    into that step's weights), by the compiled kernel of ``_masses.c`` when a C compiler is
+    available and by NumPy otherwise.
+    """
+    means = np.asarray(means, dtype=float)
+    covs = np.asarray(covs, dtype=float)
+    rows = np.asarray(rows, dtype=np.int64)
     s, V = np.linalg.eigh(covs)
     wide = _resolved(quad, region, means, covs, s)
     idx = np.flatnonzero(wide)
+    narrow = np.flatnonzero(~wide)
+    lib = _kernel()
+    if lib is not None:
+        if idx.size:
+            _resolved_by_kernel(lib, quad, means[idx], s[idx], V[idx], rows[idx], out)
+        if narrow.size:
+            _narrow_by_kernel(lib, quad, region, means[narrow], covs[narrow], rows[narrow], out)
+        return
     chunk = max(1, _BATCH // quad.size)
     for k in range(0, idx.size, chunk):
         j = idx[k : k + chunk]
-        out[j] = _node_masses(quad, means[j], s[j], V[j])
-    narrow = np.flatnonzero(~wide)
+        _add_rows(out, rows[j], _node_masses(quad, means[j], s[j], V[j]))
     if narrow.size:
-        out[narrow] = _narrow_masses(quad, region, means[narrow], covs[narrow])
-    return out
+        _add_rows(out, rows[narrow], _narrow_masses(quad, region, means[narrow], covs[narrow]))
+
+
+def _add_rows(out: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
+    """``out[rows[i]] += values[i]`` for every ``i``, rows repeated or not."""
+    if np.unique(rows).size == rows.size:
+        out[rows] += values
+    else:
+        pick = sparse.csr_array((np.ones(rows.size), (rows, np.arange(rows.size))), shape=(out.shape[0], rows.size))
+        out += pick @ values
 
 
 def _along(x: np.ndarray, a: int, ndim: int) -> np.ndarray:
@@ -371,7 +413,13 @@ def _resolved(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndar
     if cand.size == 0:
         return wide
     S = covs[cand] / np.outer(h, h)[None]
-    # k^T S k < 1 needs |k_a| < sqrt((S^-1)_aa) (Cauchy-Schwarz): beyond the searched reach, give up
+    # k^T S k < 1 needs |k_a| < sqrt((S^-1)_aa) (Cauchy-Schwarz): beyond the searched reach, give up.
+    # Below lambda_min(S) = 1 / (16 m) some (S^-1)_aa > 16 (its trace is >= 1 / lambda_min), so
+    # the search is out of reach anyway: those are dropped first, and S^-1 is then well defined
+    keep = np.linalg.eigvalsh(S)[:, 0] >= 1.0 / (16.0 * m)
+    cand, S = cand[keep], S[keep]
+    if cand.size == 0:
+        return wide
     reach = np.sqrt(np.einsum("gii->gi", np.linalg.inv(S)))
     K = _lattice_vectors(m)
     searched = np.all(reach < K.max() + 1, axis=1)
@@ -391,14 +439,8 @@ def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np
     m = quad.dim
     if not _GAUSS_HERMITE or m == 1:
         return _lattice_masses(quad, region, means, covs)
-    sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
-    # distance to the nearer face in standard deviations: the most deeply cut axis first
-    depth = np.minimum(means - region.lower, region.upper - means) / np.where(sd > 0, sd, np.inf)
-    orders = np.argsort(np.minimum(depth, _Z_MAX), axis=1, kind="stable")
     out = np.empty((means.shape[0], quad.size))
-    for order in np.unique(orders, axis=0):
-        sel = np.flatnonzero(np.all(orders == order, axis=1))
-        perm = [int(a) for a in order]
+    for perm, sel in _axis_orders(region, means, covs):
         if perm == list(range(m)):
             out[sel] = _lattice_masses(quad, region, means[sel], covs[sel])
             continue
@@ -410,6 +452,25 @@ def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np
         grid = masses.reshape((sel.size, *pquad.shape)).transpose(0, *(1 + np.argsort(perm)))
         out[sel] = grid.reshape(sel.size, quad.size)
     return out
+
+
+def _axis_order(region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """``(G, m)``: the order in which each narrow density's axes are integrated, the axes a
+    face of Q cuts deepest (in standard deviations) first."""
+    G, m = means.shape
+    if not _GAUSS_HERMITE or m == 1:
+        return np.broadcast_to(np.arange(m), (G, m))
+    sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
+    # distance to the nearer face in standard deviations: the most deeply cut axis first
+    depth = np.minimum(means - region.lower, region.upper - means) / np.where(sd > 0, sd, np.inf)
+    return np.argsort(np.minimum(depth, _Z_MAX), axis=1, kind="stable")
+
+
+def _axis_orders(region: Region, means: np.ndarray, covs: np.ndarray) -> list[tuple[list[int], np.ndarray]]:
+    """The axis orders of :func:`_axis_order` that occur, each with its densities."""
+    orders = _axis_order(region, means, covs)
+    return [([int(a) for a in order], np.flatnonzero(np.all(orders == order, axis=1)))
+            for order in np.unique(orders, axis=0)]
 
 
 #: Gauss-Hermite points along axes no face cuts (False: pieces everywhere, in the grid's
@@ -532,14 +593,17 @@ def _interval_pieces(
     return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres)
 
 
-def _conditional(covs: np.ndarray, known: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+def _conditional(covs: np.ndarray, known: int, b: int, inv: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Gains ``(G, known)`` and variances ``(G,)`` of axis ``b`` given axes ``0 .. known-1``.
 
-    ``covs`` ``(G, m, m)`` may be singular (the pseudo-inverse gives the least-squares gain).
+    ``covs`` ``(G, m, m)`` may be singular (the pseudo-inverse gives the least-squares gain);
+    ``inv``: that pseudo-inverse of ``covs[:, :known, :known]``, when already computed.
     """
     if known == 0:
         return np.zeros((covs.shape[0], 0)), covs[:, b, b].copy()
-    gain = np.einsum("gij,gj->gi", np.linalg.pinv(covs[:, :known, :known], rcond=1e-12), covs[:, :known, b])
+    if inv is None:
+        inv = np.linalg.pinv(covs[:, :known, :known], rcond=1e-12)
+    gain = np.einsum("gij,gj->gi", inv, covs[:, :known, b])
     return gain, covs[:, b, b] - np.einsum("gi,gi->g", covs[:, b, :known], gain)
 
 
@@ -597,6 +661,147 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
     return _deposit(quad, levels, mass, G)
 
 
+# ---------------------------------------------------------------- the compiled kernel
+
+#: Use the compiled kernel of ``_masses.c`` when a C compiler is available (False: NumPy
+#: only; the tests compare the two).
+_USE_KERNEL = True
+
+_LIB: ctypes.CDLL | None = None
+_LIB_TRIED = False
+
+
+def _kernel() -> ctypes.CDLL | None:
+    """``_masses.c`` compiled (once per machine, see :mod:`pursuit_nlp.compiled`), or None."""
+    global _LIB, _LIB_TRIED
+    if not _USE_KERNEL:
+        return None
+    if not _LIB_TRIED:
+        _LIB_TRIED = True
+        code = (Path(__file__).with_name("_masses.c")).read_bytes()
+        path = build_library(code, "masses", ("-O2",))
+        if path is not None:
+            try:
+                lib = ctypes.CDLL(str(path))
+            except OSError:
+                lib = None
+            if lib is not None:
+                for name in ("pn_resolved", "pn_narrow"):
+                    getattr(lib, name).restype = ctypes.c_int
+                _LIB = lib
+    return _LIB
+
+
+def _ptr(x: np.ndarray) -> int:
+    assert x.flags.c_contiguous
+    return int(x.ctypes.data)
+
+
+def _uniform(axis: np.ndarray) -> bool:
+    """The test of :func:`_lagrange_stencils` for evenly spaced nodes."""
+    if axis.size < 2:
+        return False
+    h = (axis[-1] - axis[0]) / (axis.size - 1)
+    return float(np.max(np.abs(np.diff(axis) - h))) <= 1e-9 * abs(h)
+
+
+def _hermite_table(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Gauss-Hermite rules of ``counts`` points, one after another, and the offset of
+    the rule of ``k`` points (-1 for a rule not in the table)."""
+    zs, ws, off = [np.zeros(0)], [np.zeros(0)], np.full(65, -1, dtype=np.int64)
+    total = 0
+    for k in np.unique(counts):
+        z, w = _hermite_rule(int(k))
+        off[k] = total
+        total += int(k)
+        zs.append(z)
+        ws.append(w)
+    return np.concatenate(zs), np.concatenate(ws), off
+
+
+def _resolved_by_kernel(lib: ctypes.CDLL, quad: Quadrature, means: np.ndarray, eigvals: np.ndarray,
+                        eigvecs: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
+    """:func:`_node_masses` by ``pn_resolved``, added to ``out[rows]``."""
+    m = quad.dim
+    prec = np.ascontiguousarray(np.einsum("gad,gd,gbd->gab", eigvecs, 1.0 / eigvals, eigvecs))
+    c0 = np.ascontiguousarray(-0.5 * np.sum(np.log(eigvals), axis=1) - 0.5 * m * np.log(2 * np.pi))
+    n = np.array(quad.shape, dtype=np.int64)
+    axes = np.ascontiguousarray(np.concatenate(quad.axes), dtype=float)
+    logw = np.ascontiguousarray(np.log(np.concatenate(quad.axis_weights)), dtype=float)
+    mean = np.ascontiguousarray(means, dtype=float)
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    running = int(_RUNNING_PRODUCTS and quad.lattice and quad.shape[-1] > 1)
+    err = lib.pn_resolved(ctypes.c_int(m), ctypes.c_void_p(_ptr(n)), ctypes.c_void_p(_ptr(axes)),
+                          ctypes.c_void_p(_ptr(logw)), ctypes.c_double(float(quad.cell_width[-1])),
+                          ctypes.c_int64(mean.shape[0]), ctypes.c_void_p(_ptr(mean)), ctypes.c_void_p(_ptr(prec)),
+                          ctypes.c_void_p(_ptr(c0)), ctypes.c_void_p(_ptr(rows)), ctypes.c_int(running),
+                          ctypes.c_void_p(_ptr(out)))
+    if err:
+        raise MemoryError("pn_resolved: out of memory")
+
+
+def _narrow_by_kernel(lib: ctypes.CDLL, quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray,
+                      rows: np.ndarray, out: np.ndarray) -> None:
+    """:func:`_narrow_masses` by ``pn_narrow``, added to ``out[rows]``.
+
+    Python prepares what depends on the density only (its axis order, the conditional
+    gains and variances of each axis given the ones before, which later axes are tied to
+    an earlier one), for all densities at once in their own axis orders; the kernel does
+    the per-point work of :func:`_lattice_masses`.
+    """
+    m = quad.dim
+    G = means.shape[0]
+    perm = np.ascontiguousarray(_axis_order(region, means, covs), dtype=np.int64)
+    g_idx = np.arange(G)
+    mp = np.ascontiguousarray(means[g_idx[:, None], perm])
+    cp = covs[g_idx[:, None, None], perm[:, :, None], perm[:, None, :]]
+    step_axis = _PIECE * np.asarray(quad.cell_width, dtype=float)
+    step = step_axis[perm]                                                  # (G, m), per level
+    gain = np.zeros((G, m, m))
+    var = np.zeros((G, m))
+    gb = np.zeros((G, m, m, m))
+    tied = np.zeros((G, m, m), dtype=np.uint8)
+    var[:, 0] = cp[:, 0, 0]
+    for known in range(1, m):
+        # level b given levels 0 .. known-1, for every b >= known: one pseudo-inverse
+        inv = np.linalg.pinv(cp[:, :known, :known], rcond=1e-12)
+        a = known - 1
+        for b in range(known, m):
+            g_b, v_b = _conditional(cp, known, b, inv)
+            if b == known:
+                gain[:, known, :known] = g_b
+                var[:, known] = v_b
+            cbb = cp[:, b, b]
+            tied[:, a, b] = ((v_b <= 1e-12 * (step[:, a] ** 2 + cbb))
+                             & (np.abs(g_b[:, a]) * step[:, a] > 1e-12 * np.sqrt(cbb + step[:, a] ** 2)))
+            gb[:, a, b, :known] = g_b
+    inside = np.ascontiguousarray(np.take_along_axis(_uncut(region, means, covs), perm, axis=1), dtype=np.uint8)
+    lower = np.ascontiguousarray(region.lower, dtype=float)
+    upper = np.ascontiguousarray(region.upper, dtype=float)
+    # the Gauss-Hermite rules the kernel may ask for: 4 + ceil(sd / step) points, as in
+    # _interval_pieces, with each level's conditional sd and its axis's rounded step
+    rounded = (upper - lower) / np.maximum(np.round((upper - lower) / step_axis), 1.0)
+    sds = np.sqrt(np.clip(var, 0.0, None)) / rounded[perm]
+    gh_z, gh_w, gh_off = _hermite_table(np.clip(4 + np.ceil(sds), 4, 64).astype(np.intp).ravel())
+    n = np.array(quad.shape, dtype=np.int64)
+    flat = np.ascontiguousarray(np.concatenate(quad.axes), dtype=float)
+    uniform = np.array([int(_uniform(x)) for x in quad.axes], dtype=np.intc)
+    stride = np.array([int(np.prod(quad.shape[a + 1 :])) for a in range(m)], dtype=np.int64)
+    step_axis = np.ascontiguousarray(step_axis)
+    r = np.ascontiguousarray(rows, dtype=np.int64)
+    ptr = ctypes.c_void_p
+    err = lib.pn_narrow(
+        ctypes.c_int(m), ptr(_ptr(perm)), ptr(_ptr(n)), ptr(_ptr(stride)), ptr(_ptr(flat)), ptr(_ptr(uniform)),
+        ptr(_ptr(lower)), ptr(_ptr(upper)), ptr(_ptr(step_axis)), ctypes.c_int64(quad.size), ctypes.c_int64(G),
+        ptr(_ptr(mp)), ptr(_ptr(gain)), ptr(_ptr(var)), ptr(_ptr(tied)), ptr(_ptr(gb)), ptr(_ptr(inside)),
+        ptr(_ptr(r)), ctypes.c_int(int(_GAUSS_HERMITE)), ptr(_ptr(gh_z)), ptr(_ptr(gh_w)), ptr(_ptr(gh_off)),
+        ptr(_ptr(out)))
+    if err == -2:
+        raise RuntimeError("pn_narrow: a Gauss-Hermite rule was asked for that was not supplied")
+    if err:
+        raise MemoryError("pn_narrow: out of memory")
+
+
 def target_node_masses(scenario: Scenario, quad: Quadrature, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
     """Node masses of every target: shape ``(N, K)`` from means ``(N, m)`` and covariances."""
     return gaussian_masses(quad, scenario.region, np.asarray(means, dtype=float), np.asarray(covs, dtype=float))
@@ -630,6 +835,12 @@ def coverage_weights(scenario: Scenario, quad: Quadrature | None = None) -> np.n
     quad = quad or integration_grid(scenario.region, scenario.grid)
     means, covs = all_target_moments(scenario)                       # (T+1, N, m), (T+1, N, m, m)
     T1, N, m = means.shape
+    if scenario.aggregate == "sum":
+        # each step's targets summed into its row as their masses are computed
+        out = np.zeros((T1, quad.size))
+        add_gaussian_masses(quad, scenario.region, means.reshape(T1 * N, m), covs.reshape(T1 * N, m, m),
+                            np.repeat(np.arange(T1), N), out)
+        return out
     masses = gaussian_masses(quad, scenario.region, means.reshape(T1 * N, m), covs.reshape(T1 * N, m, m))
     masses = masses.reshape(T1, N, quad.size)
     return np.stack([aggregate_weights(masses[t], scenario.aggregate) for t in range(T1)])
