@@ -95,6 +95,22 @@ def test_line_mass_lands_on_the_line() -> None:
     assert w @ (x * y) == pytest.approx(second, rel=5e-4)
 
 
+def test_line_mass_with_a_round_off_eigenvalue() -> None:
+    """A line whose covariance ``v v^T`` is exactly singular, yet whose smaller eigenvalue
+    comes out of ``eigh`` as +3.5e-18: it is narrow (not a lattice candidate to invert,
+    which raised LinAlgError) and keeps its mass on the line."""
+    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
+    a, b = 0.17129774360790878, 0.29518429995030965
+    cov = np.array([[a * a, a * b], [a * b, b * b]])
+    assert np.linalg.eigvalsh(cov)[0] > 0
+    mean = np.array([0.1, -0.2])
+    w = gaussian_node_masses(quad, REGION, mean, cov)
+    assert w.sum() == pytest.approx(1.0, abs=1e-9)
+    x, y = quad.nodes.T
+    # on the line b x - a y is constant; the cubic weights integrate a linear function exactly
+    assert w @ (b * x - a * y) == pytest.approx(b * mean[0] - a * mean[1], abs=1e-9)
+
+
 def test_mass_outside_the_region_is_zero() -> None:
     quad = integration_grid(REGION, Grid((20, 20), "midpoint"))
     for cov in (np.zeros((2, 2)), 0.01 * np.eye(2), np.eye(2)):
