@@ -20,7 +20,10 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["build_library", "cache_dir", "compile_functions", "compiler"]
+__all__ = ["FLAGS", "build_library", "cache_dir", "compile_functions", "compiler"]
+
+#: Compiler flags of the generated objective code (see :func:`compile_functions`).
+FLAGS = ("-O1", "-ftree-vectorize")
 
 
 def cache_dir() -> Path:
@@ -86,9 +89,10 @@ def compile_functions(functions: list[ca.Function], prefix: str) -> tuple[list[c
         with tempfile.TemporaryDirectory() as tmp:
             gen.generate(str(tmp) + os.sep)
             code = (Path(tmp) / f"{prefix}.c").read_bytes()
-        # -O1: compiles in ~0.38 s against ~0.62 s for -O3 (fig4's objective), and the
-        # whole greedy solve() is within 1-4% of the -O3 build (benchmarks, 9 runs each)
-        lib = build_library(code, prefix)
+        # -O1 with the vectoriser: as fast as -O3, compiled almost as quickly as -O1 (Table I's
+        # objective: 0.48 s, against 0.43 s for -O1 and 0.74 s for -O3; its greedy P1 solves
+        # with sqpmethod: 49 ms, against 53 ms for -O1 and 49 ms for -O3)
+        lib = build_library(code, prefix, FLAGS)
         if lib is None:
             return functions, False
         return [ca.external(f.name(), str(lib)) for f in functions], True
