@@ -172,6 +172,7 @@ static int pieces(double lo, double hi, double step, double mu, double sd, doubl
                   int smooth, int gauss_hermite, const double *gh_z, const double *gh_w, const int64_t *gh_off,
                   double *pmass, double *pos)
 {
+    if (!isfinite(mu) || !isfinite(sd)) return 0;   /* (the caller passes finite values) */
     long npieces = lround((hi - lo) / step);
     if (npieces < 1) npieces = 1;
     step = (hi - lo) / (double)npieces;

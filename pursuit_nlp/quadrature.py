@@ -273,7 +273,7 @@ def add_gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, cov
     idx = np.flatnonzero(wide)
     narrow = np.flatnonzero(~wide)
     lib = _kernel()
-    if lib is not None:
+    if lib is not None and np.isfinite(means).all() and np.isfinite(covs).all():   # (NaNs: NumPy's NaNs)
         if idx.size:
             _resolved_by_kernel(lib, quad, means[idx], s[idx], V[idx], rows[idx], out)
         if narrow.size:
@@ -683,12 +683,11 @@ def _kernel() -> ctypes.CDLL | None:
         if path is not None:
             try:
                 lib = ctypes.CDLL(str(path))
-            except OSError:
-                lib = None
-            if lib is not None:
                 for name in ("pn_resolved", "pn_narrow"):
                     getattr(lib, name).restype = ctypes.c_int
-                _LIB = lib
+            except (OSError, AttributeError):   # a library that does not load: NumPy then
+                lib = None
+            _LIB = lib
     return _LIB
 
 

@@ -116,3 +116,31 @@ def test_coverage_weights_by_the_kernel(monkeypatch: pytest.MonkeyPatch, kernel:
     slow = _numpy(monkeypatch, quadrature.coverage_weights, sc)
     assert fast.shape == (sc.steps + 1, quadrature.integration_grid(sc.region, sc.grid).size)
     np.testing.assert_allclose(fast, slow, rtol=0.0, atol=ATOL)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")   # NumPy's own, on the NaN
+def test_non_finite_moments_give_the_numpy_answer(monkeypatch: pytest.MonkeyPatch, kernel: object) -> None:
+    """A NaN in a density's moments never reaches the kernel: the answer is NumPy's, NaN where it is."""
+    region = Region(np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
+    quad = quadrature.integration_grid(region, Grid((8, 8), "midpoint"))
+    means = np.array([[0.1, 0.2], [np.nan, 0.0]])
+    covs = np.stack([0.001 * np.eye(2), 0.001 * np.eye(2)])
+    fast = quadrature.gaussian_masses(quad, region, means, covs)
+    slow = _numpy(monkeypatch, quadrature.gaussian_masses, quad, region, means, covs)
+    np.testing.assert_array_equal(np.isnan(fast), np.isnan(slow))
+    np.testing.assert_allclose(fast[0], slow[0], rtol=0.0, atol=ATOL)
+    assert fast[0].sum() == pytest.approx(1.0, abs=1e-9)
+
+
+def test_a_library_that_does_not_load_falls_back_to_numpy(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A broken file in the cache (say, built for another machine) is not fatal: NumPy does the work."""
+    bad = tmp_path / "masses.so"
+    bad.write_bytes(b"not a shared library")
+    monkeypatch.setattr(quadrature, "build_library", lambda *a, **k: bad)
+    monkeypatch.setattr(quadrature, "_LIB", None)
+    monkeypatch.setattr(quadrature, "_LIB_TRIED", False)
+    assert quadrature._kernel() is None
+    region = Region(np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
+    quad = quadrature.integration_grid(region, Grid((8, 8), "midpoint"))
+    w = quadrature.gaussian_masses(quad, region, np.array([[0.1, 0.2]]), 0.001 * np.eye(2)[None])
+    assert w.sum() == pytest.approx(1.0, abs=1e-9)
