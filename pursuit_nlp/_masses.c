@@ -21,6 +21,27 @@
 
 /* ---------------------------------------------------------------- resolved densities */
 
+/* Line number `line` of the grid (all axes but the last; its indices into idx): the log
+ * mass at its first node, and (in *step) the cross increment of the log per unit of the
+ * last axis (quadrature._node_masses's `lead` and `step`). */
+static double line_start(int m, const int64_t *n, const int64_t *off, const double *d, const double *terms,
+                         const double *P, int64_t line, int64_t *idx, double *step)
+{
+    int last = m - 1;
+    int64_t rem = line;
+    for (int a = last - 1; a >= 0; a--) { idx[a] = rem % n[a]; rem /= n[a]; }
+    double lead = 0.0, s = 0.0;
+    for (int a = 0; a < last; a++) {
+        double da = d[off[a] + idx[a]];
+        lead += terms[off[a] + idx[a]];
+        for (int b = a + 1; b < last; b++) lead -= P[a * m + b] * da * d[off[b] + idx[b]];
+        lead -= P[a * m + last] * da * d[off[last]];
+        s -= P[a * m + last] * da;
+    }
+    *step = s;
+    return lead + terms[off[last]];
+}
+
 /* axes: the node coordinates of every axis, one after another (n[a] each); logw: the
  * log of the rule's axis weights, laid out the same way; h_last: the last axis's spacing.
  * Per density g: mean[g*m + a], prec[g*m*m + a*m + b] (the inverse covariance), c0[g]
@@ -58,33 +79,16 @@ int pn_resolved(int m, const int64_t *n, const double *axes, const double *logw,
             /* a line's first log mass and its cross increment; the density is safe when
              * no line's first mass underflows and no factor overflows */
             for (int64_t line = 0; line < lines && safe; line++) {
-                int64_t idx[MAXDIM], rem = line;
-                for (int a = last - 1; a >= 0; a--) { idx[a] = rem % n[a]; rem /= n[a]; }
-                double lead = terms[off[last]], step = 0.0;
-                for (int a = 0; a < last; a++) {
-                    double da = d[off[a] + idx[a]];
-                    lead += terms[off[a] + idx[a]];
-                    for (int b = a + 1; b < last; b++) lead -= P[a * m + b] * da * d[off[b] + idx[b]];
-                    lead -= P[a * m + last] * da * d[off[last]];
-                    step -= P[a * m + last] * da;
-                }
+                int64_t idx[MAXDIM];
+                double step, lead = line_start(m, n, off, d, terms, P, line, idx, &step);
                 if (!(lead > -700.0) || !(fabs(step * h_last) < 300.0)) safe = 0;
             }
         }
         for (int64_t line = 0; line < lines; line++) {
-            int64_t idx[MAXDIM], rem = line;
-            for (int a = last - 1; a >= 0; a--) { idx[a] = rem % n[a]; rem /= n[a]; }
+            int64_t idx[MAXDIM];
+            double step, lead = line_start(m, n, off, d, terms, P, line, idx, &step);
             double *row = o + line * nl;
             if (safe) {
-                double lead = 0.0, step = 0.0;
-                for (int a = 0; a < last; a++) {
-                    double da = d[off[a] + idx[a]];
-                    lead += terms[off[a] + idx[a]];
-                    for (int b = a + 1; b < last; b++) lead -= P[a * m + b] * da * d[off[b] + idx[b]];
-                    lead -= P[a * m + last] * da * d[off[last]];
-                    step -= P[a * m + last] * da;
-                }
-                lead += terms[off[last]];
                 double es = exp(step * h_last), v = exp(lead);
                 row[0] += v;
                 for (int64_t k = 1; k < nl; k++) {
