@@ -169,7 +169,7 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
         return np.zeros(y.size, dtype=np.intp), np.ones((y.size, 1))
     offsets = np.arange(p + 1)
     h = (axis[-1] - axis[0]) / (axis.size - 1)
-    if float(np.max(np.abs(np.diff(axis) - h))) <= 1e-9 * abs(h):
+    if _uniform(axis):
         # evenly spaced nodes (the midpoint rule): the cell by division, and the weights
         # in units of the spacing, prod_{k != j} (t - k) / prod_{k != j} (j - k)
         u = (y - axis[0]) / h
@@ -265,9 +265,13 @@ def add_gaussian_masses(quad: Quadrature, region: Region, means: np.ndarray, cov
     into that step's weights), by the compiled kernel of ``_masses.c`` when a C compiler is
     available and by NumPy otherwise.
     """
+    if out.dtype != np.float64 or not out.flags.c_contiguous or out.ndim != 2 or out.shape[1] != quad.size:
+        raise ValueError(f"out must be a C-ordered float64 array of shape (rows, {quad.size})")
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
     rows = np.asarray(rows, dtype=np.int64)
+    if rows.shape != (means.shape[0],) or (rows.size and (rows.min() < 0 or rows.max() >= out.shape[0])):
+        raise ValueError(f"rows must hold one row of out (0 .. {out.shape[0] - 1}) per Gaussian")
     s, V = np.linalg.eigh(covs)
     wide = _resolved(quad, region, means, covs, s)
     idx = np.flatnonzero(wide)
@@ -437,8 +441,6 @@ def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np
     Densities with the same order are handled together.
     """
     m = quad.dim
-    if not _GAUSS_HERMITE or m == 1:
-        return _lattice_masses(quad, region, means, covs)
     out = np.empty((means.shape[0], quad.size))
     for perm, sel in _axis_orders(region, means, covs):
         if perm == list(range(m)):

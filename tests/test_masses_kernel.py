@@ -144,3 +144,17 @@ def test_a_library_that_does_not_load_falls_back_to_numpy(monkeypatch: pytest.Mo
     quad = quadrature.integration_grid(region, Grid((8, 8), "midpoint"))
     w = quadrature.gaussian_masses(quad, region, np.array([[0.1, 0.2]]), 0.001 * np.eye(2)[None])
     assert w.sum() == pytest.approx(1.0, abs=1e-9)
+
+
+def test_rows_and_out_are_checked_before_the_kernel_writes() -> None:
+    """Rows outside ``out``, or an ``out`` of another shape or type, are refused (the kernel
+    writes through raw pointers)."""
+    region = Region(np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
+    quad = quadrature.integration_grid(region, Grid((8, 8), "midpoint"))
+    means, covs = np.zeros((2, 2)), np.stack([0.01 * np.eye(2)] * 2)
+    with pytest.raises(ValueError, match="rows"):
+        quadrature.add_gaussian_masses(quad, region, means, covs, np.array([0, 3]), np.zeros((3, quad.size)))
+    with pytest.raises(ValueError, match="out"):
+        quadrature.add_gaussian_masses(quad, region, means, covs, np.array([0, 1]), np.zeros((3, quad.size), np.float32))
+    with pytest.raises(ValueError, match="out"):
+        quadrature.add_gaussian_masses(quad, region, means, covs, np.array([0, 1]), np.zeros((quad.size, 3)).T)
