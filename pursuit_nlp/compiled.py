@@ -3,10 +3,11 @@
 CasADi's virtual machine evaluates the coverage objective node by node; the same
 functions as generated C run several times faster.  :func:`compile_functions`
 generates C for a set of functions, compiles it with the system's C compiler into a
-cache folder keyed by a hash of the code (so a problem of the same shape is built
-once), and returns the compiled functions.  Without a compiler, or with
-``PURSUIT_NLP_COMPILE=0``, it returns the functions unchanged: compiled code is
-never required.
+cache folder keyed by a hash of the code and the flags (so a problem of the same shape
+is built once), and returns the compiled functions; :func:`build_library` does the
+same for hand-written C (the weights' kernel).  Without a compiler, or with
+``PURSUIT_NLP_COMPILE=0``, the functions are returned unchanged and no library is
+built: compiled code is never required.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ def compiler() -> str | None:
     return shutil.which(cc) or shutil.which("gcc")
 
 
-def build_library(code: bytes, prefix: str, flags: tuple[str, ...] = ("-O1",)) -> Path | None:
+def build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | None:
     """The shared library compiled from C source ``code``, kept in :func:`cache_dir`.
 
     The file is keyed by a hash of the code, the flags and CasADi's version, so the same

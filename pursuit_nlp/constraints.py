@@ -36,7 +36,7 @@ def step_violation(scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.
         each (0 when satisfied); collision in distance units.
     """
     dyn = scenario.dynamics
-    if not math.isfinite(float(s.sum()) + float(u.sum())):   # (a NaN or an inf anywhere)
+    if not (np.isfinite(s).all() and np.isfinite(u).all()):
         return dict.fromkeys(("dynamics", "input", "region", "collision"), float("inf"))
     p = s @ dyn.C.T
     lo, hi = scenario.region.lower, scenario.region.upper
