@@ -1,7 +1,7 @@
 """Monte Carlo campaigns of seeded tracking episodes: local processes or a Dask cluster.
 
 Episode ``e`` of a campaign seeded ``s`` draws all its randomness (target motion, the
-detection draws, the measurement noise) from :func:`~pursuit_nlp.tracking.episode_rng`
+detection draws, the measurement noise) from :func:`~pursuit_nlp.episodes.episode_rng`
 ``(s, e)``, so an episode's outcome depends on ``(scenario, mode, s, e)`` only: the same
 seeds give the same metrics on one worker, on many, or on a cluster; and the open and
 closed loop of one episode see the same targets (a paired comparison).
@@ -9,20 +9,17 @@ closed loop of one episode see the same targets (a paired comparison).
 Episodes run in-process (``workers=1``), on a pool of local worker processes (each
 builds its own filter and NLP once: CasADi objects do not pickle), or with ``dask=``
 on an existing ``dask.distributed`` cluster (a scheduler address, or a ``Client``).
+The figures of a campaign are drawn by :mod:`pursuit_nlp.campaign_plots`.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
-import hashlib
 import json
 import math
 import multiprocessing
 import os
-import pickle
-import shutil
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -32,19 +29,18 @@ from typing import Any
 import numpy as np
 
 from . import status as st
+from .episodes import Episode, EpisodeRunner
+from .files import staged_folder
 from .scenario import Scenario
-from .tracking import Episode, EpisodeRunner
 
 __all__ = [
+    "CAMPAIGN_FILES",
     "MODES",
     "Campaign",
     "campaign_metrics",
     "paired_difference",
-    "plot_detected_fraction",
-    "plot_first_detection",
-    "plot_tracking_error",
+    "per_step_band",
     "run_campaign",
-    "save_campaign_figures",
     "write_campaign",
 ]
 
@@ -54,8 +50,9 @@ MODES = ("open", "closed")
 
 _Z95 = 1.959963984540054
 
-#: The files a campaign writes at the top of OUTDIR (besides the folder ``episodes``).
-CAMPAIGN_FILES = ("metrics.json", "detected_fraction.png", "tracking_error.png", "first_detection.png")
+#: What a campaign writes at the top of OUTDIR.
+CAMPAIGN_FILES = ("metrics.json", "episodes", "detected_fraction.png", "tracking_error.png",
+                  "first_detection.png")
 
 
 @dataclass
@@ -84,10 +81,6 @@ class Campaign:
 # Workers: one EpisodeRunner per process and scenario, built on first use.
 
 _RUNNERS: dict[str, EpisodeRunner] = {}
-
-
-def _key(scenario: Scenario) -> str:
-    return hashlib.sha1(pickle.dumps(scenario)).hexdigest()
 
 
 def _runner(scenario: Scenario, key: str) -> EpisodeRunner:
@@ -163,7 +156,7 @@ def run_campaign(
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers: must be a positive integer, not {workers!r}")
     seed = scenario.seed if seed is None else int(seed)
-    key = _key(scenario)
+    key = scenario.fingerprint
     results: dict[int, Episode] = {}
     t0 = time.perf_counter()
 
@@ -236,7 +229,7 @@ def _mean_ci(x: np.ndarray) -> tuple[float, list[float]]:
     return mean, [mean - half, mean + half]
 
 
-def _per_step(values: np.ndarray) -> dict[str, list[float]]:
+def per_step_band(values: np.ndarray) -> dict[str, list[float]]:
     """Mean and 95 % band per step of ``values`` ``(runs, T)``."""
     mean = values.mean(axis=0)
     half = (_Z95 * values.std(axis=0, ddof=1) / math.sqrt(values.shape[0])
@@ -261,10 +254,10 @@ def campaign_metrics(c: Campaign) -> dict[str, Any]:
         "seed": c.seed,
         "detected_fraction_mean": mean,
         "detected_fraction_ci95": ci,
-        "detected_fraction_per_step": _per_step(det),
+        "detected_fraction_per_step": per_step_band(det),
         "tracking_error_mean": err_mean,
         "tracking_error_ci95": err_ci,
-        "tracking_error_per_step": _per_step(err),
+        "tracking_error_per_step": per_step_band(err),
         "first_detection_mean": float(seen.mean()) if seen.size else None,
         "never_detected_share": float(np.mean(np.isnan(first))),
         "solves_not_converged": int(sum(s not in st.CONVERGED for s in statuses)),
@@ -309,15 +302,12 @@ def _episode_csv(path: Path, e: Episode) -> None:
 def write_campaign(outdir: Path, campaigns: Sequence[Campaign], plots: bool = True) -> list[str]:
     """Write ``metrics.json``, ``episodes/<mode>_<episode>.csv`` and the plots, atomically.
 
-    Everything is written into a temporary folder next to ``outdir`` and moved in at the
-    end, so a failed run leaves no half-written file.  With two campaigns (open and
-    closed on the same seeds) ``metrics.json`` also holds their paired difference.
-    Returns the names written at the top of ``outdir``.
+    Everything is staged next to ``outdir`` and moved in at the end
+    (:func:`~pursuit_nlp.files.staged_folder`), so a failed run leaves no half-written file.
+    With two campaigns (open and closed on the same seeds) ``metrics.json`` also holds
+    their paired difference.  Returns the names written at the top of ``outdir``.
     """
-    outdir = Path(outdir)
-    outdir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", suffix=".tmp", dir=outdir.parent))
-    try:
+    with staged_folder(outdir, CAMPAIGN_FILES) as tmp:
         per = {c.mode: campaign_metrics(c) for c in campaigns}
         if len(campaigns) == 1:
             metrics: dict[str, Any] = per[campaigns[0].mode]
@@ -335,98 +325,8 @@ def write_campaign(outdir: Path, campaigns: Sequence[Campaign], plots: bool = Tr
             for e in c.episodes:
                 _episode_csv(tmp / "episodes" / f"{c.mode}_{e.episode:04d}.csv", e)
         if plots:
+            from .campaign_plots import save_campaign_figures
+
             save_campaign_figures(campaigns, tmp)
         names = sorted(p.name for p in tmp.iterdir())
-        if not outdir.exists():
-            os.rename(tmp, outdir)
-        else:
-            for name in names:
-                dest = outdir / name
-                if dest.is_dir():
-                    shutil.rmtree(dest)
-                os.replace(tmp / name, dest)
-            for stale in set(CAMPAIGN_FILES) - set(names):   # left by an earlier run
-                (outdir / stale).unlink(missing_ok=True)
-            shutil.rmtree(tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return names
-
-
-# ---------------------------------------------------------------------------
-# Plots (pure: they take ``ax=`` and return it)
-
-
-def _axes(ax: Any) -> Any:
-    if ax is None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        _, ax = plt.subplots(figsize=(6.4, 4.0))
-    return ax
-
-
-def _band(ax: Any, c: Campaign, values: np.ndarray, label: str) -> None:
-    band = _per_step(values)
-    steps = np.arange(1, values.shape[1] + 1)
-    (line,) = ax.plot(steps, band["mean"], label=f"{c.mode} loop ({c.runs} runs)")
-    ax.fill_between(steps, band["low"], band["high"], color=line.get_color(), alpha=0.25, lw=0)
-
-
-def plot_detected_fraction(campaigns: Sequence[Campaign], ax: Any = None) -> Any:
-    """Share of targets detected per step, mean over episodes with a 95 % band."""
-    ax = _axes(ax)
-    for c in campaigns:
-        _band(ax, c, np.stack([e.detected.mean(axis=1) for e in c.episodes]), c.mode)
-    ax.set(xlabel="step", ylabel="share of targets detected", ylim=(0, 1.02),
-           title="Targets detected per step (95 % band)")
-    ax.legend()
-    return ax
-
-
-def plot_tracking_error(campaigns: Sequence[Campaign], ax: Any = None) -> Any:
-    """Distance from the belief mean to the true target, mean over targets and episodes."""
-    ax = _axes(ax)
-    for c in campaigns:
-        _band(ax, c, np.stack([e.tracking_error.mean(axis=1) for e in c.episodes]), c.mode)
-    ax.set(xlabel="step", ylabel="||belief mean - target||", title="Tracking error (95 % band)")
-    ax.legend()
-    return ax
-
-
-def plot_first_detection(campaigns: Sequence[Campaign], ax: Any = None) -> Any:
-    """Histogram of the step of each target's first detection ("never" in the last bin)."""
-    ax = _axes(ax)
-    T = campaigns[0].episodes[0].detected.shape[0]
-    bins = np.arange(0.5, T + 2.5)
-    for c in campaigns:
-        first = np.concatenate([e.first_detection for e in c.episodes])
-        first = np.where(np.isnan(first), T + 1, first)
-        ax.hist(first, bins=bins, alpha=0.5, label=f"{c.mode} loop")
-    ax.set(xlabel=f"step of first detection ({T + 1} = never)", ylabel="targets",
-           title="Time to first detection")
-    ax.legend()
-    return ax
-
-
-def save_campaign_figures(campaigns: Sequence[Campaign], outdir: Path) -> list[str]:
-    """Write ``detected_fraction.png``, ``tracking_error.png`` and ``first_detection.png``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = []
-    for name, fn in (("detected_fraction.png", plot_detected_fraction),
-                     ("tracking_error.png", plot_tracking_error),
-                     ("first_detection.png", plot_first_detection)):
-        fig, ax = plt.subplots(figsize=(6.4, 4.0))
-        fn(campaigns, ax=ax)
-        fig.tight_layout()
-        fig.savefig(Path(outdir) / name, dpi=110)
-        plt.close(fig)
-        names.append(name)
     return names

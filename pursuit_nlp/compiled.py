@@ -3,11 +3,10 @@
 CasADi's virtual machine evaluates the coverage objective node by node; the same
 functions as generated C run several times faster.  :func:`compile_functions`
 generates C for a set of functions, compiles it with the system's C compiler into a
-cache folder keyed by a hash of the code and the flags (so a problem of the same shape
-is built once), and returns the compiled functions; :func:`build_library` does the
-same for hand-written C (the weights' kernel).  Without a compiler, or with
-``PURSUIT_NLP_COMPILE=0``, the functions are returned unchanged and no library is
-built: compiled code is never required.
+cache folder keyed by a hash of the code, the flags and CasADi's version (so a problem
+of the same shape is compiled once per machine), and returns the compiled functions.
+Without a compiler, or with ``PURSUIT_NLP_COMPILE=0``, the functions are returned
+unchanged and no library is built: compiled code is never required.
 """
 
 from __future__ import annotations
@@ -21,9 +20,10 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["FLAGS", "build_library", "cache_dir", "compile_functions", "compiler"]
+__all__ = ["FLAGS", "cache_dir", "compile_functions", "compiler"]
 
-#: Compiler flags of the generated objective code (see :func:`compile_functions`).
+#: Compiler flags of the generated code: the vectoriser gives the speed of -O3 at close to
+#: the compile time of -O1 (``benchmarks/README.md`` has the measurements).
 FLAGS = ("-O1", "-ftree-vectorize")
 
 
@@ -44,7 +44,7 @@ def compiler() -> str | None:
     return shutil.which(cc) or shutil.which("gcc")
 
 
-def build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | None:
+def _build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | None:
     """The shared library compiled from C source ``code``, kept in :func:`cache_dir`.
 
     The file is keyed by a hash of the code, the flags and CasADi's version, so the same
@@ -90,10 +90,7 @@ def compile_functions(functions: list[ca.Function], prefix: str) -> tuple[list[c
         with tempfile.TemporaryDirectory() as tmp:
             gen.generate(str(tmp) + os.sep)
             code = (Path(tmp) / f"{prefix}.c").read_bytes()
-        # -O1 with the vectoriser: as fast as -O3, compiled almost as quickly as -O1 (Table I's
-        # objective: 0.48 s, against 0.43 s for -O1 and 0.74 s for -O3; its greedy P1 solves
-        # with sqpmethod: 49 ms, against 53 ms for -O1 and 49 ms for -O3)
-        lib = build_library(code, prefix, FLAGS)
+        lib = _build_library(code, prefix, FLAGS)
         if lib is None:
             return functions, False
         return [ca.external(f.name(), str(lib)) for f in functions], True

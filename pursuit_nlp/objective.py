@@ -5,15 +5,18 @@
     \\bar H_t(p) = \\int_Q \\mathcal{F}(q, p)\\, \\bar\\Phi_t(q)\\, dq
     \\approx \\sum_k W_{t,k}\\, \\mathcal{F}(q_k, p)
 
-:func:`coverage_function` is a per-node expression mapped over the fixed nodes with a
-summing reduction (``Function.map`` with ``reduce_out``), so its graph is the same
-size for any number of targets and of grid cells; targets enter only through the
-weights ``W_t``, which are a parameter.  It is the reference form, differentiable by
-CasADi's AD.  The planner uses :func:`coverage_derivatives` instead: the same value
+Every function here takes the pursuers' sensing constants ``lambda`` and ``f0`` as
+inputs, not as constants: one compiled objective, and one NLP, serves every sensor of a
+fleet of the same size on the same grid (a sweep over ``lambda`` compiles once).
+
+:func:`coverage_function` is the reference form: eq. 8 per node (from
+:mod:`pursuit_nlp.sensing`), mapped over the nodes with a summing reduction, so its
+graph has the same size for any grid and any number of targets; CasADi's AD
+differentiates it.  The planner uses :func:`coverage_derivatives` instead: the same value
 with its gradient and Hessian written out, where the sensor's factorisation over the
-axes of the tensor grid leaves one ``exp`` per pursuer and axis value (tested against
-the AD of the reference).  :func:`coverage_gradient_eq17` writes eq. 17 out in NumPy,
-as an independent reference (and for the SLSQP baseline).
+axes of the tensor grid leaves one ``exp`` per pursuer and axis value (the tests check it
+against the AD of the reference).  :func:`coverage_gradient_eq17` writes eq. 17 out in
+NumPy, as an independent reference (and for the SLSQP baseline).
 """
 
 from __future__ import annotations
@@ -25,9 +28,17 @@ import casadi as ca
 import numpy as np
 
 from .compiled import compile_functions, compiler
-from .quadrature import Quadrature, coverage_weights, integration_grid, step_weights
+from .quadrature import Quadrature, integration_grid
 from .scenario import Scenario
-from .sensing import joint_detection, joint_detection_at, sensing_function
+from .sensing import (
+    joint_detection,
+    joint_detection_at,
+    miss_probability,
+    sensing_function,
+    sensing_on_grid,
+)
+from .values import fingerprint
+from .weights import coverage_weights, step_weights
 
 __all__ = [
     "CoverageObjective",
@@ -36,48 +47,49 @@ __all__ = [
     "coverage_gradient_eq17",
     "coverage_value",
     "coverage_values",
-    "coverage_values_on_grid",
     "expected_coverage",
 ]
 
-
-#: Compiled derivative functions kept for the process, by grid and sensors (oldest dropped first).
-_DERIVATIVES: dict[tuple[object, ...], tuple[list[ca.Function], bool]] = {}
+#: Compiled derivative functions kept for the process, by grid and fleet size (oldest dropped first).
+_DERIVATIVES: dict[str, tuple[list[ca.Function], bool]] = {}
 _KEEP = 8
 
 
-def coverage_function(nodes: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> ca.Function:
-    """The CasADi function ``H(P, W) = sum_k W_k F(q_k, P)``.
+def coverage_function(nodes: np.ndarray, n: int) -> ca.Function:
+    """The CasADi function ``H(P, W, lam, f0) = sum_k W_k F(q_k, P)``.
 
     Parameters
     ----------
     nodes
         Quadrature nodes, shape ``(K, m)``.
-    lams, f0s
-        Sensing constants, one per pursuer.
+    n
+        Number of pursuers.
 
     Returns
     -------
     casadi.Function
-        Inputs ``P`` (``m x n``, one column per pursuer) and ``W`` (``K x 1``);
-        output the scalar ``H``.
+        Inputs ``P`` (``m x n``, one column per pursuer), ``W`` (``K x 1``) and the
+        sensing constants ``lam``, ``f0`` (``n x 1`` each); output the scalar ``H``.
     """
     K, m = nodes.shape
-    n = len(lams)
     q = ca.SX.sym("q", m)
     w = ca.SX.sym("w")
     P = ca.SX.sym("P", m, n)
+    lam = ca.SX.sym("lam", n)
+    f0 = ca.SX.sym("f0", n)
     d2 = [ca.sumsqr(q - P[:, i]) for i in range(n)]
-    node = ca.Function("coverage_node", [q, w, P], [w * joint_detection(d2, lams, f0s, ca)])
-    mapped = node.map("coverage_sum", "serial", K, [2], [0])
-    Pm = ca.MX.sym("P", m, n)
-    Wm = ca.MX.sym("W", K)
-    H = mapped(ca.DM(nodes.T), ca.reshape(Wm, 1, K), Pm)
-    return ca.Function("coverage", [Pm, Wm], [H], ["P", "W"], ["H"])
+    detect = joint_detection(d2, [lam[i] for i in range(n)], [f0[i] for i in range(n)], ca)
+    node = ca.Function("coverage_node", [q, w, P, lam, f0], [w * detect])
+    mapped = node.map("coverage_sum", "serial", K, [2, 3, 4], [0])
+    Pm, Wm = ca.MX.sym("P", m, n), ca.MX.sym("W", K)
+    lam_m, f0_m = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
+    H = mapped(ca.DM(nodes.T), ca.reshape(Wm, 1, K), Pm, lam_m, f0_m)
+    return ca.Function("coverage", [Pm, Wm, lam_m, f0_m], [H], ["P", "W", "lam", "f0"], ["H"])
 
 
-def _node_terms(q: list[ca.SX], e: list[list[ca.SX]], w: ca.SX, P: ca.SX, lams: np.ndarray,
-                f0s: np.ndarray) -> tuple[ca.SX, ca.SX, ca.SX]:
+def _node_terms(
+    q: list[ca.SX], e: list[list[ca.SX]], w: ca.SX, P: ca.SX, lam: ca.SX, f0: ca.SX
+) -> tuple[ca.SX, ca.SX, ca.SX]:
     """Value, gradient and Hessian (w.r.t. ``vec(P)``) of ``w F(q, P)`` at one node.
 
     ``e[a][j] = exp(-lambda_j (q_a - P_aj)^2)`` are the per-axis factors of pursuer ``j``'s
@@ -92,7 +104,7 @@ def _node_terms(q: list[ca.SX], e: list[list[ca.SX]], w: ca.SX, P: ca.SX, lams: 
     m, n = P.shape
     f = []
     for j in range(n):
-        fj = ca.SX(float(f0s[j]))
+        fj = f0[j]
         for a in range(m):
             fj = fj * e[a][j]
         f.append(fj)
@@ -104,10 +116,10 @@ def _node_terms(q: list[ca.SX], e: list[list[ca.SX]], w: ca.SX, P: ca.SX, lams: 
     suffix = [ca.SX(1.0)]
     for j in reversed(range(n)):
         suffix.append(suffix[-1] * g[j])
-    suffix.reverse()                               # suffix[j] = prod_{l >= j} g_l
+    suffix.reverse()  # suffix[j] = prod_{l >= j} g_l
     others = [prefix[j] * suffix[j + 1] for j in range(n)]
     value = w * (1 - prefix[n])
-    d = [[2.0 * float(lams[j]) * (q[a] - P[a, j]) for a in range(m)] for j in range(n)]
+    d = [[2.0 * lam[j] * (q[a] - P[a, j]) for a in range(m)] for j in range(n)]
     grad = ca.SX(m * n, 1)
     hess = ca.SX(m * n, m * n)
     for j in range(n):
@@ -115,10 +127,10 @@ def _node_terms(q: list[ca.SX], e: list[list[ca.SX]], w: ca.SX, P: ca.SX, lams: 
         for a in range(m):
             grad[a + m * j] = gj * d[j][a]
             for b in range(a, m):
-                h = gj * (d[j][a] * d[j][b] - (2.0 * float(lams[j]) if a == b else 0.0))
+                h = gj * (d[j][a] * d[j][b] - (2.0 * lam[j] if a == b else 0.0))
                 hess[a + m * j, b + m * j] = h
                 hess[b + m * j, a + m * j] = h
-        between = ca.SX(1.0)                       # prod_{j < i < l} g_i
+        between = ca.SX(1.0)  # prod_{j < i < l} g_i
         for l in range(j + 1, n):
             cross = -w * f[j] * f[l] * prefix[j] * between * suffix[l + 1]
             for a in range(m):
@@ -130,119 +142,122 @@ def _node_terms(q: list[ca.SX], e: list[list[ca.SX]], w: ca.SX, P: ca.SX, lams: 
     return value, grad, hess
 
 
-def coverage_derivatives(axes: Sequence[np.ndarray], lams: np.ndarray, f0s: np.ndarray) -> list[ca.Function]:
-    """Value, gradient and Hessian of ``H(P, W)`` with respect to ``vec(P)``, as three functions.
+def coverage_derivatives(axes: Sequence[np.ndarray], n: int) -> list[ca.Function]:
+    """Value, gradient and Hessian of ``H(P, W, lam, f0)`` with respect to ``vec(P)``.
 
     ``axes`` are the node coordinates along each axis of the tensor grid (nodes in C order,
-    as :attr:`~pursuit_nlp.quadrature.Quadrature.nodes`).  The sensor factorises over the
-    axes, so the ``exp`` of each pursuer and axis value is taken once (``n sum_a K_a``
-    of them instead of ``n K``); the nodes then cost products only (:func:`_node_terms`).
-    The nodes are visited by nested ``Function.map`` loops, one per axis, each summing
-    what it returns, so the graphs and the generated code are the same size for any grid.
+    as :attr:`~pursuit_nlp.quadrature.Quadrature.nodes`), ``n`` the number of pursuers.
+    The sensor factorises over the axes, so the ``exp`` of each pursuer and axis value is
+    taken once (``n sum_a K_a`` of them instead of ``n K``); the nodes then cost products
+    only (:func:`_node_terms`).  The nodes are visited by nested ``Function.map`` loops, one
+    per axis, each summing what it returns, so the graphs and the generated code are the
+    same size for any grid.
 
     Returns
     -------
     list of casadi.Function
-        ``coverage_val: (P, W) -> H``, ``coverage_grad: (P, W) -> (H, dH/dvec(P))`` and
-        ``coverage_hess: (P, W) -> d2H/dvec(P)2`` (dense ``mn x mn``).
+        ``coverage_val: (P, W, lam, f0) -> H``, ``coverage_grad: (...) -> (H, dH/dvec(P))``
+        and ``coverage_hess: (...) -> d2H/dvec(P)2`` (dense ``mn x mn``).
     """
-    m, n = len(axes), len(lams)
+    m = len(axes)
     sizes = [len(ax) for ax in axes]
     q = [ca.SX.sym(f"q{a}") for a in range(m)]
     e = [ca.SX.sym(f"e{a}", n) for a in range(m)]
     w = ca.SX.sym("w")
     P = ca.SX.sym("P", m, n)
-    value, grad, hess = _node_terms(q, [[e[a][j] for j in range(n)] for a in range(m)], w, P, lams, f0s)
+    lam, f0 = ca.SX.sym("lam", n), ca.SX.sym("f0", n)
+    factors = [[e[a][j] for j in range(n)] for a in range(m)]
+    value, grad, hess = _node_terms(q, factors, w, P, lam, f0)
     Pm = ca.MX.sym("P", m, n)
     Wm = ca.MX.sym("W", int(np.prod(sizes)))
-    lam_col = ca.DM(np.asarray(lams, dtype=float).reshape(n, 1))
+    lam_m, f0_m = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
     xs = [ca.DM(np.asarray(ax, dtype=float).reshape(1, -1)) for ax in axes]
-    # per-axis factors exp(-lambda_j (x - P_aj)^2): one (n x K_a) matrix per axis
-    E = [ca.exp(-ca.repmat(lam_col, 1, sizes[a]) * (ca.repmat(xs[a], n, 1) - ca.repmat(Pm[a, :].T, 1, sizes[a])) ** 2)
-         for a in range(m)]
+    # per-axis factors of eq. 6 (f0 left out): one (n x K_a) matrix per axis
+    E = [
+        sensing_function(
+            (ca.repmat(xs[a], n, 1) - ca.repmat(Pm[a, :].T, 1, sizes[a])) ** 2,
+            ca.repmat(lam_m, 1, sizes[a]),
+            1.0,
+            ca,
+        )
+        for a in range(m)
+    ]
     out = []
     # the Hessian is summed as its upper triangle only (half the work), mirrored at the end
     for name, exprs in (("val", [value]), ("grad", [value, grad]), ("hess", [ca.triu(hess)])):
-        loop = _nested_sum(name, [P, *q, *e, w], exprs, sizes, n)
-        # outermost call: (P, X_1, E_1, .., X_{m-1}, E_{m-1}, X_0, E_0, W as one row)
+        loop = _nested_sum(name, [P, lam, f0, *q, *e, w], exprs, sizes, n)
+        # outermost call: (P, lam, f0, X_1, E_1, .., X_{m-1}, E_{m-1}, X_0, E_0, W as one row)
         inner = [v for a in range(1, m) for v in (xs[a], E[a])]
-        call = loop(Pm, *inner, xs[0], E[0], ca.reshape(Wm, 1, Wm.numel()))
+        call = loop(Pm, lam_m, f0_m, *inner, xs[0], E[0], ca.reshape(Wm, 1, Wm.numel()))
         results = list(call) if isinstance(call, (tuple, list)) else [call]
         if name == "hess":
             results = [ca.densify(ca.triu2symm(results[0]))]
-        out.append(ca.Function(f"coverage_{name}", [Pm, Wm], results))
+        names_out = ["H", "dH"][: len(results)] if name != "hess" else ["d2H"]
+        out.append(
+            ca.Function(f"coverage_{name}", [Pm, Wm, lam_m, f0_m], results, ["P", "W", "lam", "f0"], names_out)
+        )
     return out
 
 
-def _nested_sum(name: str, symbols: list[ca.SX], exprs: list[ca.SX], sizes: list[int], n: int) -> ca.Function:
+def _nested_sum(
+    name: str, symbols: list[ca.SX], exprs: list[ca.SX], sizes: list[int], n: int
+) -> ca.Function:
     """Sum a node expression over a tensor grid by one ``Function.map`` per axis.
 
-    ``symbols = [P, q_0 .. q_{m-1}, e_0 .. e_{m-1}, w]``.  The loop over axes ``a ..
-    m-1`` takes ``(P, q_0..q_{a-1}, e_0..e_{a-1}, X_{a+1}, E_{a+1}, .., X_{m-1},
-    E_{m-1}, X_a, E_a, W_a)``: the coordinates and factors fixed by the outer loops, the
-    grid of every inner axis, and, mapped, axis ``a``'s coordinates ``X_a`` (``1 x K_a``),
-    factors ``E_a`` (``n x K_a``) and weights ``W_a`` (one row, C order).
+    ``symbols = [P, lam, f0, q_0 .. q_{m-1}, e_0 .. e_{m-1}, w]``.  The loop over axes
+    ``a .. m-1`` takes ``(P, lam, f0, q_0..q_{a-1}, e_0..e_{a-1}, X_{a+1}, E_{a+1}, ..,
+    X_{m-1}, E_{m-1}, X_a, E_a, W_a)``: the inputs fixed by the outer loops, the grid of
+    every inner axis, and, mapped, axis ``a``'s coordinates ``X_a`` (``1 x K_a``), factors
+    ``E_a`` (``n x K_a``) and weights ``W_a`` (one row, C order).
     """
     m = len(sizes)
-    P, q, e, w = symbols[0], symbols[1 : m + 1], symbols[m + 1 : 2 * m + 1], symbols[-1]
+    fixed = symbols[:3]
+    q, e, w = symbols[3 : m + 3], symbols[m + 3 : 2 * m + 3], symbols[-1]
     reduce = list(range(len(exprs)))
-    fn = ca.Function(f"coverage_{name}_node", [P, *q[:-1], *e[:-1], q[-1], e[-1], w], exprs)
-    loop = fn.map(f"coverage_{name}_axis{m - 1}", "serial", sizes[-1], list(range(2 * m - 1)), reduce)
+    fn = ca.Function(f"coverage_{name}_node", [*fixed, *q[:-1], *e[:-1], q[-1], e[-1], w], exprs)
+    loop = fn.map(f"coverage_{name}_axis{m - 1}", "serial", sizes[-1], list(range(2 * m + 1)), reduce)
     for a in range(m - 2, -1, -1):
-        Pa = ca.MX.sym("P", P.shape[0], P.shape[1])
+        fixed_a = [ca.MX.sym(label, s.sparsity()) for label, s in zip(("P", "lam", "f0"), fixed, strict=True)]
         qa = [ca.MX.sym(f"q{b}") for b in range(a + 1)]
         ea = [ca.MX.sym(f"e{b}", n) for b in range(a + 1)]
-        grid = [(ca.MX.sym(f"X{b}", 1, sizes[b]), ca.MX.sym(f"E{b}", n, sizes[b])) for b in range(a + 1, m)]
+        grid = [
+            (ca.MX.sym(f"X{b}", 1, sizes[b]), ca.MX.sym(f"E{b}", n, sizes[b])) for b in range(a + 1, m)
+        ]
         wa = ca.MX.sym("w", 1, int(np.prod(sizes[a + 1 :])))
         deeper = [v for pair in grid[1:] for v in pair]
-        call = loop(Pa, *qa, *ea, *deeper, grid[0][0], grid[0][1], wa)
+        call = loop(*fixed_a, *qa, *ea, *deeper, grid[0][0], grid[0][1], wa)
         results = list(call) if isinstance(call, (tuple, list)) else [call]
-        fixed_in = [Pa, *qa[:-1], *ea[:-1], *[v for pair in grid for v in pair]]
+        fixed_in = [*fixed_a, *qa[:-1], *ea[:-1], *[v for pair in grid for v in pair]]
         level = ca.Function(f"coverage_{name}_level{a}", [*fixed_in, qa[-1], ea[-1], wa], results)
-        loop = level.map(f"coverage_{name}_axis{a}", "serial", sizes[a], list(range(len(fixed_in))), reduce)
+        loop = level.map(
+            f"coverage_{name}_axis{a}", "serial", sizes[a], list(range(len(fixed_in))), reduce
+        )
     return loop
 
 
-def coverage_value(nodes: np.ndarray, weights: np.ndarray, positions: np.ndarray, lams: np.ndarray, f0s: np.ndarray) -> float:
-    """``sum_k W_k F(q_k, p)`` in NumPy, for positions of shape ``(n, m)``."""
+def coverage_value(
+    nodes: np.ndarray, weights: np.ndarray, positions: np.ndarray, lams: np.ndarray, f0s: np.ndarray
+) -> float:
+    """``sum_k W_k F(q_k, p)`` in NumPy at any nodes ``(K, m)``, for positions ``(n, m)``."""
     return float(np.dot(weights, joint_detection_at(nodes, positions, lams, f0s)))
 
 
-def coverage_values(nodes: np.ndarray, weights: np.ndarray, positions: np.ndarray, lams: np.ndarray,
-                    f0s: np.ndarray) -> np.ndarray:
-    """:func:`coverage_value` of many steps at once: weights ``(T, K)``, positions ``(T, n, m)`` -> ``(T,)``."""
-    T = weights.shape[0]
-    out = np.empty(T)
-    chunk = max(1, (1 << 20) // max(1, nodes.shape[0] * positions.shape[1]))
-    for t in range(0, T, chunk):
-        pos = positions[t : t + chunk]                                              # (c, n, m)
-        d2 = sum((nodes[None, None, :, a] - pos[:, :, a, None]) ** 2 for a in range(nodes.shape[1]))  # (c, n, K)
-        detect = joint_detection(list(d2.transpose(1, 0, 2)), lams, f0s)           # (c, K), eq. 8
-        out[t : t + chunk] = np.einsum("ck,ck->c", weights[t : t + chunk], detect)
-    return out
-
-
-def coverage_values_on_grid(axes: Sequence[np.ndarray], weights: np.ndarray, positions: np.ndarray,
-                            lams: np.ndarray, f0s: np.ndarray) -> np.ndarray:
-    """:func:`coverage_values` on the tensor grid of ``axes`` (nodes in C order over them).
-
-    The sensor factorises over the axes, ``exp(-lam |q - p|^2) = prod_a exp(-lam (q_a - p_a)^2)``,
-    so an exp is taken once per pursuer and axis value, and a node costs products only.
-    """
-    T, n, m = positions.shape
+def coverage_values(
+    axes: Sequence[np.ndarray],
+    weights: np.ndarray,
+    positions: np.ndarray,
+    lams: np.ndarray,
+    f0s: np.ndarray,
+) -> np.ndarray:
+    """``H`` of many steps on the tensor grid of ``axes``: weights ``(T, K)``, positions
+    ``(T, n, m)`` -> ``(T,)`` (eq. 8 from :func:`~pursuit_nlp.sensing.sensing_on_grid`)."""
+    T, n, _ = positions.shape
     K = int(np.prod([a.size for a in axes]))
-    lam = np.asarray(lams, dtype=float)[None, :, None]
-    f0 = np.asarray(f0s, dtype=float)[None, :, None]
     out = np.empty(T)
     chunk = max(1, (1 << 20) // max(1, K * n))
     for t in range(0, T, chunk):
-        pos = positions[t : t + chunk]                                               # (c, n, m)
-        c = pos.shape[0]
-        f = f0 * np.exp(-lam * (axes[0][None, None, :] - pos[:, :, 0, None]) ** 2)   # (c, n, K_0)
-        for a in range(1, m):
-            e = np.exp(-lam * (axes[a][None, None, :] - pos[:, :, a, None]) ** 2)    # (c, n, K_a)
-            f = (f[:, :, :, None] * e[:, :, None, :]).reshape(c, n, -1)
-        detect = 1.0 - np.prod(1.0 - f, axis=1)                                       # (c, K), eq. 8
+        f = sensing_on_grid(axes, positions[t : t + chunk], lams, f0s)  # (c, n, K)
+        detect = 1.0 - miss_probability(list(f.transpose(1, 0, 2)))  # (c, K), eq. 8
         out[t : t + chunk] = np.einsum("ck,ck->c", weights[t : t + chunk], detect)
     return out
 
@@ -259,13 +274,13 @@ def coverage_gradient_eq17(
         \\qquad \\frac{\\partial f_i}{\\partial p_i} = 2 \\lambda_i (q - p_i) f_i.
     """
     pos = np.asarray(positions, dtype=float)
-    diff = nodes[None, :, :] - pos[:, None, :]                     # (n, K, m)
+    diff = nodes[None, :, :] - pos[:, None, :]  # (n, K, m)
     f = sensing_function(np.sum(diff**2, axis=-1), lams[:, None], f0s[:, None])  # (n, K)
     miss = 1.0 - f
     grad = np.empty_like(pos)
     for i in range(pos.shape[0]):
         others = np.prod(np.delete(miss, i, axis=0), axis=0) if pos.shape[0] > 1 else 1.0
-        dfi = 2.0 * lams[i] * f[i][:, None] * diff[i]               # (K, m)
+        dfi = 2.0 * lams[i] * f[i][:, None] * diff[i]  # (K, m)
         grad[i] = (weights * others) @ dfi
     return grad
 
@@ -287,33 +302,31 @@ class CoverageObjective:
         self.nodes = self.quad.nodes
         self.lams = scenario.lambdas
         self.f0s = scenario.f0s
-        self._derivatives: tuple[list[ca.Function], bool] | None = None
 
     @cached_property
     def function(self) -> ca.Function:
-        """``H(P, W)`` as one mapped CasADi function, differentiable by CasADi's AD
+        """``H(P, W, lam, f0)`` as one mapped CasADi function, differentiable by CasADi's AD
         (the reference form; the planner uses :meth:`derivatives`)."""
-        return coverage_function(self.nodes, self.lams, self.f0s)
+        return coverage_function(self.nodes, self.scenario.n_pursuers)
 
     def derivatives(self) -> tuple[list[ca.Function], bool]:
-        """``[value, gradient, Hessian]`` functions of ``(P, W)`` (see :func:`coverage_derivatives`),
-        compiled to C when a compiler is available, and whether they are compiled.
+        """``[value, gradient, Hessian]`` functions of ``(P, W, lam, f0)`` (see
+        :func:`coverage_derivatives`), compiled to C when a compiler is available, and
+        whether they are compiled.
 
-        They depend only on the grid and the sensors, and are kept for the process: a
-        second objective with the same grid and sensors gets the same functions.
+        They depend only on the grid and the number of pursuers, and are kept for the
+        process: another objective of the same shape, whatever its sensors, gets the same
+        functions.
         """
-        if self._derivatives is None:
-            key = (tuple(np.asarray(a, dtype=float).tobytes() for a in self.quad.axes),
-                   np.asarray(self.lams, dtype=float).tobytes(), np.asarray(self.f0s, dtype=float).tobytes(),
-                   compiler())
-            cached = _DERIVATIVES.get(key)
-            if cached is None:
-                funcs = coverage_derivatives(self.quad.axes, self.lams, self.f0s)
-                cached = _DERIVATIVES[key] = compile_functions(funcs, "coverage")
-                while len(_DERIVATIVES) > _KEEP:
-                    _DERIVATIVES.pop(next(iter(_DERIVATIVES)))
-            self._derivatives = cached
-        return self._derivatives
+        key = fingerprint(self.quad.axes, self.scenario.n_pursuers, compiler())
+        cached = _DERIVATIVES.pop(key, None)
+        if cached is None:
+            funcs = coverage_derivatives(self.quad.axes, self.scenario.n_pursuers)
+            cached = compile_functions(funcs, "coverage")
+        _DERIVATIVES[key] = cached  # most recently used last
+        while len(_DERIVATIVES) > _KEEP:
+            _DERIVATIVES.pop(next(iter(_DERIVATIVES)))
+        return cached
 
     def weights(self) -> np.ndarray:
         """Coverage weights of every step, shape ``(T+1, K)``."""
@@ -325,7 +338,8 @@ class CoverageObjective:
 
     def values(self, weights: np.ndarray, positions: np.ndarray) -> np.ndarray:
         """``H`` in NumPy of many steps: weights ``(T, K)``, positions ``(T, n, m)``."""
-        return coverage_values_on_grid(self.quad.axes, weights, np.asarray(positions, dtype=float), self.lams, self.f0s)
+        pos = np.asarray(positions, dtype=float)
+        return coverage_values(self.quad.axes, weights, pos, self.lams, self.f0s)
 
 
 def expected_coverage(scenario: Scenario, t: int, positions: np.ndarray) -> float:
@@ -347,7 +361,9 @@ def expected_coverage(scenario: Scenario, t: int, positions: np.ndarray) -> floa
     """
     pos = np.asarray(positions, dtype=float)
     if pos.shape != (scenario.n_pursuers, scenario.dim):
-        raise ValueError(f"positions: must have shape {(scenario.n_pursuers, scenario.dim)}, not {pos.shape}")
+        raise ValueError(
+            f"positions: must have shape {(scenario.n_pursuers, scenario.dim)}, not {pos.shape}"
+        )
     quad = integration_grid(scenario.region, scenario.grid)
     W = step_weights(scenario, quad, t)
     return coverage_value(quad.nodes, W, pos, scenario.lambdas, scenario.f0s)

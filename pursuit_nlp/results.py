@@ -1,12 +1,12 @@
-"""The one result type, :class:`RunResult`, and its files (JSON and NPZ, never pickle)."""
+"""The one result type, :class:`RunResult`, and its files (JSON and NPZ, never pickle).
+
+The file formats are documented in ``docs/result.md``.
+"""
 
 from __future__ import annotations
 
 import json
 import os
-import stat
-import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,11 +16,14 @@ import numpy as np
 from . import status as st
 from .constraints import trajectory_violations
 from .exceptions import ResultError
+from .files import write_file
 from .scenario import Scenario
 
-__all__ = ["RunResult", "atomic_write", "verify"]
+__all__ = ["RunResult", "verify"]
 
 _ARRAYS = ("states", "positions", "controls", "plan_controls", "objective", "iterations")
+#: Arrays a result may lack (files of earlier versions; the weights are not in JSON).
+_OPTIONAL = ("target_means", "target_covs")
 _LISTS = ("solver_status", "status", "fallback")
 
 
@@ -60,6 +63,12 @@ class RunResult:
         Seconds spent: ``weights_s``, ``build_s``, ``solve_s``, ``control_s``, ``total_s``.
     versions : dict
         Versions of pursuit-nlp, CasADi, NumPy and Python.
+    target_means : ndarray (T+1, N, m), optional
+        The targets' means at each step (Lemma 2), what the figures draw.
+    target_covs : ndarray (T+1, N, m, m), optional
+        Their covariances.
+    weights : ndarray (T+1, K), optional
+        The coverage weights of each step (``result.npz`` holds them, ``result.json`` not).
     """
 
     scenario: str
@@ -79,6 +88,9 @@ class RunResult:
     control_found: bool = True
     timings: dict[str, float] = field(default_factory=dict)
     versions: dict[str, str] = field(default_factory=dict)
+    target_means: np.ndarray | None = None
+    target_covs: np.ndarray | None = None
+    weights: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -105,6 +117,9 @@ class RunResult:
         }
         for name in _ARRAYS:
             out[name] = np.asarray(getattr(self, name)).tolist()
+        for name in _OPTIONAL:
+            if getattr(self, name) is not None:
+                out[name] = np.asarray(getattr(self, name)).tolist()
         out["objective_total"] = self.objective_total
         for name in _LISTS:
             out[name] = list(getattr(self, name))
@@ -121,13 +136,16 @@ class RunResult:
     def to_json(self, path: str | os.PathLike[str]) -> None:
         """Write ``result.json`` (atomically; standard JSON, non-finite numbers as ``null``)."""
         text = json.dumps(_json_safe(self.to_dict()), allow_nan=False)
-        atomic_write(path, lambda f: f.write(text.encode()))
+        write_file(path, lambda f: f.write(text.encode()))
 
     def to_npz(self, path: str | os.PathLike[str]) -> None:
         """Write the arrays and metadata to an ``.npz`` file (atomically, no pickle)."""
-        meta = {k: v for k, v in self.to_dict().items() if k not in _ARRAYS}
         arrays = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
-        atomic_write(path, lambda f: np.savez(f, meta=np.array(json.dumps(meta)), **arrays))  # type: ignore[arg-type]
+        for name in (*_OPTIONAL, "weights"):
+            if getattr(self, name) is not None:
+                arrays[name] = np.asarray(getattr(self, name))
+        meta = {k: v for k, v in self.to_dict().items() if k not in arrays}
+        write_file(path, lambda f: np.savez(f, meta=np.array(json.dumps(meta)), **arrays))  # type: ignore[arg-type]
 
     @classmethod
     def from_npz(cls, path: str | os.PathLike[str]) -> RunResult:
@@ -141,7 +159,8 @@ class RunResult:
         try:
             with np.load(path, allow_pickle=False) as data:
                 meta = json.loads(str(data["meta"]))
-                arrays = {name: np.array(data[name]) for name in _ARRAYS}
+                names = [*_ARRAYS, *(k for k in (*_OPTIONAL, "weights") if k in data.files)]
+                arrays = {name: np.array(data[name]) for name in names}
         except (OSError, KeyError, ValueError) as exc:
             raise ResultError(f"{path}: not a pursuit-nlp result ({exc})") from None
         return cls._from_parts(meta, arrays)
@@ -151,7 +170,8 @@ class RunResult:
         """Read a ``result.json`` written by :meth:`to_json`."""
         try:
             meta = json.loads(Path(path).read_text())
-            arrays = {name: np.array(meta[name], dtype=float) for name in _ARRAYS}
+            names = [*_ARRAYS, *(k for k in _OPTIONAL if k in meta)]
+            arrays = {name: np.array(meta[name], dtype=float) for name in names}
         except (OSError, KeyError, ValueError, TypeError) as exc:
             raise ResultError(f"{path}: not a pursuit-nlp result ({exc})") from None
         return cls._from_parts(meta, arrays)
@@ -171,7 +191,7 @@ class RunResult:
                 control_found=bool(meta.get("control_found", True)),
                 timings={k: float(v) for k, v in meta.get("timings", {}).items()},
                 versions={k: str(v) for k, v in meta.get("versions", {}).items()},
-                **{k: arrays[k] for k in _ARRAYS if k != "iterations"},
+                **{k: v for k, v in arrays.items() if k != "iterations"},
                 iterations=arrays["iterations"].astype(int),
             )
         except (KeyError, TypeError, ValueError) as exc:
@@ -187,37 +207,6 @@ def _json_safe(value: Any) -> Any:
     if isinstance(value, list):
         return [_json_safe(v) for v in value]
     return value
-
-
-def atomic_write(path: str | os.PathLike[str], write: Callable[[Any], Any]) -> None:
-    """Write a file through a temporary sibling and rename it into place.
-
-    A failure (or an interrupt) leaves either the old file or none, never half a file.
-    """
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
-    try:
-        # mkstemp makes the file 0600; give it the mode the file it replaces had, or that
-        # of a file created normally (0666 less the umask)
-        os.chmod(tmp, _file_mode(target))
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _file_mode(target: Path) -> int:
-    """Permission bits for ``target``: its current ones, else ``0666`` less the umask."""
-    try:
-        return stat.S_IMODE(target.stat().st_mode)
-    except OSError:
-        umask = os.umask(0)
-        os.umask(umask)
-        return 0o666 & ~umask
 
 
 def verify(scenario: Scenario, result: RunResult) -> dict[str, float]:

@@ -11,10 +11,12 @@ import numpy as np
 
 from ._version import __version__
 from .control import synthesize_controls
+from .loading import with_planner
 from .objective import CoverageObjective
 from .planner import plan
 from .results import RunResult
 from .scenario import Scenario
+from .targets import all_target_moments
 
 __all__ = ["solve", "versions"]
 
@@ -40,7 +42,8 @@ def solve(
     scenario
         A scenario from :func:`~pursuit_nlp.scenario.load_scenario`.
     strategy, horizon, solver
-        Override the scenario's ``planner`` settings (validated the same way).
+        Override the scenario's ``planner`` settings, validated by the file's rules
+        (:func:`~pursuit_nlp.loading.with_planner`: a horizon only with ``receding``).
     progress
         Called with the number of steps done after each step.
 
@@ -57,11 +60,7 @@ def solve(
         For invalid overrides, or solver options that CasADi rejects.
     """
     t_start = time.perf_counter()
-    if strategy is not None or horizon is not None or solver is not None:
-        changes: dict[str, object] = {"strategy": strategy, "horizon": horizon, "solver": solver}
-        if strategy == "greedy" and horizon is None:
-            changes["horizon"] = 1
-        scenario = scenario.with_planner(**changes)
+    scenario = with_planner(scenario, strategy=strategy, horizon=horizon, solver=solver)
     t0 = time.perf_counter()
     objective = CoverageObjective(scenario)
     weights = objective.weights()
@@ -71,11 +70,12 @@ def solve(
     positions = p1.states @ scenario.dynamics.C.T
     values = objective.values(weights[1:], positions[1:])
     pl = scenario.planner
+    means, covs = all_target_moments(scenario)
     return RunResult(
         scenario=scenario.name,
         strategy=pl.strategy,
         solver=pl.solver,
-        horizon={"greedy": 1, "receding": pl.horizon, "full": scenario.steps}[pl.strategy],
+        horizon=pl.window(scenario.steps),
         states=p1.states,
         positions=positions,
         controls=p2.controls,
@@ -90,4 +90,7 @@ def solve(
         timings={"weights_s": t_weights, "build_s": p1.build_s, "solve_s": p1.solve_s,
                  "control_s": p2.solve_s, "total_s": time.perf_counter() - t_start},
         versions=versions(),
+        target_means=means,
+        target_covs=covs,
+        weights=weights,
     )

@@ -1,0 +1,298 @@
+"""Beliefs of closed-loop tracking: the measurement model and a point-mass Bayes filter.
+
+Measurement model (the ``tracking:`` section of a scenario)
+------------------------------------------------------------
+At every step ``t >= 1``, after the pursuers have moved, pursuer ``j`` detects target
+``i`` with probability ``f_j(||x_i - p_j||)`` (the sensing function of eq. 6 read as a
+detection probability), independently over pursuers and targets.  A detection yields
+a position measurement ``z = x_i + v``, ``v ~ N(0, R)``.  Simplifications, stated
+plainly: no false alarms, target identities are known (no data association), every
+detecting pursuer gets its own independent measurement, nothing is measured at
+``t = 0`` (the initial target states are known anyway).
+
+Belief: a point-mass filter on the planner's integration grid
+-------------------------------------------------------------
+Each target's belief is a vector of probability masses on the nodes of the planner's
+own grid plus one *outside* bin (mass that has left Q).  Why this representation:
+
+* the planner's weights are node masses already (eq. 13 on the grid), so a belief
+  predicted forward *is* the coverage weight of that target; summed over targets
+  (``aggregate``) it is the weight vector of the NLP, whose size does not depend on the
+  number of targets -- closed loop re-uses the same NLP as open loop;
+* missed detections multiply the belief by ``prod_j (1 - f_j(||q - p_j||))`` node by
+  node -- the negative information that a Gaussian (Kalman) belief cannot hold, and
+  that makes beliefs non-Gaussian and multi-modal;
+* it is deterministic given the measurements (a particle filter is not), so campaigns
+  are reproducible and cheap: one prediction is a small convolution.
+
+Prediction uses the Gaussian transition kernel of eq. 1: the mass of node ``q`` moves
+to the node masses of ``N(A q + B mu_w, B Sigma_w B^T)``, computed with
+:func:`~pursuit_nlp.masses.gaussian_masses` (so singular noise is handled the same way
+the planner's weights handle it).  With ``A = I`` on a midpoint grid the kernel is the
+same stencil for every node and prediction is a convolution (by FFT); otherwise a sparse
+``K x K`` matrix is built once per distinct target dynamics.
+
+Mass outside Q: mass the kernel carries out of Q goes to the outside bin and stays
+there (absorbing: a target that leaves Q is not followed back in).  The outside bin is
+not observed: a missed detection leaves it unchanged (likelihood 1) and a detection
+gives it likelihood 0 (the measurement is explained by the mass in Q).  The belief's
+mean and covariance are those of the mass in Q, renormalised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+
+from .masses import gaussian_masses
+from .quadrature import Quadrature, integration_grid
+from .scenario import Grid, Region, Scenario, Target
+from .sensing import miss_probability, sensing_function
+from .targets import psd_sqrt
+from .values import fingerprint
+from .weights import aggregate_weights
+
+__all__ = [
+    "Belief",
+    "BeliefFilter",
+    "Measurements",
+    "TransitionKernel",
+    "missed_detection_factor",
+    "simulate_measurements",
+]
+
+#: Node masses below this (in absolute value) are dropped from a sparse kernel.
+_SPARSE_TOL = 1e-15
+
+
+def missed_detection_factor(nodes: np.ndarray, positions: np.ndarray, lams: np.ndarray,
+                            f0s: np.ndarray, pursuers: np.ndarray | None = None) -> np.ndarray:
+    """``prod_j (1 - f_j(||q - p_j||))`` at every node: the likelihood of no detection.
+
+    ``pursuers`` (optional, boolean ``(n,)``) restricts the product to some pursuers.
+    """
+    pos = np.asarray(positions, dtype=float)
+    probs = [
+        sensing_function(np.sum((nodes - p) ** 2, axis=1), lams[j], f0s[j])
+        for j, p in enumerate(pos)
+        if pursuers is None or pursuers[j]
+    ]
+    return np.ones(nodes.shape[0]) * miss_probability(probs)
+
+
+@dataclass
+class Belief:
+    """Beliefs of all targets: node masses ``(N, K)`` and the outside bins ``(N,)``."""
+
+    masses: np.ndarray
+    outside: np.ndarray
+
+    def copy(self) -> Belief:
+        return Belief(self.masses.copy(), self.outside.copy())
+
+
+class TransitionKernel:
+    """The one-step transition of one target's belief (eq. 1) on a grid.
+
+    Parameters
+    ----------
+    target
+        The target (its ``A``, ``B``, ``w_mean``, ``w_cov``).
+    quad, region, grid
+        The integration grid, the box Q and the grid's settings.
+    """
+
+    def __init__(self, target: Target, quad: Quadrature, region: Region, grid: Grid) -> None:
+        A, B = np.asarray(target.A, dtype=float), np.asarray(target.B, dtype=float)
+        self.quad = quad
+        drift = B @ target.w_mean
+        noise = B @ target.w_cov @ B.T
+        noise = 0.5 * (noise + noise.T)
+        m = quad.dim
+        self.stencil: np.ndarray | None = None
+        self.matrix: sparse.csr_matrix | None = None
+        if np.array_equal(A, np.eye(m)) and grid.rule == "midpoint":
+            h = quad.cell_width
+            sd = np.sqrt(np.clip(np.diag(noise), 0.0, None))
+            r = np.ceil((6.5 * sd + np.abs(drift)) / h).astype(int) + 2
+            local = Region(-(r + 0.5) * h, (r + 0.5) * h)
+            lgrid = Grid(tuple(int(k) for k in 2 * r + 1), "midpoint")
+            lquad = integration_grid(local, lgrid)
+            S = gaussian_masses(lquad, local, drift[None], noise[None])[0]
+            self.stencil = S.reshape(lquad.shape)
+            self.radius = r
+        else:
+            K = quad.size
+            means = quad.nodes @ A.T + drift
+            rows = []
+            chunk = 256
+            for k in range(0, K, chunk):
+                blk = gaussian_masses(quad, region, means[k : k + chunk],
+                                      np.broadcast_to(noise, (min(chunk, K - k), m, m)).copy())
+                blk[np.abs(blk) < _SPARSE_TOL] = 0.0
+                rows.append(sparse.csr_matrix(blk))
+            self.matrix = sparse.vstack(rows).tocsr()   # (source, destination)
+
+    def predict(self, masses: np.ndarray) -> np.ndarray:
+        """Node masses one step on (mass leaving Q is dropped: the caller books it outside)."""
+        if self.stencil is not None:
+            spectra, fshape = _spectra([self], self.radius)
+            return _convolve(masses[None], self.quad.shape, spectra, fshape, self.radius)[0]
+        assert self.matrix is not None
+        return np.asarray(self.matrix.T @ masses).ravel()
+
+
+def _spectra(kernels: list[TransitionKernel], radius: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+    """The stencils' spectra, each padded into a box of half-width ``radius`` and to the
+    FFT size of the grid plus that box, for :func:`_convolve`."""
+    shape = np.array(kernels[0].quad.shape)
+    fshape = tuple(int(v) for v in shape + 2 * radius)
+    spectra = []
+    for k in kernels:
+        assert k.stencil is not None
+        box = np.zeros(tuple(int(v) for v in 2 * radius + 1))
+        box[tuple(slice(int(a - b), int(a + b) + 1) for a, b in zip(radius, k.radius, strict=True))] = k.stencil
+        spectra.append(np.fft.rfftn(box, fshape, axes=tuple(range(box.ndim))))
+    return np.stack(spectra), fshape
+
+
+def _convolve(masses: np.ndarray, shape: tuple[int, ...], spectra: np.ndarray, fshape: tuple[int, ...],
+              radius: np.ndarray) -> np.ndarray:
+    """Node masses ``(b, K)`` convolved with the stencils of ``spectra``, cropped to the grid."""
+    axes = tuple(range(1, len(shape) + 1))
+    grids = masses.reshape((masses.shape[0], *shape))
+    full = np.fft.irfftn(np.fft.rfftn(grids, fshape, axes=axes) * spectra, fshape, axes=axes)
+    crop = (slice(None), *(slice(int(r), int(r) + n) for r, n in zip(radius, shape, strict=True)))
+    return full[crop].reshape(masses.shape[0], -1)
+
+
+@dataclass
+class Measurements:
+    """What the fleet saw at one step: ``detected (N, n)`` bool, ``z (N, n, m)`` (NaN if none)."""
+
+    detected: np.ndarray
+    z: np.ndarray
+
+
+class BeliefFilter:
+    """Point-mass Bayes filter of every target's belief on the planner's grid.
+
+    Parameters
+    ----------
+    scenario
+        The scenario (targets, sensing, ``tracking.measurement_cov``).
+    quad
+        The integration grid (default: the scenario's).
+    """
+
+    def __init__(self, scenario: Scenario, quad: Quadrature | None = None) -> None:
+        self.scenario = scenario
+        self.quad = quad or integration_grid(scenario.region, scenario.grid)
+        self.R = scenario.measurement_cov
+        self.R_inv = np.linalg.pinv(self.R)
+        cache: dict[str, TransitionKernel] = {}
+        self.kernels: list[TransitionKernel] = []
+        for tg in scenario.targets:
+            key = fingerprint(tg.A, tg.B, tg.w_mean, tg.w_cov)  # the kernel does not depend on x0
+            if key not in cache:
+                cache[key] = TransitionKernel(tg, self.quad, scenario.region, scenario.grid)
+            self.kernels.append(cache[key])
+
+    def initial(self) -> Belief:
+        """The beliefs at ``t = 0``: each target's known ``x_0`` (a point mass, deposited on nodes)."""
+        sc = self.scenario
+        x0 = np.array([tg.x0 for tg in sc.targets], dtype=float)
+        masses = gaussian_masses(self.quad, sc.region, x0, np.zeros((sc.n_targets, sc.dim, sc.dim)))
+        return Belief(masses, 1.0 - masses.sum(axis=1))
+
+    def _batch(self) -> None:
+        """Spectra of the stencils, padded to one common size, for a batched FFT convolution."""
+        conv = [i for i, k in enumerate(self.kernels) if k.stencil is not None]
+        self._conv = np.array(conv, dtype=np.intp)
+        if conv:
+            self._R = np.max([self.kernels[i].radius for i in conv], axis=0)
+            self._spectra, self._fshape = _spectra([self.kernels[i] for i in conv], self._R)
+
+    def predict(self, belief: Belief) -> Belief:
+        """Chapman-Kolmogorov step with the targets' dynamics (eq. 1)."""
+        if not hasattr(self, "_conv"):
+            self._batch()
+        new = np.empty_like(belief.masses)
+        conv = self._conv
+        if conv.size:
+            new[conv] = _convolve(belief.masses[conv], self.quad.shape, self._spectra, self._fshape, self._R)
+        for i, (k, b) in enumerate(zip(self.kernels, belief.masses, strict=True)):
+            if k.stencil is None:
+                new[i] = k.predict(b)
+        lost = belief.masses.sum(axis=1) - new.sum(axis=1)
+        return Belief(new, belief.outside + lost)
+
+    def update(self, belief: Belief, positions: np.ndarray, meas: Measurements) -> Belief:
+        """Bayes' rule with the detections *and* the missed detections of one step.
+
+        The likelihood of target ``i`` at node ``q`` is
+        ``prod_{j detects} f_j(q) N(z_ij; q, R) * prod_{j misses} (1 - f_j(q))``.
+        """
+        sc = self.scenario
+        nodes = self.quad.nodes
+        out = belief.copy()
+        pos = np.asarray(positions, dtype=float)
+        f = sensing_function(np.sum((nodes[None] - pos[:, None]) ** 2, axis=-1),
+                             sc.lambdas[:, None], sc.f0s[:, None])                  # (n, K)
+        for i in range(sc.n_targets):
+            det = np.asarray(meas.detected[i], dtype=bool)
+            miss = np.ones(nodes.shape[0]) * miss_probability(list(f[~det]))
+            if not det.any():
+                b = belief.masses[i] * miss
+                Z = b.sum() + belief.outside[i]
+                if Z > 0:
+                    out.masses[i], out.outside[i] = b / Z, belief.outside[i] / Z
+                continue
+            logl = np.log(np.maximum(miss, 1e-300))
+            for j in np.flatnonzero(det):
+                logl += np.log(np.maximum(f[j], 1e-300))
+                diff = nodes - meas.z[i, j]
+                logl -= 0.5 * np.sum((diff @ self.R_inv) * diff, axis=1)
+            b = belief.masses[i] * np.exp(logl - logl.max())
+            Z = b.sum()
+            if Z > 1e-300:
+                out.masses[i], out.outside[i] = b / Z, 0.0
+            else:  # the belief had no mass where the target was seen: restart from the measurements
+                zs = meas.z[i, det]
+                init = gaussian_masses(self.quad, sc.region, zs.mean(axis=0)[None], (self.R / det.sum())[None])[0]
+                out.masses[i], out.outside[i] = init / max(init.sum(), 1e-300), 0.0
+        return out
+
+    def moments(self, belief: Belief) -> tuple[np.ndarray, np.ndarray]:
+        """Means ``(N, m)`` and covariances ``(N, m, m)`` of the mass in Q (renormalised)."""
+        nodes = self.quad.nodes
+        tot = belief.masses.sum(axis=1)
+        safe = np.where(np.abs(tot) > 1e-300, tot, 1.0)
+        mean = belief.masses @ nodes / safe[:, None]
+        diff = nodes[None] - mean[:, None]                                  # (N, K, m)
+        cov = np.einsum("nk,nka,nkb->nab", belief.masses, diff, diff) / safe[:, None, None]
+        return mean, cov
+
+    def weights(self, belief: Belief) -> np.ndarray:
+        """Coverage weights ``(K,)`` of one step from the beliefs (the scenario's ``aggregate``)."""
+        return aggregate_weights(belief.masses, self.scenario.aggregate)
+
+
+def simulate_measurements(scenario: Scenario, truth: np.ndarray, positions: np.ndarray,
+                          uniform: np.ndarray, normal: np.ndarray) -> Measurements:
+    """Detections and measurements of one step from true positions ``(N, m)``.
+
+    ``uniform (N, n)`` and ``normal (N, n, m)`` are the step's random draws: pursuer ``j``
+    detects target ``i`` when ``uniform[i, j] < f_j(||x_i - p_j||)``.
+    """
+    d2 = np.sum((truth[:, None, :] - positions[None, :, :]) ** 2, axis=-1)       # (N, n)
+    prob = sensing_function(d2, scenario.lambdas[None, :], scenario.f0s[None, :])
+    detected = uniform < prob
+    L = psd_sqrt(scenario.measurement_cov)
+    z = truth[:, None, :] + normal[..., : L.shape[1]] @ L.T
+    z[~detected] = np.nan
+    return Measurements(detected, z)
+
+

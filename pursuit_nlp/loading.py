@@ -1,0 +1,433 @@
+"""Reading a scenario: from a YAML file or a mapping to a validated :class:`~pursuit_nlp.scenario.Scenario`.
+
+Each section of the file has its reader here, built from the value readers of
+:mod:`pursuit_nlp.fields`; every bad value raises a
+:class:`~pursuit_nlp.exceptions.ScenarioError` whose message starts with the field's
+path (``targets.list[4].w_cov: ...``).  :func:`with_planner`, :func:`with_targets` and
+:func:`with_pursuers` make changed copies, checked by the same rules as the file.
+The file format is documented in ``docs/scenario.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Mapping
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .exceptions import ScenarioError
+from .fields import (
+    big,
+    choice,
+    integer,
+    kind,
+    mapping,
+    matrix,
+    number,
+    psd,
+    read_yaml,
+    show,
+    vector,
+)
+from .scenario import (
+    AGGREGATES,
+    DEFAULT_MEASUREMENT_VAR,
+    FILTERS,
+    MAX_GRID_BYTES,
+    RULES,
+    SOLVERS,
+    STRATEGIES,
+    Grid,
+    Planner,
+    Pursuer,
+    PursuerDynamics,
+    Region,
+    Scenario,
+    Sensing,
+    Target,
+    Tracking,
+)
+from .values import freeze, frozen_array, thaw
+
+__all__ = ["check_start", "load_scenario", "planner_section", "with_planner", "with_pursuers", "with_targets"]
+
+_NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any]) -> Scenario:
+    """Read and validate a scenario.
+
+    Parameters
+    ----------
+    source
+        Path of a YAML file (read with ``yaml.safe_load``), or an already parsed mapping.
+        Anything else (a list, ``None``, ...) is a ``ScenarioError`` like a file holding it.
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    ScenarioError
+        If the file cannot be read or parsed, or any value is invalid; the message
+        names the field by its path.
+    """
+    path: str | None = None
+    if isinstance(source, Mapping):
+        data: Any = source
+    elif isinstance(source, (str, os.PathLike)):
+        path = os.fspath(source)
+        data = read_yaml(path)
+    else:
+        raise ScenarioError(
+            "",
+            f"the scenario must be a mapping of keys to values (or a file path), not {kind(source)}",
+        )
+    if not isinstance(data, Mapping):
+        what = "nothing (the file is empty)" if data is None else kind(data)
+        raise ScenarioError("", f"the scenario must be a mapping of keys to values, not {what}")
+    default_name = Path(path).stem if path else "scenario"
+    return _scenario(data, default_name, path)
+
+
+
+def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) -> Scenario:
+    data = mapping(
+        data,
+        "",
+        ("region", "steps", "grid", "targets", "pursuers"),
+        ("name", "description", "aggregate", "planner", "control", "seed", "tracking"),
+    )
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+        rule = "a word of letters, digits, '.', '_' or '-' (it names the output folder)"
+        if "name" not in data:
+            raise ScenarioError(
+                "name",
+                f"is not given, and the file name {show(name)} cannot stand in for it: set name to {rule}",
+            )
+        raise ScenarioError("name", f"must be {rule}, not {show(name)}")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise ScenarioError("description", f"must be a string, not {kind(description)}")
+    region = _region(data["region"])
+    m = region.dim
+    steps = integer(data["steps"], "steps", 1)
+    grid = _grid(data["grid"], m, steps)
+    aggregate = choice(data.get("aggregate", "sum"), "aggregate", AGGREGATES)
+    targets = _targets(data["targets"], m)
+    dynamics, pursuers, radius = _pursuers(data["pursuers"], m)
+    planner = planner_section(data.get("planner", {}), steps)
+    weight = _control(data.get("control", {}), dynamics.input_dim)
+    seed = integer(data.get("seed", 0), "seed", 0)
+    tracking = _tracking(data["tracking"], m) if "tracking" in data else None
+    sc = Scenario(
+        name=name,
+        description=description,
+        region=region,
+        steps=steps,
+        grid=grid,
+        aggregate=aggregate,
+        targets=targets,
+        dynamics=dynamics,
+        pursuers=pursuers,
+        collision_radius=radius,
+        planner=planner,
+        control_weight=weight,
+        seed=seed,
+        source=source,
+        tracking=tracking,
+    )
+    check_start(sc)
+    return sc
+
+
+def _region(data: Any) -> Region:
+    data = mapping(data, "region", ("lower", "upper"), ())
+    lower = vector(data["lower"], "region.lower")
+    if lower.size > 3:
+        raise ScenarioError("region.lower", f"the region has dimension 1, 2 or 3, not {lower.size}")
+    upper = vector(data["upper"], "region.upper", lower.size, "the length of region.lower")
+    bad = np.flatnonzero(upper <= lower)
+    if bad.size:
+        i = int(bad[0])
+        raise ScenarioError(
+            f"region.upper[{i}]", f"must exceed region.lower[{i}] ({upper[i]:g} <= {lower[i]:g})"
+        )
+    return Region(lower, upper)
+
+
+def _grid(data: Any, m: int, steps: int) -> Grid:
+    data = mapping(data, "grid", ("cells",), ("rule",))
+    cells = data["cells"]
+    if isinstance(cells, int) and not isinstance(cells, bool):
+        counts = (integer(cells, "grid.cells", 1),) * m
+    else:
+        if not isinstance(cells, (list, tuple)):
+            raise ScenarioError("grid.cells", f"must be a list of {m} integers, not {kind(cells)}")
+        if len(cells) != m:
+            raise ScenarioError(
+                "grid.cells", f"must have one entry per dimension ({m}), not {len(cells)}"
+            )
+        counts = tuple(integer(c, f"grid.cells[{i}]", 1) for i, c in enumerate(cells))
+    grid = Grid(counts, choice(data.get("rule", "midpoint"), "grid.rule", RULES))
+    need = 8 * grid.n_nodes * (steps + m + 4)  # exact integers: no overflow, nothing allocated
+    if need > MAX_GRID_BYTES:
+        gib = f"{need / 1024**3:.1f}" if need < 10**18 else big(need // 1024**3)
+        raise ScenarioError(
+            "grid.cells",
+            f"{big(grid.n_nodes)} nodes over {big(steps)} steps need about {gib} GiB "
+            f"(limit {MAX_GRID_BYTES / 1024**3:.0f} GiB); use fewer cells or steps",
+        )
+    return grid
+
+
+
+def _targets(data: Any, m: int) -> tuple[Target, ...]:
+    data = mapping(data, "targets", ("list",), ("dynamics",))
+    default_A: np.ndarray = frozen_array(np.eye(m))
+    default_B: np.ndarray | None = None
+    if "dynamics" in data:
+        dyn = mapping(data["dynamics"], "targets.dynamics", (), ("A", "B"))
+        if "A" in dyn:
+            default_A = matrix(dyn["A"], "targets.dynamics.A", (m, m), "the region's dimension")
+        if "B" in dyn:
+            default_B = matrix(dyn["B"], "targets.dynamics.B", (m, None), "the region's dimension")
+    items = data["list"]
+    if not isinstance(items, list) or not items:
+        got = "an empty list" if isinstance(items, list) else kind(items)
+        raise ScenarioError("targets.list", f"must be a non-empty list of targets, not {got}")
+    targets = []
+    for i, item in enumerate(items):
+        path = f"targets.list[{i}]"
+        item = mapping(item, path, ("x0", "w_mean", "w_cov"), ("A", "B"))
+        A = (
+            matrix(item["A"], f"{path}.A", (m, m), "the region's dimension")
+            if "A" in item
+            else default_A
+        )
+        if "B" in item:
+            B = matrix(item["B"], f"{path}.B", (m, None), "the region's dimension")
+        elif default_B is not None:
+            B = default_B
+        else:
+            raise ScenarioError(f"{path}.B", "is required when targets.dynamics.B is not given")
+        p = B.shape[1]
+        x0 = vector(item["x0"], f"{path}.x0", m, "the region's dimension")
+        w_mean = vector(item["w_mean"], f"{path}.w_mean", p, "the columns of B")
+        w_cov = psd(item["w_cov"], f"{path}.w_cov", p, "the columns of B")
+        targets.append(Target(x0=x0, w_mean=w_mean, w_cov=w_cov, A=A, B=B))
+    return tuple(targets)
+
+
+def _sensing(data: Any, path: str, default: Sensing | None) -> Sensing:
+    data = mapping(data, path, (), ("lambda", "f0"))
+    if "lambda" in data:
+        lam = number(data["lambda"], f"{path}.lambda")
+        if lam <= 0:
+            raise ScenarioError(f"{path}.lambda", f"must be positive, not {lam:g}")
+    elif default is not None:
+        lam = default.lam
+    else:
+        raise ScenarioError(f"{path}.lambda", "is required")
+    f0 = number(data["f0"], f"{path}.f0") if "f0" in data else (default.f0 if default else 1.0)
+    if not 0.0 < f0 <= 1.0:
+        raise ScenarioError(f"{path}.f0", f"must lie in (0, 1], not {f0:g}")
+    return Sensing(lam, f0)
+
+
+def _pursuer_dynamics(data: Any, m: int) -> PursuerDynamics:
+    dyn = mapping(data, "pursuers.dynamics", ("A", "B", "u_lower", "u_upper"), ("position",))
+    A = matrix(dyn["A"], "pursuers.dynamics.A")
+    d = A.shape[0]
+    if A.shape[1] != d:
+        raise ScenarioError(
+            "pursuers.dynamics.A", f"must be square, not {A.shape[0]} x {A.shape[1]}"
+        )
+    B = matrix(dyn["B"], "pursuers.dynamics.B", (d, None), "the rows of A")
+    r = B.shape[1]
+    lo = vector(dyn["u_lower"], "pursuers.dynamics.u_lower", r, "the columns of B")
+    hi = vector(dyn["u_upper"], "pursuers.dynamics.u_upper", r, "the columns of B")
+    bad = np.flatnonzero(hi < lo)
+    if bad.size:
+        i = int(bad[0])
+        raise ScenarioError(
+            f"pursuers.dynamics.u_upper[{i}]",
+            f"must not be below u_lower[{i}] ({hi[i]:g} < {lo[i]:g})",
+        )
+    if dyn.get("position") is None:
+        if d != m:
+            raise ScenarioError(
+                "pursuers.dynamics.position",
+                f"is required when the state dimension ({d}) differs from the region's ({m})",
+            )
+        C = frozen_array(np.eye(m))
+    else:
+        C = matrix(
+            dyn["position"],
+            "pursuers.dynamics.position",
+            (m, d),
+            "region dimension x state dimension",
+        )
+    return PursuerDynamics(A=A, B=B, u_lower=lo, u_upper=hi, C=C)
+
+
+def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], float]:
+    data = mapping(data, "pursuers", ("dynamics", "list"), ("sensing", "collision_radius"))
+    dynamics = _pursuer_dynamics(data["dynamics"], m)
+    d = dynamics.state_dim
+    default = _sensing(data["sensing"], "pursuers.sensing", None) if "sensing" in data else None
+    radius = number(data.get("collision_radius", 0.0), "pursuers.collision_radius")
+    if radius < 0:
+        raise ScenarioError("pursuers.collision_radius", f"must be at least 0, not {radius:g}")
+    items = data["list"]
+    if not isinstance(items, list) or not items:
+        got = "an empty list" if isinstance(items, list) else kind(items)
+        raise ScenarioError("pursuers.list", f"must be a non-empty list of pursuers, not {got}")
+    pursuers = []
+    for i, item in enumerate(items):
+        path = f"pursuers.list[{i}]"
+        item = mapping(item, path, ("s0",), ("sensing",))
+        s0 = vector(item["s0"], f"{path}.s0", d, "the state dimension")
+        if "sensing" in item:
+            sensing = _sensing(item["sensing"], f"{path}.sensing", default)
+        elif default is not None:
+            sensing = default
+        else:
+            raise ScenarioError(f"{path}.sensing", "is required when pursuers.sensing is not given")
+        pursuers.append(Pursuer(s0=s0, sensing=sensing))
+    return dynamics, tuple(pursuers), radius
+
+
+def check_start(sc: Scenario) -> None:
+    """Initial positions must lie in Q and keep the collision radius (a planned
+    trajectory could not otherwise satisfy the constraints from the start)."""
+    with np.errstate(
+        over="ignore", invalid="ignore"
+    ):  # huge finite entries give inf or nan: outside
+        pos = sc.initial_positions
+    for i, p in enumerate(pos):
+        if not sc.region.contains(p, tol=1e-12):
+            shown = ", ".join(f"{x:g}" for x in p)
+            raise ScenarioError(
+                f"pursuers.list[{i}].s0", f"starts outside the region (position {shown})"
+            )
+    r = sc.collision_radius
+    for i in range(len(pos)):
+        for j in range(i):
+            with np.errstate(over="ignore"):
+                dist = float(np.linalg.norm(pos[i] - pos[j]))
+            if dist < r - 1e-12:
+                raise ScenarioError(
+                    f"pursuers.list[{i}].s0",
+                    f"starts {dist:.3g} from pursuer {j}, closer than collision_radius {r:g}",
+                )
+
+
+
+
+def planner_section(data: Any, steps: int) -> Planner:
+    """The ``planner`` section; a horizon is only for the receding strategy."""
+    data = {} if data is None else data  # an empty section means the defaults
+    data = mapping(data, "planner", (), ("strategy", "horizon", "solver", "max_iter", "options"))
+    strategy = choice(data.get("strategy", "greedy"), "planner.strategy", STRATEGIES)
+    horizon = integer(data.get("horizon", 1), "planner.horizon", 1)
+    if horizon > steps:
+        raise ScenarioError(
+            "planner.horizon", f"must not exceed steps ({steps}), not {show(horizon)}"
+        )
+    if strategy != "receding":
+        window = Planner(strategy).window(steps)
+        if "horizon" in data and horizon != window:
+            raise ScenarioError(
+                "planner.horizon",
+                f"is used by the receding strategy only ({strategy} plans {window} "
+                f"step{'s' if window > 1 else ''} at a time); remove it or use strategy receding",
+            )
+        horizon = 1
+    solver = choice(data.get("solver", "ipopt"), "planner.solver", SOLVERS)
+    max_iter = integer(data.get("max_iter", 200), "planner.max_iter", 1)
+    options = data.get("options", {})
+    if options is None:
+        options = {}
+    if not isinstance(options, Mapping):
+        raise ScenarioError(
+            "planner.options", f"must be a mapping of option names to values, not {kind(options)}"
+        )
+    for key in options:
+        if not isinstance(key, str):
+            raise ScenarioError("planner.options", f"option names must be strings, not {show(key)}")
+    return Planner(strategy, horizon, solver, max_iter, freeze(dict(options)))
+
+
+def _control(data: Any, r: int) -> np.ndarray:
+    data = {} if data is None else data  # an empty section means the defaults
+    data = mapping(data, "control", (), ("weight",))
+    w = data.get("weight", 1.0)
+    if isinstance(w, (list, tuple)):
+        W = psd(w, "control.weight", r, "the input dimension")
+    else:
+        x = number(w, "control.weight")
+        if x < 0:
+            raise ScenarioError("control.weight", f"must be at least 0, not {x:g}")
+        W = frozen_array(x * np.eye(r))
+    return W
+
+
+def _tracking(data: Any, m: int) -> Tracking:
+    data = {} if data is None else data  # an empty section means the defaults
+    data = mapping(data, "tracking", (), ("measurement_cov", "filter"))
+    if "measurement_cov" in data:
+        R = psd(data["measurement_cov"], "tracking.measurement_cov", m, "the region's dimension")
+    else:
+        R = frozen_array(DEFAULT_MEASUREMENT_VAR * np.eye(m))
+    filter_kind = choice(data.get("filter", "point-mass"), "tracking.filter", FILTERS)
+    return Tracking(R, filter_kind)
+
+
+# ---------------------------------------------------------------------------
+# Changed copies, checked like the file
+
+
+def with_planner(scenario: Scenario, **changes: Any) -> Scenario:
+    """A copy with some planner settings changed (``None`` leaves a setting as it is),
+    validated like the file's ``planner`` section.
+
+    Changing the strategy to one without a horizon (``greedy``, ``full``) drops the
+    current horizon; giving one with such a strategy is a
+    :class:`~pursuit_nlp.exceptions.ScenarioError` for ``planner.horizon``, as in a file.
+    """
+    pl = scenario.planner
+    data: dict[str, Any] = {
+        "strategy": pl.strategy,
+        "horizon": pl.horizon,
+        "solver": pl.solver,
+        "max_iter": pl.max_iter,
+        "options": thaw(pl.options),
+    }
+    given = {k: v for k, v in changes.items() if v is not None}
+    if given.get("strategy", "receding") != "receding" and "horizon" not in given:
+        del data["horizon"]
+    data.update(given)
+    return replace(scenario, planner=planner_section(data, scenario.steps))
+
+
+def with_targets(scenario: Scenario, targets: tuple[Target, ...]) -> Scenario:
+    """A copy with another list of targets."""
+    if not targets:
+        raise ScenarioError("targets.list", "must hold at least one target")
+    return replace(scenario, targets=tuple(targets))
+
+
+def with_pursuers(scenario: Scenario, pursuers: tuple[Pursuer, ...]) -> Scenario:
+    """A copy with another list of pursuers, re-checked for region and spacing."""
+    if not pursuers:
+        raise ScenarioError("pursuers.list", "must hold at least one pursuer")
+    sc = replace(scenario, pursuers=tuple(pursuers))
+    check_start(sc)
+    return sc

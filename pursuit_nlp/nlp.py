@@ -1,0 +1,368 @@
+"""P1 over one window of steps, as a parametric CasADi NLP built once and re-solved.
+
+Over a window of ``L`` steps the decision variables are every pursuer's states and
+inputs; the constraints are the dynamics ``s_{t+1} = A s_t + B u_t`` with
+``u in [u_lower, u_upper]`` (the one-step reach set of eq. 5), positions ``C s`` inside
+Q, and ``||p_i - p_j||^2 >= r_min^2`` for every pair and step.  The objective is
+``-sum_t H_t(C s_t)`` (eq. 13).
+
+The current states, the coverage weights of the window, the sensing constants and the
+warm start change from solve to solve as parameters and initial guesses, never by
+rebuilding, and reach the solver through CasADi's buffer interface (in-place arrays, no
+conversion).  Steps of a window that lie beyond the last step (``receding`` near the end)
+get zero weights, fixed (coasting) inputs and no region or collision constraints, so one
+NLP serves every window.  IPOPT can also start from the previous solve's multipliers
+(a warm-start twin of the solver).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from . import status as st
+from .objective import CoverageObjective
+from .scenario import Planner, Scenario
+from .solver_options import IPOPT_WARM_START, option_error, solver_defaults
+from .values import thaw
+
+__all__ = ["StepRecord", "WindowProblem", "WindowSolution"]
+
+
+@dataclass
+class StepRecord:
+    """What happened in one solve (and, for applied steps, which fallback if any)."""
+
+    status: str
+    raw_status: str
+    iterations: int
+    solve_s: float
+    fallback: str | None = None
+
+
+@dataclass
+class WindowSolution:
+    """A window solve's iterate and record."""
+
+    states: np.ndarray  # (L, n, d)
+    inputs: np.ndarray  # (L, n, r)
+    record: StepRecord
+
+
+class _Buffered:
+    """A CasADi solver called through its buffer interface.
+
+    Its inputs and outputs are the arrays of ``io``, read and written in place: a call with
+    NumPy arguments converts every entry, which for a thousand parameters costs more than
+    an SQP iteration.
+    """
+
+    def __init__(self, solver: ca.Function) -> None:
+        self.io = {name: np.zeros(solver.nnz_in(i)) for i, name in enumerate(solver.name_in())}
+        self.io.update({name: np.zeros(solver.nnz_out(i)) for i, name in enumerate(solver.name_out())})
+        self._buffer, self._trigger = solver.buffer()
+        # (CasADi's stubs spell out the C signature (pointer, size); Python passes a memoryview)
+        for i, name in enumerate(solver.name_in()):
+            self._buffer.set_arg(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
+        for i, name in enumerate(solver.name_out()):
+            self._buffer.set_res(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
+        self._totals: dict[str, float] = {}
+        self._stats: dict[str, Any] | None = None
+
+    def evaluate(self) -> None:
+        """Solve with the current ``io`` inputs; the outputs land in ``io``."""
+        self._stats = None
+        self._trigger()
+        try:
+            stats = dict(self._buffer.stats())
+        except RuntimeError:
+            return
+        # the buffer's timers and call counters add up over its calls: keep this call's share
+        for key, value in stats.items():
+            if key.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(value, (int, float)):
+                stats[key] = value - self._totals.get(key, 0)
+                self._totals[key] = value
+        self._stats = stats
+
+    def stats(self) -> dict[str, Any]:
+        """Statistics of the last :meth:`evaluate` (RuntimeError when the solver gave none)."""
+        if self._stats is None:
+            raise RuntimeError("no statistics for the last solve")
+        return dict(self._stats)
+
+
+def _with_gradient(value: ca.Function, gradient: ca.Function) -> ca.Function:
+    """``value`` with its Jacobian supplied by ``gradient`` (compiled code has no AD of its own).
+
+    Only ``P`` is differentiable; the weights and the sensing constants are parameters.
+    """
+    ins = [ca.MX.sym(value.name_in(i), value.sparsity_in(i)) for i in range(value.n_in())]
+    out = ca.MX.sym("out_H", 1)
+    rest = [ca.MX(1, value.nnz_in(i)) for i in range(1, value.n_in())]
+    names = [f"jac_H_{value.name_in(i)}" for i in range(value.n_in())]
+    jac = ca.Function(
+        "jac_coverage_ad", [*ins, out], [gradient(*ins)[1].T, *rest],
+        [*[value.name_in(i) for i in range(value.n_in())], "out_H"], names,
+    )
+    diff = [True] + [False] * (value.n_in() - 1)
+    return ca.Function(
+        "coverage_ad", ins, [value(*ins)], [value.name_in(i) for i in range(value.n_in())], ["H"],
+        {"custom_jacobian": jac, "jac_penalty": 0, "is_diff_in": diff},
+    )
+
+
+class WindowProblem:
+    """P1 over a window of ``length`` steps, built once and re-solved with parameters.
+
+    Parameters
+    ----------
+    scenario
+        The problem: dynamics, region, collision radius, number of pursuers (its targets
+        and sensors are not read: they are parameters of every solve).
+    planner
+        The method: solver, iteration limit, options and strategy.
+    objective
+        The coverage objective (its grid and compiled derivatives).
+    length
+        Number of steps ``L`` in the window.
+
+    Attributes
+    ----------
+    normalise
+        Whether :meth:`solve` scales a window's weights down to one expected target in Q
+        per step where more are expected (True for sqpmethod, whose tolerances are
+        absolute).
+    """
+
+    def __init__(
+        self, scenario: Scenario, planner: Planner, objective: CoverageObjective, length: int
+    ) -> None:
+        t0 = time.perf_counter()
+        dyn = scenario.dynamics
+        self.dynamics, self.region, self.radius = dyn, scenario.region, scenario.collision_radius
+        self.length = length
+        self.n, self.d, self.r, self.m = scenario.n_pursuers, dyn.state_dim, dyn.input_dim, scenario.dim
+        self.identity_position = self.d == self.m and np.array_equal(dyn.C, np.eye(self.m))
+        n = self.n
+        self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)] if self.radius > 0 else []
+        self._nx_states = length * n * self.d
+        nlp, funcs, self.compiled = self._formulate(objective)
+        self.solver = self._nlpsol(planner, nlp, funcs, f"p1_window{length}", {})
+        self._cold = _Buffered(self.solver)
+        # sqpmethod stops on absolute tolerances (tol_du on the Lagrangian's gradient), so
+        # where more than one target is expected in Q per step its windows are solved with
+        # the weights scaled down to one: the same accuracy per target, and about as many
+        # iterations, for 1 target or 10.  A positive factor does not move the optimum.
+        # (Scaling up as well would only chase targets that have all but left Q.)  IPOPT's
+        # test already scales the dual infeasibility by the multipliers' size.
+        self.normalise = planner.solver == "sqpmethod"
+        self._warm: _Buffered | None = None
+        if planner.solver == "ipopt" and planner.strategy != "full":
+            # A twin that starts from the previous solve's multipliers with a small barrier
+            # parameter: IPOPT then needs markedly fewer iterations per step.
+            name = f"p1_window{length}_warm"
+            self._warm = _Buffered(self._nlpsol(planner, nlp, funcs, name, IPOPT_WARM_START))
+        self._last = self._cold
+        self._bounds_cache: dict[int, tuple[np.ndarray, ...]] = {}
+        self.build_s = time.perf_counter() - t0
+
+    def _formulate(
+        self, objective: CoverageObjective
+    ) -> tuple[dict[str, ca.MX], dict[str, ca.Function], bool]:
+        """The NLP's expressions and its derivative functions, and whether they are compiled."""
+        L, n, d, r = self.length, self.n, self.d, self.r
+        S = [[ca.MX.sym(f"s_{t}_{i}", d) for i in range(n)] for t in range(L)]
+        U = [[ca.MX.sym(f"u_{t}_{i}", r) for i in range(n)] for t in range(L)]
+        s_prev = ca.MX.sym("s_prev", n * d)
+        W = ca.MX.sym("W", objective.quad.size, L)
+        lam, f0 = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
+        x = ca.vertcat(*[S[t][i] for t in range(L) for i in range(n)],
+                       *[U[t][i] for t in range(L) for i in range(n)])
+        p = ca.vertcat(s_prev, ca.vec(W), lam, f0)
+        g, positions = self._constraints(S, U, s_prev)
+        (val_c, grad_fn, hess_fn), compiled = objective.derivatives()
+        val_fn = _with_gradient(val_c, grad_fn)
+        # The objective -sum_t H(P_t, W_t) and its derivatives, assembled from the
+        # coverage functions' own gradient and Hessian: P_t = M_t x is linear in x, so
+        # grad = -sum M_t^T dH and hess = -sum M_t^T d2H M_t (block diagonal over steps).
+        # The gradient function returns the value as well: grad_f / jac_fg take f from it.
+        f, f_g = ca.MX(0), ca.MX(0)
+        grad, hess_f = ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
+        for t, pos in enumerate(positions):
+            Pt = ca.horzcat(*pos)
+            Mt = ca.DM(ca.Function("M", [x], [ca.jacobian(ca.vec(Pt), x)])(0))
+            f = f - val_fn(Pt, W[:, t], lam, f0)
+            h_t, dh_t = grad_fn(Pt, W[:, t], lam, f0)
+            f_g = f_g - h_t
+            grad = grad - ca.mtimes(Mt.T, dh_t)
+            hess_f = hess_f - ca.mtimes([Mt.T, hess_fn(Pt, W[:, t], lam, f0), Mt])
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+        hess_l = lam_f * hess_f + ca.hessian(ca.dot(lam_g, g), x)[0]
+        lag = [x, p, lam_f, lam_g]
+        names = ["x", "p", "lam_f", "lam_g"]
+        funcs = {
+            "grad_f": ca.Function("nlp_grad_f", [x, p], [f_g, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"]),
+            "jac_fg": ca.Function("nlp_jac_fg", [x, p], [f_g, ca.densify(grad), g, ca.jacobian(g, x)],
+                                  ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"]),
+            "hess_triu": ca.Function("nlp_hess_l", lag, [ca.triu(hess_l)], names, ["triu_hess_gamma_x_x"]),
+            "hess": ca.Function("nlp_hess_l", lag, [hess_l], names, ["hess_gamma_x_x"]),
+        }
+        return {"x": x, "p": p, "f": f, "g": g}, funcs, compiled
+
+    def _constraints(
+        self, S: list[list[ca.MX]], U: list[list[ca.MX]], s_prev: ca.MX
+    ) -> tuple[ca.MX, list[list[ca.MX]]]:
+        """Dynamics, positions (when not the state itself) and collision constraints, step by
+        step, and each step's position expressions."""
+        n, d = self.n, self.d
+        A, B, C = ca.DM(self.dynamics.A), ca.DM(self.dynamics.B), ca.DM(self.dynamics.C)
+        g_parts, positions = [], []
+        for t in range(self.length):
+            prev = [s_prev[i * d : (i + 1) * d] for i in range(n)] if t == 0 else S[t - 1]
+            g_parts += [S[t][i] - ca.mtimes(A, prev[i]) - ca.mtimes(B, U[t][i]) for i in range(n)]
+            pos = [ca.mtimes(C, S[t][i]) for i in range(n)]
+            if not self.identity_position:
+                g_parts += pos
+            g_parts += [ca.sumsqr(pos[i] - pos[j]) for i, j in self.pairs]
+            positions.append(pos)
+        return ca.vertcat(*g_parts), positions
+
+    def _nlpsol(
+        self, planner: Planner, nlp: dict[str, ca.MX], funcs: dict[str, ca.Function], name: str,
+        extra: Any,
+    ) -> ca.Function:
+        """The CasADi solver of ``nlp`` with the planner's settings (its options last)."""
+        opts: dict[str, Any] = solver_defaults(planner.solver, planner.max_iter)
+        opts["calc_lam_p"] = False  # no sensitivities to the parameters are needed
+        if planner.solver == "sqpmethod" and planner.strategy == "full":
+            # started from the greedy plan, the first step is ~0 but brings the duals; without a
+            # second iteration sqpmethod stops on the tiny step before checking them
+            opts["min_iter"] = 2
+        if planner.solver == "ipopt":
+            opts.update(grad_f=funcs["grad_f"], hess_lag=funcs["hess_triu"])
+        else:
+            opts.update(jac_fg=funcs["jac_fg"], hess_lag=funcs["hess"])
+        options = thaw(planner.options)
+        opts.update(extra)
+        opts.update(options)
+        try:
+            return ca.nlpsol(name, planner.solver, nlp, opts)
+        except RuntimeError as exc:
+            raise option_error(planner.solver, options, str(exc)) from None
+
+    def stats(self) -> dict[str, Any]:
+        """The solver's statistics of the last :meth:`solve`."""
+        return self._last.stats()
+
+    def multipliers(self) -> tuple[np.ndarray, np.ndarray]:
+        """The last solve's multipliers of the bounds and of the constraints (copies)."""
+        return self._last.io["lam_x"].copy(), self._last.io["lam_g"].copy()
+
+    def shift_multipliers(self, lam_x: np.ndarray, lam_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Multipliers moved one step on, as a window's plan is (last step repeated)."""
+        L, k = self.length, self._nx_states
+        parts = [lam_x[:k].reshape(L, -1), lam_x[k:].reshape(L, -1), lam_g.reshape(L, -1)]
+        moved = [np.concatenate([a[1:], a[-1:]]).ravel() for a in parts]
+        return np.concatenate(moved[:2]), moved[2]
+
+    def _bounds(self, active: int) -> tuple[np.ndarray, ...]:
+        """Bounds of x and g when the first ``active`` steps are live (cached: at most L sets)."""
+        if active not in self._bounds_cache:
+            self._bounds_cache[active] = self._make_bounds(active)
+        return self._bounds_cache[active]
+
+    def _make_bounds(self, active: int) -> tuple[np.ndarray, ...]:
+        L, n, d, r, dyn = self.length, self.n, self.d, self.r, self.dynamics
+        lo, hi = self.region.lower, self.region.upper
+        s_lo = np.full((L, n, d), -np.inf)
+        s_hi = np.full((L, n, d), np.inf)
+        if self.identity_position:
+            s_lo[:active] = lo
+            s_hi[:active] = hi
+        u_lo = np.broadcast_to(dyn.u_lower, (L, n, r)).copy()
+        u_hi = np.broadcast_to(dyn.u_upper, (L, n, r)).copy()
+        # steps past the end: inputs fixed (coasting), so those variables are determined
+        u_lo[active:] = dyn.coast_input
+        u_hi[active:] = dyn.coast_input
+        lbx = np.concatenate([s_lo.ravel(), u_lo.ravel()])
+        ubx = np.concatenate([s_hi.ravel(), u_hi.ravel()])
+        lbg, ubg = [], []
+        for t in range(L):
+            on = t < active
+            lbg.append(np.zeros(n * d))
+            ubg.append(np.zeros(n * d))
+            if not self.identity_position:
+                lbg.append(np.tile(lo, n) if on else np.full(n * self.m, -np.inf))
+                ubg.append(np.tile(hi, n) if on else np.full(n * self.m, np.inf))
+            lbg.append(np.full(len(self.pairs), self.radius**2 if on else -np.inf))
+            ubg.append(np.full(len(self.pairs), np.inf))
+        return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+
+    def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+        """Decision vector from states ``(L, n, d)`` and inputs ``(L, n, r)``."""
+        return np.concatenate([np.ravel(states), np.ravel(inputs)])
+
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States ``(L, n, d)`` and inputs ``(L, n, r)`` of a decision vector."""
+        k = self._nx_states
+        return x[:k].reshape(self.length, self.n, self.d), x[k:].reshape(self.length, self.n, self.r)
+
+    def solve(
+        self,
+        s_prev: np.ndarray,
+        weights: np.ndarray,
+        active: int,
+        x0: np.ndarray,
+        sensing: tuple[np.ndarray, np.ndarray],
+        warm: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> WindowSolution:
+        """Solve the window from states ``s_prev`` ``(n, d)`` with weights ``(>= active, K)``.
+
+        Only the first ``active`` steps carry weight and constraints (later rows are ignored).
+        ``sensing``: the pursuers' ``(lambda, f0)``; ``warm``: multipliers ``(lam_x, lam_g)``
+        to start from (used by IPOPT's warm-start twin; ignored by solvers without one).
+        """
+        lbx, ubx, lbg, ubg = self._bounds(active)
+        solver = self._cold if warm is None or self._warm is None else self._warm
+        io = solver.io
+        ns, n = s_prev.size, self.n
+        io["p"][:ns] = np.ravel(s_prev)
+        W = io["p"][ns : io["p"].size - 2 * n].reshape(self.length, -1)  # vec of (K, L) = rows of (L, K)
+        W[:active] = weights[:active]
+        W[active:] = 0.0
+        if self.normalise:
+            mass = float(W[:active].sum()) / active
+            if mass > 1.0:
+                W[:active] *= 1.0 / mass
+        io["p"][io["p"].size - 2 * n :] = np.concatenate([sensing[0], sensing[1]])
+        np.clip(x0, lbx, ubx, out=io["x0"])
+        x0 = io["x0"].copy()
+        for name, value in zip(("lbx", "ubx", "lbg", "ubg"), (lbx, ubx, lbg, ubg), strict=True):
+            io[name][:] = value
+        if warm is not None and solver is self._warm:
+            io["lam_x0"][:], io["lam_g0"][:] = warm
+        self._last = solver
+        return self._run(solver, x0)
+
+    def _run(self, solver: _Buffered, x0: np.ndarray) -> WindowSolution:
+        """Call the solver on its prepared buffers; its iterate and record."""
+        t0 = time.perf_counter()
+        stats: dict[str, Any]
+        try:
+            solver.evaluate()
+            x = solver.io["x"].copy()
+        except RuntimeError as exc:  # a solver that throws instead of returning a status
+            x, stats = x0, {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False}
+        else:
+            try:
+                stats = solver.stats()
+            except RuntimeError:  # e.g. sqpmethod stopped by a failed convexification
+                stats = {"return_status": "no_status", "success": False}
+        elapsed = time.perf_counter() - t0
+        status, raw = st.classify(stats)
+        states, inputs = self.unpack(x)
+        return WindowSolution(states, inputs, StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed))

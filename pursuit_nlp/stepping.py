@@ -1,0 +1,146 @@
+"""The one step-advance of the fleet: solve a window, check its answer, fall back, apply.
+
+Open loop (:func:`pursuit_nlp.planner.plan`) and closed loop
+(:class:`pursuit_nlp.episodes.EpisodeRunner`) move the fleet the same way, through
+:meth:`Stepper.advance`:
+
+1. solve the window from the current states, starting from the last window's plan moved
+   on a step (and, for IPOPT, from its multipliers);
+2. if that did not converge and the start was a plan (not coasting), solve once more from
+   coasting: a warm start can leave an SQP stuck;
+3. apply the first step (all of them for a window that is applied whole): the solver's
+   step if it converged and is feasible, else the first feasible fallback
+   (:class:`~pursuit_nlp.fallbacks.Fallbacks`), recorded by name;
+4. apply exactly what the pursuers can do: inputs clipped into U, states re-simulated from
+   the dynamics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import status as st
+from .fallbacks import Fallbacks
+from .nlp import StepRecord, WindowProblem, WindowSolution
+from .scenario import PursuerDynamics, Scenario
+
+__all__ = ["AppliedStep", "Stepper", "coast", "shift"]
+
+
+def coast(dynamics: PursuerDynamics, s0: np.ndarray, length: int) -> tuple[np.ndarray, np.ndarray]:
+    """States ``(length, n, d)`` and inputs ``(length, n, r)`` of coasting from ``s0``."""
+    n = s0.shape[0]
+    u = np.broadcast_to(dynamics.coast_input, (length, n, dynamics.input_dim)).copy()
+    states = np.empty((length, *s0.shape))
+    s = s0
+    for k in range(length):
+        s = s @ dynamics.A.T + u[k] @ dynamics.B.T
+        states[k] = s
+    return states, u
+
+
+def shift(states: np.ndarray, inputs: np.ndarray, dynamics: PursuerDynamics) -> tuple[np.ndarray, np.ndarray]:
+    """A window's plan moved one step on: its first step dropped, its last input repeated.
+
+    For ``greedy`` that is the step just taken, repeated: pursuers that follow their
+    targets keep much of their heading, which saves iterations.
+    """
+    u_last = inputs[-1:]
+    s = np.concatenate([states[1:], (states[-1] @ dynamics.A.T + u_last[0] @ dynamics.B.T)[None]])
+    return s, np.concatenate([inputs[1:], u_last])
+
+
+@dataclass
+class AppliedStep:
+    """One step as applied: the fleet's new states ``(n, d)``, its inputs ``(n, r)``, and the
+    record of the solve (with the fallback used, if any)."""
+
+    state: np.ndarray
+    inputs: np.ndarray
+    record: StepRecord
+
+
+class Stepper:
+    """Moves a fleet window by window with one :class:`~pursuit_nlp.nlp.WindowProblem`.
+
+    Parameters
+    ----------
+    scenario
+        The scenario (dynamics, constraints, sensors).
+    problem
+        The window NLP.
+    retry
+        Whether a solve that did not converge from a plan is tried again from coasting
+        (not for a window applied whole, whose caller keeps a fallback plan of its own).
+    """
+
+    def __init__(self, scenario: Scenario, problem: WindowProblem, *, retry: bool = True) -> None:
+        self.dynamics = scenario.dynamics
+        self.problem = problem
+        self.fallbacks = Fallbacks(scenario)
+        self.sensing = (scenario.lambdas, scenario.f0s)
+        self.retry = retry
+        self.solve_s = 0.0
+        self._guess: tuple[np.ndarray, np.ndarray] | None = None
+        self._coasting = True
+        self._planned = False
+        self._multipliers: tuple[np.ndarray, np.ndarray] | None = None
+
+    def start(self, guess: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Begin a new run; its first window starts from ``guess`` (states, inputs of the
+        window), or from coasting."""
+        self._guess, self._coasting = guess, guess is None
+        self._planned = False
+        self._multipliers = None
+
+    def _solve(self, s_prev: np.ndarray, weights: np.ndarray, active: int) -> WindowSolution:
+        problem = self.problem
+        if self._guess is None:
+            self._guess = coast(self.dynamics, s_prev, problem.length)
+        x0 = problem.pack(*self._guess)
+        sol = problem.solve(s_prev, weights, active, x0, self.sensing, warm=self._multipliers)
+        self.solve_s += sol.record.solve_s
+        if sol.record.status in st.CONVERGED or not self.retry or self._coasting:
+            return sol
+        x0 = problem.pack(*coast(self.dynamics, s_prev, problem.length))
+        again = problem.solve(s_prev, weights, active, x0, self.sensing)
+        self.solve_s += again.record.solve_s
+        again.record.iterations += sol.record.iterations
+        return again if again.record.status in st.CONVERGED else sol
+
+    def advance(self, s_prev: np.ndarray, weights: np.ndarray, active: int, apply: int = 1) -> list[AppliedStep]:
+        """Solve the window from ``s_prev`` with ``weights`` (its first ``active`` rows live)
+        and apply its first ``apply`` steps; returns them as applied."""
+        sol = self._solve(s_prev, weights, active)
+        good = sol.record.status in st.CONVERGED
+        previous = self._guess if self._planned and self.retry else None
+        applied: list[AppliedStep] = []
+        s = s_prev
+        for k in range(apply):
+            candidates = [("iterate", sol.states[k], sol.inputs[k])]
+            if not good and previous is not None:
+                candidates.append(("previous_plan", previous[0][k], previous[1][k]))
+            name: str | None = None
+            u_new = sol.inputs[k]
+            if not (good and self.fallbacks.feasible(s, sol.states[k], sol.inputs[k])):
+                name, _, u_new = self.fallbacks.step(s, candidates, sol.states[k] @ self.dynamics.C.T)
+                if name == "iterate" and not good:
+                    name = "iterate_feasible"
+                good = False  # later steps of the window no longer start where it planned
+            u_new = np.clip(u_new, self.dynamics.u_lower, self.dynamics.u_upper)
+            s = s @ self.dynamics.A.T + u_new @ self.dynamics.B.T
+            rec = sol.record
+            if k > 0:
+                rec = StepRecord(rec.status, rec.raw_status, 0, 0.0)
+            applied.append(AppliedStep(s, u_new, StepRecord(rec.status, rec.raw_status, rec.iterations,
+                                                            rec.solve_s, name)))
+        self._guess = shift(sol.states, sol.inputs, self.dynamics)
+        self._coasting, self._planned = False, True
+        # the multipliers are worth starting from only after a clean solve
+        self._multipliers = None
+        if good:
+            lam = self.problem.multipliers()
+            self._multipliers = self.problem.shift_multipliers(*lam) if self.problem.length > 1 else lam
+        return applied
