@@ -15,11 +15,20 @@ from .studies import DEFAULT_REPEATS, STUDIES
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
-    parser.add_argument("study", choices=[*STUDIES, "all", "report"],
-                        help="which study to run ('all': every one; 'report': rewrite the README only)")
-    parser.add_argument("--repeats", type=int, default=None,
-                        help="timed runs per configuration (default: 5, 3 for scale)")
-    parser.add_argument("--out", type=Path, default=RESULTS, help=f"output folder (default: {RESULTS})")
+    parser.add_argument(
+        "study",
+        choices=[*STUDIES, "all", "report"],
+        help="which study to run ('all': every one; 'report': rewrite the README only)",
+    )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=None,
+        help="timed runs per configuration (default: 5, 3 for scale)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=RESULTS, help=f"output folder (default: {RESULTS})"
+    )
     args = parser.parse_args(argv)
     if args.repeats is not None and args.repeats < 1:
         parser.error("--repeats must be at least 1")

@@ -17,7 +17,11 @@ __all__ = ["slsqp_greedy", "slsqp_step"]
 
 
 def slsqp_step(
-    scenario: Scenario, nodes: np.ndarray, weights: np.ndarray, s_prev: np.ndarray, x0: np.ndarray | None = None
+    scenario: Scenario,
+    nodes: np.ndarray,
+    weights: np.ndarray,
+    s_prev: np.ndarray,
+    x0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, bool]:
     """Maximise ``H(p)`` over one step from states ``s_prev`` ``(n, d)`` with SLSQP.
 
@@ -28,8 +32,12 @@ def slsqp_step(
     lams, f0s = scenario.lambdas, scenario.f0s
     base = s_prev @ dyn.A.T
     # reach set of a point mass with diagonal B: a box, cut by the region
-    lo = np.maximum(base + np.minimum(dyn.B @ dyn.u_lower, dyn.B @ dyn.u_upper), scenario.region.lower)
-    hi = np.minimum(base + np.maximum(dyn.B @ dyn.u_lower, dyn.B @ dyn.u_upper), scenario.region.upper)
+    lo = np.maximum(
+        base + np.minimum(dyn.B @ dyn.u_lower, dyn.B @ dyn.u_upper), scenario.region.lower
+    )
+    hi = np.minimum(
+        base + np.maximum(dyn.B @ dyn.u_lower, dyn.B @ dyn.u_upper), scenario.region.upper
+    )
     pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
     r2 = scenario.collision_radius**2
 
@@ -53,12 +61,21 @@ def slsqp_step(
 
     start = np.clip(base if x0 is None else x0, lo, hi).ravel()
     constraints = [{"type": "ineq", "fun": cons, "jac": cons_jac}] if pairs and r2 > 0 else []
-    res = minimize(fun, start, jac=True, method="SLSQP", bounds=list(zip(lo.ravel(), hi.ravel(), strict=True)),
-                   constraints=constraints, options={"ftol": 1e-12, "maxiter": 200})
+    res = minimize(
+        fun,
+        start,
+        jac=True,
+        method="SLSQP",
+        bounds=list(zip(lo.ravel(), hi.ravel(), strict=True)),
+        constraints=constraints,
+        options={"ftol": 1e-12, "maxiter": 200},
+    )
     return res.x.reshape(n, m), -float(res.fun), bool(res.success)
 
 
-def slsqp_greedy(scenario: Scenario, nodes: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def slsqp_greedy(
+    scenario: Scenario, nodes: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The paper's greedy loop with SLSQP: positions ``(T+1, n, m)`` and objective ``(T,)``."""
     T = scenario.steps
     pos = np.empty((T + 1, scenario.n_pursuers, scenario.dim))

@@ -60,8 +60,16 @@ RESULTS = Path(__file__).resolve().parent / "results"
 #: The entries of ``RunResult.timings``.
 TIMINGS = ("weights_s", "build_s", "solve_s", "control_s", "total_s")
 #: The metrics of one ``pursuit_nlp.solve`` run (see :func:`run_solve`).
-SOLVE_METRICS = ("wall_s", *TIMINGS, "other_s", "per_solve_s", "per_iteration_s", "objective", "iterations",
-                 "failed_steps")
+SOLVE_METRICS = (
+    "wall_s",
+    *TIMINGS,
+    "other_s",
+    "per_solve_s",
+    "per_iteration_s",
+    "objective",
+    "iterations",
+    "failed_steps",
+)
 
 
 # ---------------------------------------------------------------------------
@@ -173,7 +181,9 @@ def stats(values: Iterable[float]) -> tuple[float, float, float]:
     return (float(np.median(v)), float(v.min()), float(v.max()))
 
 
-def summarize(raw: Sequence[dict[str, Any]], keys: Sequence[str], metrics: Sequence[str]) -> list[dict[str, Any]]:
+def summarize(
+    raw: Sequence[dict[str, Any]], keys: Sequence[str], metrics: Sequence[str]
+) -> list[dict[str, Any]]:
     """One row per configuration (the distinct values of ``keys``, in first-seen order).
 
     Each row holds the keys, ``runs`` (successful runs), ``errors`` (runs that raised),
@@ -252,12 +262,15 @@ def _progress(label: str, r: int, repeats: int, keys: dict[str, Any], m: dict[st
         tail = f"ERROR {m['error']}"
     else:
         t = m.get("wall_s", math.nan)
-        tail = f"{t:.3f} s" + ("" if m.get("success", True) else f" (not converged: {m.get('failed_steps')} steps)")
+        tail = f"{t:.3f} s" + (
+            "" if m.get("success", True) else f" (not converged: {m.get('failed_steps')} steps)"
+        )
     print(f"[{label} {r + 1}/{repeats}] {what}: {tail}", file=sys.stderr, flush=True)
 
 
-def run_solve(sc: Scenario, strategy: str | None = None, horizon: int | None = None,
-              solver: str | None = None) -> dict[str, Any]:
+def run_solve(
+    sc: Scenario, strategy: str | None = None, horizon: int | None = None, solver: str | None = None
+) -> dict[str, Any]:
     """One timed ``pursuit_nlp.solve`` call and what it reports.
 
     ``wall_s`` is the whole call timed here; ``other_s`` is ``total_s`` minus its four parts;
@@ -275,7 +288,8 @@ def run_solve(sc: Scenario, strategy: str | None = None, horizon: int | None = N
     out.update({k: float(res.timings.get(k, math.nan)) for k in TIMINGS})
     parts = out["weights_s"] + out["build_s"] + out["solve_s"] + out["control_s"]
     out.update(
-        other_s=out["total_s"] - parts,  # the rest of solve(): objective set-up, the values of H_t, ...
+        other_s=out["total_s"]
+        - parts,  # the rest of solve(): objective set-up, the values of H_t, ...
         per_solve_s=out["solve_s"] / n_solves,
         n_solves=n_solves,
         objective=res.objective_total,
@@ -307,7 +321,9 @@ def _cell(x: Any) -> Any:
     return x
 
 
-def write_csv(path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str] | None = None) -> Path:
+def write_csv(
+    path: Path, rows: Sequence[dict[str, Any]], columns: Sequence[str] | None = None
+) -> Path:
     """Write ``rows`` as CSV (columns: ``columns``, else every key in first-seen order)."""
     if columns is None:
         seen: dict[str, None] = {}
@@ -355,7 +371,9 @@ def load_study(out: Path, study: str) -> dict[str, Any] | None:
         return None
 
 
-def append_history(out: Path, study: str, machine: dict[str, Any], targets: Sequence[dict[str, Any]]) -> None:
+def append_history(
+    out: Path, study: str, machine: dict[str, Any], targets: Sequence[dict[str, Any]]
+) -> None:
     """Append the study's target figures to ``history.csv`` (one line per target and run),
     so that numbers before and after each change of the package stay side by side."""
     path = out / "history.csv"
@@ -367,22 +385,43 @@ def append_history(out: Path, study: str, machine: dict[str, Any], targets: Sequ
         if new:
             w.writeheader()
         for t in targets:
-            w.writerow({"date": machine["date"], "commit": machine.get("commit") or "",
-                        "pursuit_nlp": machine["pursuit_nlp"], "study": study, "target": t["target"],
-                        "measured": _cell(t.get("measured")), "limit": t.get("limit", ""),
-                        "passed": t.get("passed", "")})
+            w.writerow(
+                {
+                    "date": machine["date"],
+                    "commit": machine.get("commit") or "",
+                    "pursuit_nlp": machine["pursuit_nlp"],
+                    "study": study,
+                    "target": t["target"],
+                    "measured": _cell(t.get("measured")),
+                    "limit": t.get("limit", ""),
+                    "passed": t.get("passed", ""),
+                }
+            )
 
 
-def finish(out: Path, study: str, params: dict[str, Any], raw: Sequence[dict[str, Any]],
-           summary: Sequence[dict[str, Any]], machine: dict[str, Any],
-           extra: dict[str, Any] | None = None, targets: Sequence[dict[str, Any]] = (),
-           summary_columns: Sequence[str] | None = None) -> dict[str, Any]:
+def finish(
+    out: Path,
+    study: str,
+    params: dict[str, Any],
+    raw: Sequence[dict[str, Any]],
+    summary: Sequence[dict[str, Any]],
+    machine: dict[str, Any],
+    extra: dict[str, Any] | None = None,
+    targets: Sequence[dict[str, Any]] = (),
+    summary_columns: Sequence[str] | None = None,
+) -> dict[str, Any]:
     """Write ``<study>_runs.csv``, ``<study>.csv`` and ``<study>.json``; return the JSON data."""
     machine = {**machine, "load_average_after": _load()}
     write_csv(out / f"{study}_runs.csv", raw)
     write_csv(out / f"{study}.csv", summary, summary_columns)
-    data = {"study": study, "machine": machine, "params": params, "summary": list(summary),
-            "targets": list(targets), **(extra or {})}
+    data = {
+        "study": study,
+        "machine": machine,
+        "params": params,
+        "summary": list(summary),
+        "targets": list(targets),
+        **(extra or {}),
+    }
     write_json(out / f"{study}.json", data)
     if targets:
         append_history(out, study, machine, targets)
@@ -396,7 +435,9 @@ def _load() -> list[float]:
         return []
 
 
-def target(name: str, measured: float, limit: str, passed: bool | None, note: str = "") -> dict[str, Any]:
+def target(
+    name: str, measured: float, limit: str, passed: bool | None, note: str = ""
+) -> dict[str, Any]:
     """One issue-5 target with its measured figure (``passed`` None: reported only, or not measured)."""
     if measured is None or not math.isfinite(measured):
         passed, note = None, ("not measured (the runs failed); " + note).rstrip("; ")

@@ -22,7 +22,9 @@ __all__ = ["COLORS", "bars", "errorbar", "footer", "log_axis", "plt", "save"]
 COLORS = {"ipopt": "tab:blue", "sqpmethod": "tab:orange", "slsqp": "tab:gray"}
 
 
-def _triple(rows: Sequence[dict[str, Any]], metric: str, scale: float = 1.0) -> tuple[list[float], ...]:
+def _triple(
+    rows: Sequence[dict[str, Any]], metric: str, scale: float = 1.0
+) -> tuple[list[float], ...]:
     med = [scale * _f(r.get(f"{metric}_median")) for r in rows]
     lo = [scale * _f(r.get(f"{metric}_min")) for r in rows]
     hi = [scale * _f(r.get(f"{metric}_max")) for r in rows]
@@ -36,24 +38,41 @@ def _f(x: Any) -> float:
         return math.nan
 
 
-def errorbar(ax: Axes, x: ArrayLike, rows: Sequence[dict[str, Any]], metric: str,
-             scale: float = 1.0, **kw: Any) -> None:
+def errorbar(
+    ax: Axes,
+    x: ArrayLike,
+    rows: Sequence[dict[str, Any]],
+    metric: str,
+    scale: float = 1.0,
+    **kw: Any,
+) -> None:
     """Median of ``metric`` with error bars from its min to its max."""
     med, lo, hi = _triple(rows, metric, scale)
-    yerr = [[max(m - a, 0.0) for m, a in zip(med, lo, strict=True)],
-            [max(b - m, 0.0) for m, b in zip(med, hi, strict=True)]]
+    yerr = [
+        [max(m - a, 0.0) for m, a in zip(med, lo, strict=True)],
+        [max(b - m, 0.0) for m, b in zip(med, hi, strict=True)],
+    ]
     kw.setdefault("marker", "o")
     kw.setdefault("capsize", 3)
     kw.setdefault("markersize", 4)
     ax.errorbar(x, med, yerr=yerr, **kw)
 
 
-def bars(ax: Axes, y: ArrayLike, rows: Sequence[dict[str, Any]], metric: str,
-         scale: float = 1.0, horizontal: bool = True, **kw: Any) -> None:
+def bars(
+    ax: Axes,
+    y: ArrayLike,
+    rows: Sequence[dict[str, Any]],
+    metric: str,
+    scale: float = 1.0,
+    horizontal: bool = True,
+    **kw: Any,
+) -> None:
     """Bars at the medians, with min-max whiskers."""
     med, lo, hi = _triple(rows, metric, scale)
-    err = [[max(m - a, 0.0) for m, a in zip(med, lo, strict=True)],
-           [max(b - m, 0.0) for m, b in zip(med, hi, strict=True)]]
+    err = [
+        [max(m - a, 0.0) for m, a in zip(med, lo, strict=True)],
+        [max(b - m, 0.0) for m, b in zip(med, hi, strict=True)],
+    ]
     if horizontal:
         ax.barh(y, med, xerr=err, capsize=3, **kw)
     else:
@@ -72,10 +91,12 @@ def log_axis(ax: Axes, which: str = "y") -> None:
 
 def footer(fig: Figure, machine: dict[str, Any], repeats: int, extra: str = "") -> None:
     """A line at the bottom: repeats, CPU, versions, date."""
-    text = (f"median of {repeats} run{'s' if repeats != 1 else ''}, bars min-max | {machine.get('cpu')}, "
-            f"{machine.get('cores')} cores, load {machine.get('load_average_1_5_15')} | "
-            f"pursuit-nlp {machine.get('pursuit_nlp')}, CasADi {machine.get('casadi')}, "
-            f"Python {machine.get('python')} | {str(machine.get('date', ''))[:16]}")
+    text = (
+        f"median of {repeats} run{'s' if repeats != 1 else ''}, bars min-max | {machine.get('cpu')}, "
+        f"{machine.get('cores')} cores, load {machine.get('load_average_1_5_15')} | "
+        f"pursuit-nlp {machine.get('pursuit_nlp')}, CasADi {machine.get('casadi')}, "
+        f"Python {machine.get('python')} | {str(machine.get('date', ''))[:16]}"
+    )
     if extra:
         text = extra + "\n" + text
     fig.text(0.01, 0.005, text, fontsize=7, color="0.35", ha="left", va="bottom")

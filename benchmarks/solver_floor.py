@@ -18,19 +18,27 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from pursuit_nlp.planner import _Buffered, solver_defaults
+from pursuit_nlp.buffered import BufferedSolver
+from pursuit_nlp.solver_options import solver_defaults
 
 __all__ = ["gil_overlap", "iteration_floor"]
 
 
-def _toy(solver: str) -> _Buffered:
+def toy_problem(solver: str) -> BufferedSolver:
     x, p = ca.MX.sym("x", 6), ca.MX.sym("p", 6)
     f = ca.sumsqr(x - p) + ca.sum1(ca.exp(0.1 * x))
-    g = ca.vertcat(*[ca.sumsqr(x[2 * i : 2 * i + 2] - x[2 * j : 2 * j + 2]) for i, j in ((0, 1), (1, 2), (0, 2))])
+    g = ca.vertcat(
+        *[
+            ca.sumsqr(x[2 * i : 2 * i + 2] - x[2 * j : 2 * j + 2])
+            for i, j in ((0, 1), (1, 2), (0, 2))
+        ]
+    )
     opts = solver_defaults(solver, 200)
     if solver == "sqpmethod":
         opts.pop("max_iter_eig")
-    buffered = _Buffered(ca.nlpsol(f"floor_{solver}", solver, {"x": x, "p": p, "f": f, "g": g}, opts))
+    buffered = BufferedSolver(
+        ca.nlpsol(f"floor_{solver}", solver, {"x": x, "p": p, "f": f, "g": g}, opts)
+    )
     io = buffered.io
     io["p"][:] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
     io["lbx"][:], io["ubx"][:] = -1.0, 1.0
@@ -40,7 +48,7 @@ def _toy(solver: str) -> _Buffered:
 
 def iteration_floor(solver: str, solves: int = 300) -> dict[str, Any]:
     """Median time per solve and per iteration of the toy problem (5 batches of ``solves``)."""
-    toy = _toy(solver)
+    toy = toy_problem(solver)
     toy.evaluate()
     per_solve = []
     for _ in range(5):
@@ -51,13 +59,18 @@ def iteration_floor(solver: str, solves: int = 300) -> dict[str, Any]:
     stats = toy.stats()
     its = int(stats["iter_count"])
     ms = 1e3 * float(np.median(per_solve))
-    return {"solver": solver, "ms_per_solve": ms, "iterations": its, "ms_per_iteration": ms / max(its, 1),
-            "status": stats.get("return_status")}
+    return {
+        "solver": solver,
+        "ms_per_solve": ms,
+        "iterations": its,
+        "ms_per_iteration": ms / max(its, 1),
+        "status": stats.get("return_status"),
+    }
 
 
 def gil_overlap(solves: int = 200, loop: int = 3_000_000) -> dict[str, float]:
     """Wall time of ``solves`` IPOPT toy solves and of a Python loop, apart and side by side."""
-    toy = _toy("ipopt")
+    toy = toy_problem("ipopt")
 
     def solve_all() -> None:
         for _ in range(solves):
@@ -89,11 +102,15 @@ def main() -> None:
     args = parser.parse_args()
     for solver in ("ipopt", "sqpmethod"):
         r = iteration_floor(solver, args.solves)
-        print(f"{r['solver']:10s} {r['ms_per_solve']:.3f} ms per solve, {r['iterations']} iterations, "
-              f"{r['ms_per_iteration']:.3f} ms per iteration ({r['status']})")
+        print(
+            f"{r['solver']:10s} {r['ms_per_solve']:.3f} ms per solve, {r['iterations']} iterations, "
+            f"{r['ms_per_iteration']:.3f} ms per iteration ({r['status']})"
+        )
     g = gil_overlap()
-    print(f"GIL: solves {g['solves_s']:.3f} s + Python loop {g['python_s']:.3f} s = {g['sum_s']:.3f} s; "
-          f"side by side in two threads {g['together_s']:.3f} s")
+    print(
+        f"GIL: solves {g['solves_s']:.3f} s + Python loop {g['python_s']:.3f} s = {g['sum_s']:.3f} s; "
+        f"side by side in two threads {g['together_s']:.3f} s"
+    )
 
 
 if __name__ == "__main__":

@@ -12,7 +12,8 @@ from pathlib import Path
 from matplotlib.figure import Figure, FigureBase
 
 import pursuit_nlp as pn
-from pursuit_nlp.plots import save_figure
+from pursuit_nlp.loading import with_pursuers
+from pursuit_nlp.plotting import save_figure
 from pursuit_nlp.results import RunResult
 from pursuit_nlp.run import solve
 from pursuit_nlp.scenario import Scenario, Sensing
@@ -61,7 +62,7 @@ def with_lambda(sc: Scenario, lam: float) -> Scenario:
     pursuers = tuple(
         dataclasses.replace(p, sensing=Sensing(lam, p.sensing.f0)) for p in sc.pursuers
     )
-    return dataclasses.replace(sc.with_pursuers(pursuers), name=f"{sc.name}-lambda{lam:g}")
+    return dataclasses.replace(with_pursuers(sc, pursuers), name=f"{sc.name}-lambda{lam:g}")
 
 
 @functools.lru_cache(maxsize=1)

@@ -15,7 +15,9 @@ from matplotlib.patches import Ellipse
 
 import pursuit_nlp as pn
 from pursuit_nlp.plots import plot_aggregate_density
-from pursuit_nlp.quadrature import integration_grid, step_weights
+from pursuit_nlp.plotting import density_image
+from pursuit_nlp.quadrature import integration_grid
+from pursuit_nlp.weights import step_weights
 
 from .common import SCENARIOS, save
 
@@ -25,7 +27,8 @@ def main() -> None:
     t = sc.steps
     quad = integration_grid(sc.region, sc.grid)
     W = step_weights(sc, quad, t)
-    density = np.clip(W / quad.weights, 0.0, None).reshape(quad.shape).T
+    density = density_image(quad, W)
+    means, covs = pn.target_moments(sc, t)
     fig = Figure(figsize=(10.0, 4.6), layout="constrained")
     FigureCanvasAgg(fig)
     grid = fig.add_gridspec(1, 2, width_ratios=(1.0, 1.1))
@@ -40,8 +43,7 @@ def main() -> None:
     ax3.set_title(rf"aggregate density $\bar\Phi_t = \sum_i \phi_t^i$ (t = {t})")
     ax3.view_init(elev=35, azim=-60)
     ax = fig.add_subplot(grid[0, 1])
-    plot_aggregate_density(sc, t, ax=ax, weights=W, means=True)
-    means, covs = pn.target_moments(sc, t)
+    plot_aggregate_density(sc, t, W, ax=ax, means=means)
     for k, (mu, cov) in enumerate(zip(means, covs, strict=True)):
         s, V = np.linalg.eigh(cov)
         ax.add_patch(

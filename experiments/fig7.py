@@ -3,7 +3,7 @@ lambda = 0.25, 1 and 2 (squares, circles and diamonds), overlaid."""
 
 from __future__ import annotations
 
-from pursuit_nlp.plots import plot_final_configurations
+from pursuit_nlp.sweep_plots import plot_final_configurations
 
 from .common import LAMBDAS, lambda_sweep, save
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pursuit_nlp.plots import plot_effort_comparison
+from pursuit_nlp.sweep_plots import plot_effort_comparison
 
 from .common import LAMBDAS, lambda_sweep, save
 

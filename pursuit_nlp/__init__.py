@@ -59,7 +59,33 @@ _HOMES = {
     "with_planner": "loading",
 }
 
-__all__ = ["__version__", *sorted(_HOMES)]
+__all__ = [
+    "BeliefFilter",
+    "Campaign",
+    "CoverageObjective",
+    "Episode",
+    "EpisodeRunner",
+    "Evaluation",
+    "PursuitError",
+    "ResultError",
+    "RunResult",
+    "Scenario",
+    "ScenarioError",
+    "SolverWarning",
+    "__version__",
+    "campaign_metrics",
+    "coverage_weights",
+    "evaluate",
+    "expected_coverage",
+    "integration_grid",
+    "load_scenario",
+    "run_campaign",
+    "sample_target_trajectories",
+    "solve",
+    "target_moments",
+    "verify",
+    "with_planner",
+]
 
 
 def __getattr__(name: str) -> Any:

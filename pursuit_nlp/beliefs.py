@@ -67,8 +67,13 @@ __all__ = [
 _SPARSE_TOL = 1e-15
 
 
-def missed_detection_factor(nodes: np.ndarray, positions: np.ndarray, lams: np.ndarray,
-                            f0s: np.ndarray, pursuers: np.ndarray | None = None) -> np.ndarray:
+def missed_detection_factor(
+    nodes: np.ndarray,
+    positions: np.ndarray,
+    lams: np.ndarray,
+    f0s: np.ndarray,
+    pursuers: np.ndarray | None = None,
+) -> np.ndarray:
     """``prod_j (1 - f_j(||q - p_j||))`` at every node: the likelihood of no detection.
 
     ``pursuers`` (optional, boolean ``(n,)``) restricts the product to some pursuers.
@@ -129,11 +134,15 @@ class TransitionKernel:
             rows = []
             chunk = 256
             for k in range(0, K, chunk):
-                blk = gaussian_masses(quad, region, means[k : k + chunk],
-                                      np.broadcast_to(noise, (min(chunk, K - k), m, m)).copy())
+                blk = gaussian_masses(
+                    quad,
+                    region,
+                    means[k : k + chunk],
+                    np.broadcast_to(noise, (min(chunk, K - k), m, m)).copy(),
+                )
                 blk[np.abs(blk) < _SPARSE_TOL] = 0.0
                 rows.append(sparse.csr_matrix(blk))
-            self.matrix = sparse.vstack(rows).tocsr()   # (source, destination)
+            self.matrix = sparse.vstack(rows).tocsr()  # (source, destination)
 
     def predict(self, masses: np.ndarray) -> np.ndarray:
         """Node masses one step on (mass leaving Q is dropped: the caller books it outside)."""
@@ -144,7 +153,9 @@ class TransitionKernel:
         return np.asarray(self.matrix.T @ masses).ravel()
 
 
-def _spectra(kernels: list[TransitionKernel], radius: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+def _spectra(
+    kernels: list[TransitionKernel], radius: np.ndarray
+) -> tuple[np.ndarray, tuple[int, ...]]:
     """The stencils' spectra, each padded into a box of half-width ``radius`` and to the
     FFT size of the grid plus that box, for :func:`_convolve`."""
     shape = np.array(kernels[0].quad.shape)
@@ -153,13 +164,20 @@ def _spectra(kernels: list[TransitionKernel], radius: np.ndarray) -> tuple[np.nd
     for k in kernels:
         assert k.stencil is not None
         box = np.zeros(tuple(int(v) for v in 2 * radius + 1))
-        box[tuple(slice(int(a - b), int(a + b) + 1) for a, b in zip(radius, k.radius, strict=True))] = k.stencil
+        box[
+            tuple(slice(int(a - b), int(a + b) + 1) for a, b in zip(radius, k.radius, strict=True))
+        ] = k.stencil
         spectra.append(np.fft.rfftn(box, fshape, axes=tuple(range(box.ndim))))
     return np.stack(spectra), fshape
 
 
-def _convolve(masses: np.ndarray, shape: tuple[int, ...], spectra: np.ndarray, fshape: tuple[int, ...],
-              radius: np.ndarray) -> np.ndarray:
+def _convolve(
+    masses: np.ndarray,
+    shape: tuple[int, ...],
+    spectra: np.ndarray,
+    fshape: tuple[int, ...],
+    radius: np.ndarray,
+) -> np.ndarray:
     """Node masses ``(b, K)`` convolved with the stencils of ``spectra``, cropped to the grid."""
     axes = tuple(range(1, len(shape) + 1))
     grids = masses.reshape((masses.shape[0], *shape))
@@ -222,7 +240,9 @@ class BeliefFilter:
         new = np.empty_like(belief.masses)
         conv = self._conv
         if conv.size:
-            new[conv] = _convolve(belief.masses[conv], self.quad.shape, self._spectra, self._fshape, self._R)
+            new[conv] = _convolve(
+                belief.masses[conv], self.quad.shape, self._spectra, self._fshape, self._R
+            )
         for i, (k, b) in enumerate(zip(self.kernels, belief.masses, strict=True)):
             if k.stencil is None:
                 new[i] = k.predict(b)
@@ -239,8 +259,9 @@ class BeliefFilter:
         nodes = self.quad.nodes
         out = belief.copy()
         pos = np.asarray(positions, dtype=float)
-        f = sensing_function(np.sum((nodes[None] - pos[:, None]) ** 2, axis=-1),
-                             sc.lambdas[:, None], sc.f0s[:, None])                  # (n, K)
+        f = sensing_function(
+            np.sum((nodes[None] - pos[:, None]) ** 2, axis=-1), sc.lambdas[:, None], sc.f0s[:, None]
+        )  # (n, K)
         for i in range(sc.n_targets):
             det = np.asarray(meas.detected[i], dtype=bool)
             miss = np.ones(nodes.shape[0]) * miss_probability(list(f[~det]))
@@ -261,7 +282,9 @@ class BeliefFilter:
                 out.masses[i], out.outside[i] = b / Z, 0.0
             else:  # the belief had no mass where the target was seen: restart from the measurements
                 zs = meas.z[i, det]
-                init = gaussian_masses(self.quad, sc.region, zs.mean(axis=0)[None], (self.R / det.sum())[None])[0]
+                init = gaussian_masses(
+                    self.quad, sc.region, zs.mean(axis=0)[None], (self.R / det.sum())[None]
+                )[0]
                 out.masses[i], out.outside[i] = init / max(init.sum(), 1e-300), 0.0
         return out
 
@@ -271,7 +294,7 @@ class BeliefFilter:
         tot = belief.masses.sum(axis=1)
         safe = np.where(np.abs(tot) > 1e-300, tot, 1.0)
         mean = belief.masses @ nodes / safe[:, None]
-        diff = nodes[None] - mean[:, None]                                  # (N, K, m)
+        diff = nodes[None] - mean[:, None]  # (N, K, m)
         cov = np.einsum("nk,nka,nkb->nab", belief.masses, diff, diff) / safe[:, None, None]
         return mean, cov
 
@@ -280,19 +303,22 @@ class BeliefFilter:
         return aggregate_weights(belief.masses, self.scenario.aggregate)
 
 
-def simulate_measurements(scenario: Scenario, truth: np.ndarray, positions: np.ndarray,
-                          uniform: np.ndarray, normal: np.ndarray) -> Measurements:
+def simulate_measurements(
+    scenario: Scenario,
+    truth: np.ndarray,
+    positions: np.ndarray,
+    uniform: np.ndarray,
+    normal: np.ndarray,
+) -> Measurements:
     """Detections and measurements of one step from true positions ``(N, m)``.
 
     ``uniform (N, n)`` and ``normal (N, n, m)`` are the step's random draws: pursuer ``j``
     detects target ``i`` when ``uniform[i, j] < f_j(||x_i - p_j||)``.
     """
-    d2 = np.sum((truth[:, None, :] - positions[None, :, :]) ** 2, axis=-1)       # (N, n)
+    d2 = np.sum((truth[:, None, :] - positions[None, :, :]) ** 2, axis=-1)  # (N, n)
     prob = sensing_function(d2, scenario.lambdas[None, :], scenario.f0s[None, :])
     detected = uniform < prob
     L = psd_sqrt(scenario.measurement_cov)
     z = truth[:, None, :] + normal[..., : L.shape[1]] @ L.T
     z[~detected] = np.nan
     return Measurements(detected, z)
-
-

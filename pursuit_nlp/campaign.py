@@ -51,8 +51,13 @@ MODES = ("open", "closed")
 _Z95 = 1.959963984540054
 
 #: What a campaign writes at the top of OUTDIR.
-CAMPAIGN_FILES = ("metrics.json", "episodes", "detected_fraction.png", "tracking_error.png",
-                  "first_detection.png")
+CAMPAIGN_FILES = (
+    "metrics.json",
+    "episodes",
+    "detected_fraction.png",
+    "tracking_error.png",
+    "first_detection.png",
+)
 
 
 @dataclass
@@ -177,8 +182,12 @@ def run_campaign(
         saved = {v: os.environ.get(v) for v in _THREAD_VARS}
         os.environ.update({v: "1" for v in _THREAD_VARS})  # inherited by the spawned workers
         try:
-            pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_init,
-                                          initargs=(scenario, key))
+            pool = cf.ProcessPoolExecutor(
+                max_workers=workers,
+                mp_context=ctx,
+                initializer=_pool_init,
+                initargs=(scenario, key),
+            )
             futures = [pool.submit(_pool_task, e, mode, seed) for e in range(runs)]
         finally:
             for v, old in saved.items():
@@ -198,15 +207,29 @@ def run_campaign(
     return Campaign(scenario.name, mode, seed, episodes, time.perf_counter() - t0, used, backend)
 
 
-def _run_dask(scenario: Scenario, key: str, runs: int, mode: str, seed: int, target: Any,
-              done: Callable[[Episode], None]) -> int:
+def _run_dask(
+    scenario: Scenario,
+    key: str,
+    runs: int,
+    mode: str,
+    seed: int,
+    target: Any,
+    done: Callable[[Episode], None],
+) -> int:
     from distributed import Client, as_completed
 
     client = target if isinstance(target, Client) else Client(target, timeout="10s")
     try:
         sc_future = client.scatter(scenario, broadcast=True)
-        futures = client.map(_task, [sc_future] * runs, [key] * runs, list(range(runs)),
-                             [mode] * runs, [seed] * runs, pure=False)
+        futures = client.map(
+            _task,
+            [sc_future] * runs,
+            [key] * runs,
+            list(range(runs)),
+            [mode] * runs,
+            [seed] * runs,
+            pure=False,
+        )
         for fut in as_completed(futures):
             done(fut.result())
         return len(client.scheduler_info().get("workers", {}))
@@ -232,8 +255,11 @@ def _mean_ci(x: np.ndarray) -> tuple[float, list[float]]:
 def per_step_band(values: np.ndarray) -> dict[str, list[float]]:
     """Mean and 95 % band per step of ``values`` ``(runs, T)``."""
     mean = values.mean(axis=0)
-    half = (_Z95 * values.std(axis=0, ddof=1) / math.sqrt(values.shape[0])
-            if values.shape[0] > 1 else np.zeros_like(mean))
+    half = (
+        _Z95 * values.std(axis=0, ddof=1) / math.sqrt(values.shape[0])
+        if values.shape[0] > 1
+        else np.zeros_like(mean)
+    )
     return {"mean": mean.tolist(), "low": (mean - half).tolist(), "high": (mean + half).tolist()}
 
 
@@ -241,8 +267,8 @@ def campaign_metrics(c: Campaign) -> dict[str, Any]:
     """The figures of ``metrics.json`` for one campaign."""
     frac = c.detected_fractions
     mean, ci = _mean_ci(frac)
-    det = np.stack([e.detected.mean(axis=1) for e in c.episodes])          # (runs, T)
-    err = np.stack([e.tracking_error.mean(axis=1) for e in c.episodes])    # (runs, T)
+    det = np.stack([e.detected.mean(axis=1) for e in c.episodes])  # (runs, T)
+    err = np.stack([e.tracking_error.mean(axis=1) for e in c.episodes])  # (runs, T)
     first = np.concatenate([e.first_detection for e in c.episodes])
     err_mean, err_ci = _mean_ci(err.mean(axis=1))
     seen = first[~np.isnan(first)]
@@ -276,8 +302,11 @@ def paired_difference(closed: Campaign, open_: Campaign) -> dict[str, Any]:
     if closed.seed != open_.seed or closed.runs != open_.runs:
         raise ValueError("the campaigns must share their seed and number of runs")
     mean, ci = _mean_ci(closed.detected_fractions - open_.detected_fractions)
-    return {"detected_fraction_difference_mean": mean, "detected_fraction_difference_ci95": ci,
-            "closed_better_share": float(np.mean(closed.detected_fractions > open_.detected_fractions))}
+    return {
+        "detected_fraction_difference_mean": mean,
+        "detected_fraction_difference_ci95": ci,
+        "closed_better_share": float(np.mean(closed.detected_fractions > open_.detected_fractions)),
+    }
 
 
 # ---------------------------------------------------------------------------
@@ -289,14 +318,33 @@ def _episode_csv(path: Path, e: Episode) -> None:
     axes = "xyz"[:m]
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["step", "target", *[f"true_{a}" for a in axes], *[f"belief_{a}" for a in axes],
-                    "belief_mass_in_region", "detections", "detected", "tracking_error"])
+        w.writerow(
+            [
+                "step",
+                "target",
+                *[f"true_{a}" for a in axes],
+                *[f"belief_{a}" for a in axes],
+                "belief_mass_in_region",
+                "detections",
+                "detected",
+                "tracking_error",
+            ]
+        )
         T, N = e.detected.shape
         for t in range(T):
             for i in range(N):
-                w.writerow([t + 1, i, *(f"{v:.6g}" for v in e.truth[t + 1, i]),
-                            *(f"{v:.6g}" for v in e.belief_mean[t, i]), f"{e.belief_inside[t, i]:.6g}",
-                            int(e.detections[t, i]), int(e.detected[t, i]), f"{e.tracking_error[t, i]:.6g}"])
+                w.writerow(
+                    [
+                        t + 1,
+                        i,
+                        *(f"{v:.6g}" for v in e.truth[t + 1, i]),
+                        *(f"{v:.6g}" for v in e.belief_mean[t, i]),
+                        f"{e.belief_inside[t, i]:.6g}",
+                        int(e.detections[t, i]),
+                        int(e.detected[t, i]),
+                        f"{e.tracking_error[t, i]:.6g}",
+                    ]
+                )
 
 
 def write_campaign(outdir: Path, campaigns: Sequence[Campaign], plots: bool = True) -> list[str]:
@@ -313,9 +361,14 @@ def write_campaign(outdir: Path, campaigns: Sequence[Campaign], plots: bool = Tr
             metrics: dict[str, Any] = per[campaigns[0].mode]
         else:
             by = {c.mode: c for c in campaigns}
-            metrics = {"mode": "both", "runs": campaigns[0].runs, "seed": campaigns[0].seed,
-                       "scenario": campaigns[0].scenario, **per,
-                       **paired_difference(by["closed"], by["open"])}
+            metrics = {
+                "mode": "both",
+                "runs": campaigns[0].runs,
+                "seed": campaigns[0].seed,
+                "scenario": campaigns[0].scenario,
+                **per,
+                **paired_difference(by["closed"], by["open"]),
+            }
             # the required top-level keys refer to the closed loop
             for k in ("detected_fraction_mean", "detected_fraction_ci95", "episodes_per_second"):
                 metrics[k] = per["closed"][k]

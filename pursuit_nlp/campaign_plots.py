@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.axes import Axes
 
 from .campaign import Campaign, per_step_band
-from .plots import new_axes, save_figure
+from .plotting import new_axes, save_figure
 
 __all__ = [
     "plot_detected_fraction",
@@ -35,8 +35,12 @@ def plot_detected_fraction(campaigns: Sequence[Campaign], ax: Axes | None = None
     ax = new_axes(ax, (6.4, 4.0))
     for c in campaigns:
         _band(ax, c, np.stack([e.detected.mean(axis=1) for e in c.episodes]))
-    ax.set(xlabel="step", ylabel="share of targets detected", ylim=(0, 1.02),
-           title="Targets detected per step (95 % band)")
+    ax.set(
+        xlabel="step",
+        ylabel="share of targets detected",
+        ylim=(0, 1.02),
+        title="Targets detected per step (95 % band)",
+    )
     ax.legend()
     return ax
 
@@ -60,8 +64,11 @@ def plot_first_detection(campaigns: Sequence[Campaign], ax: Axes | None = None) 
         first = np.concatenate([e.first_detection for e in c.episodes])
         first = np.where(np.isnan(first), T + 1, first)
         ax.hist(first, bins=bins, alpha=0.5, label=f"{c.mode} loop")
-    ax.set(xlabel=f"step of first detection ({T + 1} = never)", ylabel="targets",
-           title="Time to first detection")
+    ax.set(
+        xlabel=f"step of first detection ({T + 1} = never)",
+        ylabel="targets",
+        title="Time to first detection",
+    )
     ax.legend()
     return ax
 
@@ -69,9 +76,11 @@ def plot_first_detection(campaigns: Sequence[Campaign], ax: Axes | None = None) 
 def save_campaign_figures(campaigns: Sequence[Campaign], outdir: Path) -> list[Path]:
     """Write ``detected_fraction.png``, ``tracking_error.png`` and ``first_detection.png``."""
     written = []
-    for name, fn in (("detected_fraction.png", plot_detected_fraction),
-                     ("tracking_error.png", plot_tracking_error),
-                     ("first_detection.png", plot_first_detection)):
+    for name, fn in (
+        ("detected_fraction.png", plot_detected_fraction),
+        ("tracking_error.png", plot_tracking_error),
+        ("first_detection.png", plot_first_detection),
+    ):
         ax = fn(campaigns)
         written.append(save_figure(ax.get_figure(), Path(outdir) / name, dpi=110))
     return written

@@ -96,24 +96,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of ``pursuit-nlp``."""
-    from . import __version__
+_FMT = argparse.RawDescriptionHelpFormatter
 
-    fmt = argparse.RawDescriptionHelpFormatter
-    parser = _Parser(
-        prog="pursuit-nlp", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=fmt
-    )
-    parser.add_argument("--version", action="version", version=f"pursuit-nlp {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
 
+def _add_solve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "solve",
         help="plan a scenario and write the result and figures",
         description="Plan the pursuers' trajectories (P1) and controls (P2) for a scenario,\n"
         "write result.json, result.npz and figures, and print a summary.",
         epilog=_SOLVE_EPILOG,
-        formatter_class=fmt,
+        formatter_class=_FMT,
     )
     p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file")
     p.add_argument(
@@ -126,8 +119,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--strategy",
         choices=STRATEGIES,
-        help="greedy: one step at a time (the paper); receding: look ahead --horizon steps, "
-        "apply one; full: one problem over all steps (default: the scenario's planner.strategy)",
+        help="greedy: one step at a time (the paper); receding: look ahead --horizon "
+        "steps, apply one; full: one problem over all steps (default: the scenario's "
+        "planner.strategy)",
     )
     p.add_argument(
         "--horizon",
@@ -143,16 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(run="solve")
 
+
+def _add_validate_and_check(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "validate",
         help="check a scenario file and describe it",
         description="Read and validate a scenario file: exit 0 when it is valid, else 2\n"
         "with one line naming the field that is wrong.",
-        formatter_class=fmt,
+        formatter_class=_FMT,
     )
     p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file")
     p.set_defaults(run="validate")
-
     p = sub.add_parser(
         "check",
         help="re-verify a result against its scenario",
@@ -160,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
         "independently of the planner: dynamics, input bounds, region, collisions,\n"
         f"P2's controls and the objective.  Exit 0 when every violation is at most {TOL:g},\n"
         "else 1 with what is violated (2 when a file cannot be read).",
-        formatter_class=fmt,
+        formatter_class=_FMT,
     )
     p.add_argument(
         "result", metavar="RESULT.json", help="a result.json (or result.npz) written by solve"
@@ -168,6 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file it was solved from")
     p.set_defaults(run="check")
 
+
+def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "simulate",
         help="run a Monte Carlo campaign of open- or closed-loop tracking episodes",
@@ -175,28 +172,63 @@ def build_parser() -> argparse.ArgumentParser:
         "closed loop (replanned every step from Bayes beliefs updated with detections and\n"
         "missed detections), and write metrics.json, one CSV per episode and figures.",
         epilog=_SIMULATE_EPILOG,
-        formatter_class=fmt,
+        formatter_class=_FMT,
     )
     p.add_argument("scenario", metavar="SCENARIO.yaml", help="the scenario file")
-    p.add_argument("--runs", type=_positive_int, default=100, metavar="N",
-                   help="number of episodes (default 100)")
-    p.add_argument("--mode", choices=("open", "closed", "both"), default="closed",
-                   help="open: the open-loop plan; closed: replan from the beliefs; both: the two "
-                   "on the same seeds, with their paired difference (default closed)")
-    p.add_argument("--workers", type=_positive_int, default=1, metavar="K",
-                   help="local worker processes (default 1)")
-    p.add_argument("--dask", metavar="ADDRESS",
-                   help="run on an existing dask.distributed cluster (scheduler address)")
-    p.add_argument("--seed", type=int, default=None,
-                   help="campaign seed (default: the scenario's seed)")
-    p.add_argument("-o", "--output", metavar="OUTDIR", type=Path,
-                   help="folder for the outputs (default: results/<scenario name>/simulate-<mode>)")
+    p.add_argument(
+        "--runs",
+        type=_positive_int,
+        default=100,
+        metavar="N",
+        help="number of episodes (default 100)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("open", "closed", "both"),
+        default="closed",
+        help="open: the open-loop plan; closed: replan from the beliefs; both: the two "
+        "on the same seeds, with their paired difference (default closed)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        metavar="K",
+        help="local worker processes (default 1)",
+    )
+    p.add_argument(
+        "--dask",
+        metavar="ADDRESS",
+        help="run on an existing dask.distributed cluster (scheduler address)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="campaign seed (default: the scenario's seed)"
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        metavar="OUTDIR",
+        type=Path,
+        help="folder for the outputs (default: results/<scenario name>/simulate-<mode>)",
+    )
     p.add_argument("--no-plots", action="store_true", help="write metrics.json and the CSVs only")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(run="simulate")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``pursuit-nlp``."""
+    from . import __version__
+
+    parser = _Parser(
+        prog="pursuit-nlp", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=_FMT
+    )
+    parser.add_argument("--version", action="version", version=f"pursuit-nlp {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
+    _add_solve(sub)
+    _add_validate_and_check(sub)
+    _add_simulate(sub)
     return parser
-
-
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -14,7 +14,6 @@ import signal
 import sys
 import time
 import warnings
-from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 from types import FrameType
@@ -27,9 +26,10 @@ from .constraints import TOL
 from .exceptions import ResultError, ScenarioError, SolverWarning
 from .files import staged_folder
 from .loading import load_scenario, with_planner
-from .results import RunResult, verify
+from .results import RunResult, objective_error, read_result, shape_problems, verify
 from .scenario import Scenario
 from .solver_options import check_solver_options
+from .summary import count, simulate_summary, solve_summary
 
 __all__ = ["OUTPUT_FILES", "check", "simulate", "solve", "validate"]
 
@@ -43,6 +43,7 @@ OUTPUT_FILES = (
     "objective.png",
     "animation.gif",
 )
+
 
 class _Interrupt:
     """SIGINT while CasADi runs a solver is caught by CasADi, which ends that solve with a
@@ -73,10 +74,6 @@ def _sigint(handler: Any) -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
-
-
-def _count(k: int, what: str) -> str:
-    return f"{k} {what}" + ("" if k == 1 else "s")
 
 
 def _check_outdir(outdir: Path) -> str | None:
@@ -117,7 +114,7 @@ def validate(args: argparse.Namespace) -> int:
     horizon = f", horizon {pl.horizon}" if pl.strategy == "receding" else ""
     cells = " x ".join(map(str, sc.grid.cells))
     size = ", ".join(
-        _count(k, what)
+        count(k, what)
         for k, what in ((sc.steps, "step"), (sc.n_pursuers, "pursuer"), (sc.n_targets, "target"))
     )
     print(
@@ -241,116 +238,18 @@ def solve(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     if not args.quiet:
-        print(_summary(result, sc, violations, outdir, names, t_plots))
+        print(solve_summary(result, sc, violations, outdir, names, t_plots))
     return EXIT_OK if result.success and feasible else EXIT_FAILED
-
-
-def _summary(
-    result: RunResult,
-    sc: Scenario,
-    violations: dict[str, float],
-    outdir: Path,
-    names: list[str],
-    t_plots: float,
-) -> str:
-    counts = Counter(result.status)
-    statuses = ", ".join(f"{c} {s}" for s, c in counts.most_common())
-    if result.failed_steps:
-        shown = ", ".join(map(str, result.failed_steps[:8])) + (
-            " ..." if len(result.failed_steps) > 8 else ""
-        )
-        fallbacks = ", ".join(sorted({f for f in result.fallback if f}))
-        statuses += f" (not converged: steps {shown}; applied: {fallbacks or 'solver iterate'})"
-    if not result.control_found:
-        statuses += "; control QP (P2) not solved"
-    worst = max(violations.values())
-    feas = (
-        f"{'ok' if worst <= TOL else 'VIOLATED'}: largest violation {worst:.1e} (tolerance {TOL:g})"
-    )
-    tm = result.timings
-    phases = [
-        ("weights", "weights_s"),
-        ("build", "build_s"),
-        ("solve", "solve_s"),
-        ("control", "control_s"),
-    ]
-    times = ", ".join(f"{label} {tm[key]:.2f} s" for label, key in phases if key in tm)
-    if t_plots:
-        times += f", figures {t_plots:.2f} s"
-    if "total_s" in tm:
-        times += f" (planning total {tm['total_s']:.2f} s)"
-    horizon = f", horizon {result.horizon}" if result.strategy == "receding" else ""
-    size = ", ".join(
-        _count(k, what)
-        for k, what in ((sc.n_pursuers, "pursuer"), (sc.n_targets, "target"), (sc.steps, "step"))
-    )
-    H = result.objective
-    objective = f"total {result.objective_total:.6g} (per step {np.min(H):.4g} .. {np.max(H):.4g})"
-    rows = [
-        ("scenario", f"{result.scenario}: {size}"),
-        ("planner", f"{result.strategy}{horizon}, {result.solver}"),
-        ("objective", objective),
-        ("statuses", statuses),
-        ("feasibility", feas),
-        ("time", times),
-        ("output", f"{outdir}{os.sep}  ({', '.join(names)})"),
-    ]
-    return "\n".join(f"{k:<12} {v}" for k, v in rows)
 
 
 # ---------------------------------------------------------------------------
 # check
 
 
-def _read_result(path: str) -> RunResult:
-    if not Path(path).is_file():
-        raise ResultError("no such file" if not Path(path).exists() else "is not a file")
-    reader = RunResult.from_npz if path.endswith(".npz") else RunResult.from_json
-    return reader(path)
-
-
-def _shape_problems(result: RunResult, sc: Scenario) -> list[str]:
-    T, n, d, m, r = sc.steps, sc.n_pursuers, sc.dynamics.state_dim, sc.dim, sc.dynamics.input_dim
-    want = {
-        "states": (T + 1, n, d),
-        "positions": (T + 1, n, m),
-        "controls": (T, n, r),
-        "plan_controls": (T, n, r),
-        "objective": (T,),
-    }
-    out = [
-        f"{name} has shape {tuple(np.shape(getattr(result, name)))}, the scenario needs {shape}"
-        for name, shape in want.items()
-        if np.shape(getattr(result, name)) != shape
-    ]
-    out += [
-        f"{name} has {len(getattr(result, name))} entries, the scenario has {T} steps"
-        for name in ("status", "solver_status")
-        if len(getattr(result, name)) != T
-    ]
-    return out
-
-
-def _objective_error(result: RunResult, sc: Scenario) -> float:
-    """Largest relative difference between the stored and the recomputed ``H_bar_t(p_t)``
-    (eq. 8 node by node, not the factorised form the planner reports with)."""
-    from .objective import coverage_value
-    from .quadrature import integration_grid
-    from .weights import coverage_weights
-
-    quad = integration_grid(sc.region, sc.grid)
-    W = coverage_weights(sc, quad)
-    H = np.array([coverage_value(quad.nodes, W[t], result.positions[t], sc.lambdas, sc.f0s)
-                  for t in range(1, sc.steps + 1)])
-    if not np.all(np.isfinite(result.objective)):
-        return float("inf")
-    return float(np.max(np.abs(H - result.objective) / np.maximum(1.0, np.abs(H)), initial=0.0))
-
-
 def check(args: argparse.Namespace) -> int:
     """``pursuit-nlp check``."""
     try:
-        result = _read_result(args.result)
+        result = read_result(args.result)
     except ResultError as exc:
         message = str(exc).removeprefix(f"{args.result}: ")
         print_error(message, args.result)
@@ -366,7 +265,7 @@ def check(args: argparse.Namespace) -> int:
             f"note: the result is of scenario {result.scenario!r}, the file is {sc.name!r}",
             file=sys.stderr,
         )
-    shapes = _shape_problems(result, sc)
+    shapes = shape_problems(sc, result)
     if shapes:
         for line in shapes:
             print(f"  shape        {line}")
@@ -374,7 +273,7 @@ def check(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     with np.errstate(invalid="ignore", over="ignore"):
         values = verify(sc, result)
-        values["objective"] = _objective_error(result, sc)
+        values["objective"] = objective_error(sc, result)
     for name, v in values.items():
         print(f"  {name:<17} {v:10.3g}   {'ok' if v <= TOL else 'VIOLATED'}")
     bad = {k: v for k, v in values.items() if not v <= TOL}
@@ -395,63 +294,92 @@ def check(args: argparse.Namespace) -> int:
 # simulate
 
 
-def simulate(args: argparse.Namespace) -> int:
-    """``pursuit-nlp simulate``."""
-    from tqdm import tqdm
-
-    from .campaign import campaign_metrics, run_campaign, write_campaign
-
+def _simulate_input(args: argparse.Namespace) -> tuple[Scenario, Path] | None:
+    """The scenario and output folder of ``simulate``, or None after a one-line error."""
     sc = _load_checked(args.scenario)
     if sc is None:
-        return EXIT_BAD_INPUT
+        return None
     if args.seed is not None and args.seed < 0:
         print_error(f"--seed: must be at least 0, not {args.seed}")
-        return EXIT_BAD_INPUT
+        return None
     if args.dask is not None:
         try:
             import distributed  # noqa: F401
         except ImportError:
-            print_error("--dask: dask.distributed is not installed (pip install 'pursuit-nlp[dask]')")
-            return EXIT_BAD_INPUT
-    outdir: Path = (args.output if args.output is not None
-                    else Path("results") / sc.name / f"simulate-{args.mode}")
+            print_error(
+                "--dask: dask.distributed is not installed (pip install 'pursuit-nlp[dask]')"
+            )
+            return None
+    default = Path("results") / sc.name / f"simulate-{args.mode}"
+    outdir: Path = args.output if args.output is not None else default
     problem = _check_outdir(outdir)
     if problem is not None:
         print_error(problem, outdir)
-        return EXIT_BAD_INPUT
+        return None
+    return sc, outdir
+
+
+def _campaigns(sc: Scenario, args: argparse.Namespace) -> list[Any]:
+    """Run the campaign of each mode asked for, with a progress bar each."""
+    from tqdm import tqdm
+
+    from .campaign import run_campaign
+
     modes = ("open", "closed") if args.mode == "both" else (args.mode,)
     campaigns = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SolverWarning)
         for mode in modes:
-            bar = tqdm(total=args.runs, desc=f"{mode} loop", unit="episode", file=sys.stderr,
-                       disable=args.quiet or not sys.stderr.isatty(), leave=False,
-                       dynamic_ncols=True)
-            def advance(done: int, bar: Any = bar) -> None:
-                bar.update(done - bar.n)
-
+            shown = not args.quiet and sys.stderr.isatty()
+            bar = tqdm(
+                total=args.runs,
+                desc=f"{mode} loop",
+                unit="episode",
+                file=sys.stderr,
+                disable=not shown,
+                leave=False,
+                dynamic_ncols=True,
+            )
             try:
-                campaigns.append(run_campaign(
-                    sc, args.runs, mode, seed=args.seed, workers=args.workers, dask=args.dask,
-                    progress=advance))
-            except OSError as exc:  # e.g. a Dask scheduler that cannot be reached
-                print_error(f"cannot run the campaign ({' '.join(str(exc).split())[:200]}); "
-                             "nothing was written", args.dask or "")
-                return EXIT_BAD_INPUT
+                campaigns.append(
+                    run_campaign(
+                        sc,
+                        args.runs,
+                        mode,
+                        seed=args.seed,
+                        workers=args.workers,
+                        dask=args.dask,
+                        progress=lambda done, bar=bar: bar.update(done - bar.n),
+                    )
+                )
             finally:
                 bar.close()
+    return campaigns
+
+
+def simulate(args: argparse.Namespace) -> int:
+    """``pursuit-nlp simulate``."""
+    from .campaign import campaign_metrics, write_campaign
+
+    given = _simulate_input(args)
+    if given is None:
+        return EXIT_BAD_INPUT
+    sc, outdir = given
+    try:
+        campaigns = _campaigns(sc, args)
+    except OSError as exc:  # e.g. a Dask scheduler that cannot be reached
+        reason = " ".join(str(exc).split())[:200]
+        print_error(f"cannot run the campaign ({reason}); nothing was written", args.dask or "")
+        return EXIT_BAD_INPUT
     try:
         write_campaign(outdir, campaigns, plots=not args.no_plots)
     except OSError as exc:
-        print_error(f"cannot write the outputs ({exc.strerror or exc}); nothing was written", outdir)
+        print_error(
+            f"cannot write the outputs ({exc.strerror or exc}); nothing was written", outdir
+        )
         return EXIT_BAD_INPUT
     metrics = [campaign_metrics(c) for c in campaigns]
     if not args.quiet:
-        for m in metrics:
-            lo, hi = m["detected_fraction_ci95"]
-            print(f"{m['mode']:>6} loop: {m['runs']} runs, detected {m['detected_fraction_mean']:.3f} "
-                  f"[{lo:.3f}, {hi:.3f}] of target-steps, tracking error "
-                  f"{m['tracking_error_mean']:.3f}, {m['episodes_per_second']:.2f} episodes/s")
-        print(f"outputs in {outdir}")
+        print(simulate_summary(metrics, outdir))
     failed = sum(m["solves_not_converged"] for m in metrics)
     return EXIT_OK if failed == 0 else EXIT_FAILED

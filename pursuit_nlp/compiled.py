@@ -55,7 +55,9 @@ def _build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | N
     if cc is None:
         return None
     try:
-        key = hashlib.sha256(code + " ".join(flags).encode() + str(getattr(ca, "__version__", "")).encode())
+        key = hashlib.sha256(
+            code + " ".join(flags).encode() + str(getattr(ca, "__version__", "")).encode()
+        )
         folder = cache_dir()
         lib = folder / f"{prefix}_{key.hexdigest()[:20]}.so"
         if lib.exists():
@@ -65,8 +67,12 @@ def _build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | N
             src = Path(tmp) / f"{prefix}.c"
             src.write_bytes(code)
             part = Path(tmp) / "lib.so"
-            subprocess.run([cc, *flags, "-fPIC", "-shared", str(src), "-o", str(part), "-lm"],
-                           check=True, capture_output=True, timeout=300)
+            subprocess.run(
+                [cc, *flags, "-fPIC", "-shared", str(src), "-o", str(part), "-lm"],
+                check=True,
+                capture_output=True,
+                timeout=300,
+            )
             staged = folder / f".{lib.name}.{os.getpid()}.part"
             shutil.copyfile(part, staged)
             os.replace(staged, lib)  # atomic: concurrent runs never load half a library

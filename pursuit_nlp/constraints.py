@@ -19,7 +19,9 @@ __all__ = ["TOL", "step_violation", "trajectory_violations"]
 TOL = 1e-6
 
 
-def step_violation(scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray) -> dict[str, float]:
+def step_violation(
+    scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray
+) -> dict[str, float]:
     """Largest violation of each constraint for one step of the fleet.
 
     Parameters
@@ -61,7 +63,9 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(n, 1)
 
 
-def trajectory_violations(scenario: Scenario, states: np.ndarray, controls: np.ndarray) -> dict[str, float]:
+def trajectory_violations(
+    scenario: Scenario, states: np.ndarray, controls: np.ndarray
+) -> dict[str, float]:
     """Largest violation of each constraint over a whole trajectory.
 
     ``states`` has shape ``(T+1, n, d)`` (row 0 the initial states), ``controls``

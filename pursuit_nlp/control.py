@@ -37,16 +37,17 @@ RESIDUAL_TOL = 1e-8
 class ControlSolution:
     """P2's answer: the inputs and how well they reproduce the trajectory."""
 
-    controls: np.ndarray     # (T, n, r)
+    controls: np.ndarray  # (T, n, r)
     found: bool
-    residual: float          # max |B u_t - (s_t - A s_{t-1})|
-    effort: np.ndarray       # (n,) 2-norm of each pursuer's input sequence
+    residual: float  # max |B u_t - (s_t - A s_{t-1})|
+    effort: np.ndarray  # (n,) 2-norm of each pursuer's input sequence
     solve_s: float
-    osqp_status: str = ""    # OSQP's status, or "unique" when B's full column rank pinned the inputs
+    osqp_status: str = ""  # OSQP's status, or "unique" when B's full column rank pinned the inputs
 
 
-def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarray | None = None, *,
-                        qp: bool = False) -> ControlSolution:
+def synthesize_controls(
+    scenario: Scenario, states: np.ndarray, guess: np.ndarray | None = None, *, qp: bool = False
+) -> ControlSolution:
     """Solve P2 for states ``(T+1, n, d)``.
 
     ``guess`` (optional, ``(T, n, r)``): inputs to warm-start OSQP from, e.g. the planner's.
@@ -70,9 +71,13 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarra
     t0 = time.perf_counter()
     if not qp and np.linalg.matrix_rank(dyn.B) == r:
         # the constraints pin every u_t: no optimisation is left to do
-        pinned = np.linalg.lstsq(dyn.B, delta.reshape(blocks, d).T, rcond=None)[0].T.reshape(T, n, r)
+        pinned = np.linalg.lstsq(dyn.B, delta.reshape(blocks, d).T, rcond=None)[0].T.reshape(
+            T, n, r
+        )
         if np.all((pinned >= dyn.u_lower - slack) & (pinned <= dyn.u_upper + slack)):
-            solution = _solution(dyn, delta.reshape(T, n, d), pinned, time.perf_counter() - t0, "unique")
+            solution = _solution(
+                dyn, delta.reshape(T, n, d), pinned, time.perf_counter() - t0, "unique"
+            )
             if solution.found:
                 return solution
     # a tiny ridge keeps the QP strictly convex when the weight is only semidefinite
@@ -80,16 +85,28 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarra
     P = sp.kron(sp.identity(blocks), sp.csc_matrix(weight), format="csc")
     A = sp.kron(sp.identity(blocks), sp.csc_matrix(dyn.B), format="csc")
     problem = qpsolvers.Problem(
-        P, np.zeros(blocks * r), A=A, b=delta,
-        lb=np.tile(dyn.u_lower - slack, blocks), ub=np.tile(dyn.u_upper + slack, blocks),
+        P,
+        np.zeros(blocks * r),
+        A=A,
+        b=delta,
+        lb=np.tile(dyn.u_lower - slack, blocks),
+        ub=np.tile(dyn.u_upper + slack, blocks),
     )
     t0 = time.perf_counter()
     with warnings.catch_warnings():  # 'solved inaccurate' is judged below, by the residual
         warnings.filterwarnings("ignore", message="OSQP exited with status", category=UserWarning)
         sol = qpsolvers.solve_problem(
-            problem, solver="osqp", eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=4000,
-            verbose=False, raise_error=False,
-            initvals=None if guess is None else np.clip(np.asarray(guess, dtype=float).ravel(), problem.lb, problem.ub),
+            problem,
+            solver="osqp",
+            eps_abs=1e-9,
+            eps_rel=1e-9,
+            polishing=True,
+            max_iter=4000,
+            verbose=False,
+            raise_error=False,
+            initvals=None
+            if guess is None
+            else np.clip(np.asarray(guess, dtype=float).ravel(), problem.lb, problem.ub),
         )
     elapsed = time.perf_counter() - t0
     info = sol.extras.get("info")
@@ -104,7 +121,9 @@ def synthesize_controls(scenario: Scenario, states: np.ndarray, guess: np.ndarra
     return solution
 
 
-def _solution(dyn: PursuerDynamics, delta: np.ndarray, u: np.ndarray, elapsed: float, status: str) -> ControlSolution:
+def _solution(
+    dyn: PursuerDynamics, delta: np.ndarray, u: np.ndarray, elapsed: float, status: str
+) -> ControlSolution:
     """Inputs ``(T, n, r)`` clipped into U, with the residual against ``delta`` ``(T, n, d)``
     (``s_t - A s_(t-1)``), their effort and whether they reproduce the plan."""
     u = np.clip(u, dyn.u_lower, dyn.u_upper)

@@ -126,7 +126,9 @@ class EpisodeRunner:
         if self._open_states is None:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", SolverWarning)
-                self._open_states = plan(self.scenario, self.objective, self.objective.weights()).states
+                self._open_states = plan(
+                    self.scenario, self.objective, self.objective.weights()
+                ).states
         return self._open_states
 
     def _window_weights(self, prior: Belief, active: int) -> np.ndarray:
@@ -172,7 +174,9 @@ class EpisodeRunner:
                 fallbacks += step.record.fallback is not None
                 states[t + 1] = step.state
             pos = states[t + 1] @ sc.dynamics.C.T
-            meas = simulate_measurements(sc, noise.truth[t + 1], pos, noise.uniform[t], noise.normal[t])
+            meas = simulate_measurements(
+                sc, noise.truth[t + 1], pos, noise.uniform[t], noise.normal[t]
+            )
             belief = flt.update(prior, pos, meas)
             detected[t] = meas.detected.any(axis=1)
             count[t] = meas.detected.sum(axis=1)
@@ -181,8 +185,21 @@ class EpisodeRunner:
         if open_states is None:
             solve_s += self.stepper.solve_s
         err = np.linalg.norm(means - noise.truth[1:], axis=-1)
-        return Episode(mode, episode, states @ sc.dynamics.C.T, noise.truth, detected, count, means,
-                       inside, err, statuses, fallbacks, solve_s, time.perf_counter() - t_start)
+        return Episode(
+            mode,
+            episode,
+            states @ sc.dynamics.C.T,
+            noise.truth,
+            detected,
+            count,
+            means,
+            inside,
+            err,
+            statuses,
+            fallbacks,
+            solve_s,
+            time.perf_counter() - t_start,
+        )
 
     def _start(self, s0: np.ndarray, W: np.ndarray) -> None:
         """Begin the closed loop: a window of several steps starts from the greedy plan over
@@ -190,7 +207,13 @@ class EpisodeRunner:
         guess = None
         if self.window > 1:
             weights = np.concatenate([np.zeros((1, W.shape[1])), W])
-            warm = greedy_guess(self.scenario, self.objective, s0, weights, self.window,
-                                self.scenario.planner.max_iter)
+            warm = greedy_guess(
+                self.scenario,
+                self.objective,
+                s0,
+                weights,
+                self.window,
+                self.scenario.planner.max_iter,
+            )
             guess = (warm.states[1:].copy(), warm.inputs.copy())
         self.stepper.start(guess)

@@ -40,15 +40,27 @@ class Fallbacks:
         sp = ca.MX.sym("sp", n * d)
         tgt = ca.MX.sym("tgt", n * m)
         A, B, C = ca.DM(dyn.A), ca.DM(dyn.B), ca.DM(dyn.C)
-        s = [ca.mtimes(A, sp[i * d : (i + 1) * d]) + ca.mtimes(B, u[i * r : (i + 1) * r]) for i in range(n)]
+        s = [
+            ca.mtimes(A, sp[i * d : (i + 1) * d]) + ca.mtimes(B, u[i * r : (i + 1) * r])
+            for i in range(n)
+        ]
         pos = [ca.mtimes(C, s[i]) for i in range(n)]
-        f = sum(ca.sumsqr(pos[i] - tgt[i * m : (i + 1) * m]) for i in range(n)) + 1e-6 * ca.sumsqr(u)
+        f = sum(ca.sumsqr(pos[i] - tgt[i * m : (i + 1) * m]) for i in range(n)) + 1e-6 * ca.sumsqr(
+            u
+        )
         g = pos + [ca.sumsqr(pos[i] - pos[j]) for i in range(n) for j in range(i + 1, n)]
         nlp = {"x": u, "p": ca.vertcat(sp, tgt), "f": f, "g": ca.vertcat(*g)}
-        opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 500}
+        opts = {
+            "print_time": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.max_iter": 500,
+        }
         return ca.nlpsol("p1_repair", "ipopt", nlp, opts)
 
-    def least_motion(self, s_prev: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    def least_motion(
+        self, s_prev: np.ndarray, target: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         """The closest feasible step to ``target`` positions, or None when none is found."""
         sc = self.scenario
         dyn = sc.dynamics
@@ -60,8 +72,12 @@ class Fallbacks:
         ubg = np.concatenate([np.tile(sc.region.upper, n), np.full(npairs, np.inf)])
         lbx, ubx = np.tile(dyn.u_lower, n), np.tile(dyn.u_upper, n)
         sol = self._nlp(
-            x0=np.clip(0.0, lbx, ubx), p=np.concatenate([s_prev.ravel(), target.ravel()]),
-            lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
+            x0=np.clip(0.0, lbx, ubx),
+            p=np.concatenate([s_prev.ravel(), target.ravel()]),
+            lbx=lbx,
+            ubx=ubx,
+            lbg=lbg,
+            ubg=ubg,
         )
         u_opt = np.asarray(sol["x"]).ravel().reshape(n, r)
         s_new = s_prev @ dyn.A.T + u_opt @ dyn.B.T

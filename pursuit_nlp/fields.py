@@ -73,9 +73,7 @@ def read_yaml(path: str) -> Any:
             raise ScenarioError(
                 "", f"{where}YAML tag {shown} not allowed (only plain YAML is read)"
             ) from None
-        raise ScenarioError(
-            "", f"YAML error: {where}{one_line(exc.problem or str(exc))}"
-        ) from None
+        raise ScenarioError("", f"YAML error: {where}{one_line(exc.problem or str(exc))}") from None
     except yaml.reader.ReaderError as exc:
         line = text.count("\n", 0, exc.position) + 1
         raise ScenarioError(
@@ -110,8 +108,6 @@ def _where(exc: yaml.YAMLError, column: bool = True) -> str:
 def one_line(text: str) -> str:
     """Text on one line, its runs of white space collapsed."""
     return " ".join(str(text).split())
-
-
 
 
 def mapping(
@@ -306,8 +302,6 @@ def psd(value: Any, path: str, size: int, why: str = "") -> np.ndarray:
     return frozen_array(0.5 * M + 0.5 * M.T)
 
 
-
 def big(n: int) -> str:
     """A count for a message: ``1,234,567``, or ``1e+42`` past fifteen digits."""
     return f"{n:,}" if n < 10**15 else f"1e+{digits(n) - 1}"
-

@@ -33,6 +33,7 @@ from .fields import (
     show,
     vector,
 )
+from .fleet import check_start, pursuers_section
 from .scenario import (
     AGGREGATES,
     DEFAULT_MEASUREMENT_VAR,
@@ -44,16 +45,20 @@ from .scenario import (
     Grid,
     Planner,
     Pursuer,
-    PursuerDynamics,
     Region,
     Scenario,
-    Sensing,
     Target,
     Tracking,
 )
 from .values import freeze, frozen_array, thaw
 
-__all__ = ["check_start", "load_scenario", "planner_section", "with_planner", "with_pursuers", "with_targets"]
+__all__ = [
+    "load_scenario",
+    "planner_section",
+    "with_planner",
+    "with_pursuers",
+    "with_targets",
+]
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 
@@ -95,7 +100,6 @@ def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any]) -> Scenari
     return _scenario(data, default_name, path)
 
 
-
 def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) -> Scenario:
     data = mapping(
         data,
@@ -121,7 +125,7 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
     grid = _grid(data["grid"], m, steps)
     aggregate = choice(data.get("aggregate", "sum"), "aggregate", AGGREGATES)
     targets = _targets(data["targets"], m)
-    dynamics, pursuers, radius = _pursuers(data["pursuers"], m)
+    dynamics, pursuers, radius = pursuers_section(data["pursuers"], m)
     planner = planner_section(data.get("planner", {}), steps)
     weight = _control(data.get("control", {}), dynamics.input_dim)
     seed = integer(data.get("seed", 0), "seed", 0)
@@ -187,7 +191,6 @@ def _grid(data: Any, m: int, steps: int) -> Grid:
     return grid
 
 
-
 def _targets(data: Any, m: int) -> tuple[Target, ...]:
     data = mapping(data, "targets", ("list",), ("dynamics",))
     default_A: np.ndarray = frozen_array(np.eye(m))
@@ -223,112 +226,6 @@ def _targets(data: Any, m: int) -> tuple[Target, ...]:
         w_cov = psd(item["w_cov"], f"{path}.w_cov", p, "the columns of B")
         targets.append(Target(x0=x0, w_mean=w_mean, w_cov=w_cov, A=A, B=B))
     return tuple(targets)
-
-
-def _sensing(data: Any, path: str, default: Sensing | None) -> Sensing:
-    data = mapping(data, path, (), ("lambda", "f0"))
-    if "lambda" in data:
-        lam = number(data["lambda"], f"{path}.lambda")
-        if lam <= 0:
-            raise ScenarioError(f"{path}.lambda", f"must be positive, not {lam:g}")
-    elif default is not None:
-        lam = default.lam
-    else:
-        raise ScenarioError(f"{path}.lambda", "is required")
-    f0 = number(data["f0"], f"{path}.f0") if "f0" in data else (default.f0 if default else 1.0)
-    if not 0.0 < f0 <= 1.0:
-        raise ScenarioError(f"{path}.f0", f"must lie in (0, 1], not {f0:g}")
-    return Sensing(lam, f0)
-
-
-def _pursuer_dynamics(data: Any, m: int) -> PursuerDynamics:
-    dyn = mapping(data, "pursuers.dynamics", ("A", "B", "u_lower", "u_upper"), ("position",))
-    A = matrix(dyn["A"], "pursuers.dynamics.A")
-    d = A.shape[0]
-    if A.shape[1] != d:
-        raise ScenarioError(
-            "pursuers.dynamics.A", f"must be square, not {A.shape[0]} x {A.shape[1]}"
-        )
-    B = matrix(dyn["B"], "pursuers.dynamics.B", (d, None), "the rows of A")
-    r = B.shape[1]
-    lo = vector(dyn["u_lower"], "pursuers.dynamics.u_lower", r, "the columns of B")
-    hi = vector(dyn["u_upper"], "pursuers.dynamics.u_upper", r, "the columns of B")
-    bad = np.flatnonzero(hi < lo)
-    if bad.size:
-        i = int(bad[0])
-        raise ScenarioError(
-            f"pursuers.dynamics.u_upper[{i}]",
-            f"must not be below u_lower[{i}] ({hi[i]:g} < {lo[i]:g})",
-        )
-    if dyn.get("position") is None:
-        if d != m:
-            raise ScenarioError(
-                "pursuers.dynamics.position",
-                f"is required when the state dimension ({d}) differs from the region's ({m})",
-            )
-        C = frozen_array(np.eye(m))
-    else:
-        C = matrix(
-            dyn["position"],
-            "pursuers.dynamics.position",
-            (m, d),
-            "region dimension x state dimension",
-        )
-    return PursuerDynamics(A=A, B=B, u_lower=lo, u_upper=hi, C=C)
-
-
-def _pursuers(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], float]:
-    data = mapping(data, "pursuers", ("dynamics", "list"), ("sensing", "collision_radius"))
-    dynamics = _pursuer_dynamics(data["dynamics"], m)
-    d = dynamics.state_dim
-    default = _sensing(data["sensing"], "pursuers.sensing", None) if "sensing" in data else None
-    radius = number(data.get("collision_radius", 0.0), "pursuers.collision_radius")
-    if radius < 0:
-        raise ScenarioError("pursuers.collision_radius", f"must be at least 0, not {radius:g}")
-    items = data["list"]
-    if not isinstance(items, list) or not items:
-        got = "an empty list" if isinstance(items, list) else kind(items)
-        raise ScenarioError("pursuers.list", f"must be a non-empty list of pursuers, not {got}")
-    pursuers = []
-    for i, item in enumerate(items):
-        path = f"pursuers.list[{i}]"
-        item = mapping(item, path, ("s0",), ("sensing",))
-        s0 = vector(item["s0"], f"{path}.s0", d, "the state dimension")
-        if "sensing" in item:
-            sensing = _sensing(item["sensing"], f"{path}.sensing", default)
-        elif default is not None:
-            sensing = default
-        else:
-            raise ScenarioError(f"{path}.sensing", "is required when pursuers.sensing is not given")
-        pursuers.append(Pursuer(s0=s0, sensing=sensing))
-    return dynamics, tuple(pursuers), radius
-
-
-def check_start(sc: Scenario) -> None:
-    """Initial positions must lie in Q and keep the collision radius (a planned
-    trajectory could not otherwise satisfy the constraints from the start)."""
-    with np.errstate(
-        over="ignore", invalid="ignore"
-    ):  # huge finite entries give inf or nan: outside
-        pos = sc.initial_positions
-    for i, p in enumerate(pos):
-        if not sc.region.contains(p, tol=1e-12):
-            shown = ", ".join(f"{x:g}" for x in p)
-            raise ScenarioError(
-                f"pursuers.list[{i}].s0", f"starts outside the region (position {shown})"
-            )
-    r = sc.collision_radius
-    for i in range(len(pos)):
-        for j in range(i):
-            with np.errstate(over="ignore"):
-                dist = float(np.linalg.norm(pos[i] - pos[j]))
-            if dist < r - 1e-12:
-                raise ScenarioError(
-                    f"pursuers.list[{i}].s0",
-                    f"starts {dist:.3g} from pursuer {j}, closer than collision_radius {r:g}",
-                )
-
-
 
 
 def planner_section(data: Any, steps: int) -> Planner:

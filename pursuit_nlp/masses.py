@@ -23,8 +23,8 @@ against fine references is measured by ``python -m benchmarks.accuracy``.
 from __future__ import annotations
 
 import functools
-from typing import Any
 import math
+from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -111,8 +111,13 @@ def _uncut(region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
 
 #: Evaluate the resolved densities along the lattice's last axis by running products
 #: (False: every node by its own exp; the tests compare the two).
-def _node_masses(quad: Quadrature, means: np.ndarray, eigvals: np.ndarray, eigvecs: np.ndarray,
-                 running_products: bool) -> np.ndarray:
+def _node_masses(
+    quad: Quadrature,
+    means: np.ndarray,
+    eigvals: np.ndarray,
+    eigvecs: np.ndarray,
+    running_products: bool,
+) -> np.ndarray:
     """Density x rule weight at every node for Gaussians ``(g, m)`` given by their
     eigen-decompositions (all eigenvalues positive): ``(g, K)``.
 
@@ -125,12 +130,14 @@ def _node_masses(quad: Quadrature, means: np.ndarray, eigvals: np.ndarray, eigve
     underflow, or whose factors would overflow, is evaluated node by node instead.
     """
     g, m = means.shape
-    prec = np.einsum("gad,gd,gbd->gab", eigvecs, 1.0 / eigvals, eigvecs)   # Sigma^-1, (g, m, m)
-    d = [quad.axes[a][None, :] - means[:, a, None] for a in range(m)]      # (g, K_a)
+    prec = np.einsum("gad,gd,gbd->gab", eigvecs, 1.0 / eigvals, eigvecs)  # Sigma^-1, (g, m, m)
+    d = [quad.axes[a][None, :] - means[:, a, None] for a in range(m)]  # (g, K_a)
 
     # per-axis terms (the rule's weight in log, the constant folded into axis 0's)
     norm = 0.5 * m * np.log(2 * np.pi)
-    terms = [-0.5 * prec[:, a, a, None] * d[a] ** 2 + np.log(quad.axis_weights[a]) for a in range(m)]
+    terms = [
+        -0.5 * prec[:, a, a, None] * d[a] ** 2 + np.log(quad.axis_weights[a]) for a in range(m)
+    ]
     terms[0] += (-0.5 * np.sum(np.log(eigvals), axis=1) - norm)[:, None]
     last = m - 1
     if running_products and quad.lattice and quad.shape[last] > 1:
@@ -147,24 +154,34 @@ def _node_masses(quad: Quadrature, means: np.ndarray, eigvals: np.ndarray, eigve
             step -= tilt
         lead += terms[last][:, :1].reshape((g,) + (1,) * last)
         step *= float(quad.cell_width[last])
-        rise = np.diff(terms[last], axis=1)                                 # (g, K_last - 1)
-        safe = ((lead.reshape(g, -1).min(axis=1) > -700.0) & (np.abs(step.reshape(g, -1)).max(axis=1) < 300.0)
-                & (np.abs(rise).max(axis=1) < 300.0))
+        rise = np.diff(terms[last], axis=1)  # (g, K_last - 1)
+        safe = (
+            (lead.reshape(g, -1).min(axis=1) > -700.0)
+            & (np.abs(step.reshape(g, -1)).max(axis=1) < 300.0)
+            & (np.abs(rise).max(axis=1) < 300.0)
+        )
         masses = np.empty((g, *lead_shape, quad.shape[last]))
         np.exp(lead, out=masses[..., 0])
-        np.multiply(np.exp(step)[..., None], np.exp(rise).reshape((g,) + (1,) * last + (-1,)), out=masses[..., 1:])
+        np.multiply(
+            np.exp(step)[..., None],
+            np.exp(rise).reshape((g,) + (1,) * last + (-1,)),
+            out=masses[..., 1:],
+        )
         np.multiply.accumulate(masses, axis=-1, out=masses)
         out = masses.reshape(g, quad.size)
         if np.all(safe):
             return out
         rest = np.flatnonzero(~safe)
-        out[rest] = _node_masses_by_exp(quad, [t[rest] for t in terms], prec[rest], [x[rest] for x in d])
+        out[rest] = _node_masses_by_exp(
+            quad, [t[rest] for t in terms], prec[rest], [x[rest] for x in d]
+        )
         return out
     return _node_masses_by_exp(quad, terms, prec, d)
 
 
-def _node_masses_by_exp(quad: Quadrature, terms: list[np.ndarray], prec: np.ndarray,
-                        d: list[np.ndarray]) -> np.ndarray:
+def _node_masses_by_exp(
+    quad: Quadrature, terms: list[np.ndarray], prec: np.ndarray, d: list[np.ndarray]
+) -> np.ndarray:
     """:func:`_node_masses` with one exp per node: the log masses built in one array, in place."""
     g, m = prec.shape[0], quad.dim
     log_mass = np.empty((g, *quad.shape))
@@ -182,14 +199,17 @@ def _node_masses_by_exp(quad: Quadrature, terms: list[np.ndarray], prec: np.ndar
 #: :func:`_resolved`, per dimension.
 @functools.lru_cache(maxsize=4)
 def _lattice_vectors(m: int, reach: int = 3) -> np.ndarray:
-    grid = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * m, indexing="ij"), axis=-1).reshape(-1, m)
-    first = np.argmax(grid != 0, axis=1)                     # keep k whose first nonzero entry is positive
+    grid = np.stack(
+        np.meshgrid(*[np.arange(-reach, reach + 1)] * m, indexing="ij"), axis=-1
+    ).reshape(-1, m)
+    first = np.argmax(grid != 0, axis=1)  # keep k whose first nonzero entry is positive
     keep = np.any(grid != 0, axis=1) & (grid[np.arange(grid.shape[0]), first] > 0)
     return grid[keep].astype(float)
 
 
-def _resolved(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray,
-              eigvals: np.ndarray) -> np.ndarray:
+def _resolved(
+    quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray, eigvals: np.ndarray
+) -> np.ndarray:
     """Which Gaussians the node values integrate accurately (``(G,)`` booleans).
 
     Always those whose every standard deviation is at least one cell.  On the midpoint
@@ -227,8 +247,15 @@ def _resolved(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndar
     return wide
 
 
-def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray, *,
-                   gauss_hermite: bool, piece: float) -> np.ndarray:
+def _narrow_masses(
+    quad: Quadrature,
+    region: Region,
+    means: np.ndarray,
+    covs: np.ndarray,
+    *,
+    gauss_hermite: bool,
+    piece: float,
+) -> np.ndarray:
     """:func:`_lattice_masses`, each density with its axes in the order that suits it best.
 
     The axes that a face of Q cuts deepest go first, those it does not cut last: the last
@@ -242,18 +269,29 @@ def _narrow_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np
         if perm == list(range(m)):
             out[sel] = _lattice_masses(quad, region, means[sel], covs[sel], gauss_hermite, piece)
             continue
-        pquad = Quadrature(tuple(quad.axes[a] for a in perm), tuple(quad.axis_weights[a] for a in perm),
-                           quad.cell_width[perm])
+        pquad = Quadrature(
+            tuple(quad.axes[a] for a in perm),
+            tuple(quad.axis_weights[a] for a in perm),
+            quad.cell_width[perm],
+        )
         pregion = Region(region.lower[perm], region.upper[perm])
-        masses = _lattice_masses(pquad, pregion, means[sel][:, perm], covs[sel][:, perm][:, :, perm],
-                                 gauss_hermite, piece)
+        masses = _lattice_masses(
+            pquad,
+            pregion,
+            means[sel][:, perm],
+            covs[sel][:, perm][:, :, perm],
+            gauss_hermite,
+            piece,
+        )
         # back to the grid's own axis order
         grid = masses.reshape((sel.size, *pquad.shape)).transpose(0, *(1 + np.argsort(perm)))
         out[sel] = grid.reshape(sel.size, quad.size)
     return out
 
 
-def _axis_order(region: Region, means: np.ndarray, covs: np.ndarray, gauss_hermite: bool) -> np.ndarray:
+def _axis_order(
+    region: Region, means: np.ndarray, covs: np.ndarray, gauss_hermite: bool
+) -> np.ndarray:
     """``(G, m)``: the order in which each narrow density's axes are integrated, the axes a
     face of Q cuts deepest (in standard deviations) first."""
     G, m = means.shape
@@ -265,12 +303,15 @@ def _axis_order(region: Region, means: np.ndarray, covs: np.ndarray, gauss_hermi
     return np.argsort(np.minimum(depth, _Z_MAX), axis=1, kind="stable")
 
 
-def _axis_orders(region: Region, means: np.ndarray, covs: np.ndarray,
-                 gauss_hermite: bool) -> list[tuple[list[int], np.ndarray]]:
+def _axis_orders(
+    region: Region, means: np.ndarray, covs: np.ndarray, gauss_hermite: bool
+) -> list[tuple[list[int], np.ndarray]]:
     """The axis orders of :func:`_axis_order` that occur, each with its densities."""
     orders = _axis_order(region, means, covs, gauss_hermite)
-    return [([int(a) for a in order], np.flatnonzero(np.all(orders == order, axis=1)))
-            for order in np.unique(orders, axis=0)]
+    return [
+        ([int(a) for a in order], np.flatnonzero(np.all(orders == order, axis=1)))
+        for order in np.unique(orders, axis=0)
+    ]
 
 
 #: Gauss-Hermite points along axes no face cuts (False: pieces everywhere, in the grid's
@@ -283,9 +324,15 @@ def _hermite_rule(k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _interval_pieces(
-    lo: float, hi: float, step: float, mean: np.ndarray, sd: np.ndarray,
-    clip_lo: np.ndarray | None = None, clip_hi: np.ndarray | None = None,
-    smooth: np.ndarray | None = None, gauss_hermite: bool = True,
+    lo: float,
+    hi: float,
+    step: float,
+    mean: np.ndarray,
+    sd: np.ndarray,
+    clip_lo: np.ndarray | None = None,
+    clip_hi: np.ndarray | None = None,
+    smooth: np.ndarray | None = None,
+    gauss_hermite: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Split ``[lo, hi]`` into pieces of width ``step`` and give, for each of a set of 1-D
     Gaussians ``N(mean[j], sd[j]^2)``, points carrying the mass of every piece it reaches.
@@ -320,7 +367,7 @@ def _interval_pieces(
         if smooth is not None:
             free &= smooth
         pieced &= ~free
-        counts = np.clip(4 + np.ceil(sd / step), 4, 64).astype(np.intp)   # 4 + ceil(2 sd / cell)
+        counts = np.clip(4 + np.ceil(sd / step), 4, 64).astype(np.intp)  # 4 + ceil(2 sd / cell)
         for k in np.unique(counts[free]):
             j = np.flatnonzero(free & (counts == k))
             z, w = _hermite_rule(int(k))
@@ -329,15 +376,19 @@ def _interval_pieces(
             centres.append((mean[j, None] + sd[j, None] * z[None, :]).ravel())
     j = np.flatnonzero(pieced)
     if j.size:
-        first = np.clip(np.floor((np.maximum(mean[j] - _Z_MAX * sd[j], c_lo[j]) - lo) / step),
-                        0, npieces - 1).astype(np.intp)
-        last = np.clip(np.ceil((np.minimum(mean[j] + _Z_MAX * sd[j], c_hi[j]) - lo) / step),
-                       1, npieces).astype(np.intp)
+        first = np.clip(
+            np.floor((np.maximum(mean[j] - _Z_MAX * sd[j], c_lo[j]) - lo) / step), 0, npieces - 1
+        ).astype(np.intp)
+        last = np.clip(
+            np.ceil((np.minimum(mean[j] + _Z_MAX * sd[j], c_hi[j]) - lo) / step), 1, npieces
+        ).astype(np.intp)
         count = np.maximum(last - first, 0)
         # the pieces' edges, cut at the clips; consecutive pieces share one
         n_edges = np.where(count > 0, count + 1, 0)
         e_own = np.repeat(np.arange(j.size), n_edges)
-        k = np.repeat(first, n_edges) + (np.arange(n_edges.sum()) - np.repeat(np.cumsum(n_edges) - n_edges, n_edges))
+        k = np.repeat(first, n_edges) + (
+            np.arange(n_edges.sum()) - np.repeat(np.cumsum(n_edges) - n_edges, n_edges)
+        )
         edge = np.clip(lo + step * k, c_lo[j][e_own], c_hi[j][e_own])
         z = (edge - mean[j][e_own]) / sd[j][e_own]
         cdf = ndtr(z)
@@ -373,7 +424,9 @@ def _interval_pieces(
         spread = vz > 1e-150
         vs = np.where(spread, vz, 1.0)
         skew = np.where(spread & np.isfinite(m3), m3 / (vs * np.sqrt(vs)), 0.0)
-        skew = np.clip(skew, -2.0, 2.0)   # a truncated normal's skewness lies within +-2 (the exponential's)
+        skew = np.clip(
+            skew, -2.0, 2.0
+        )  # a truncated normal's skewness lies within +-2 (the exponential's)
         # the piece's 2-point Gauss rule: nodes at centre + piece_sd t with t1 t2 = -1,
         # t1 + t2 = skew, weights t2 / (t2 - t1) and -t1 / (t2 - t1).  It keeps the piece's
         # first four moments (0..3), so a cubic is integrated exactly over it
@@ -390,7 +443,9 @@ def _interval_pieces(
     return np.concatenate(owners), np.concatenate(masses), np.concatenate(centres)
 
 
-def _conditional(covs: np.ndarray, known: int, b: int, inv: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _conditional(
+    covs: np.ndarray, known: int, b: int, inv: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Gains ``(G, known)`` and variances ``(G,)`` of axis ``b`` given axes ``0 .. known-1``.
 
     ``covs`` ``(G, m, m)`` may be singular (the pseudo-inverse gives the least-squares gain);
@@ -404,8 +459,14 @@ def _conditional(covs: np.ndarray, known: int, b: int, inv: np.ndarray | None = 
     return gain, covs[:, b, b] - np.einsum("gi,gi->g", covs[:, b, :known], gain)
 
 
-def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: np.ndarray,
-                    gauss_hermite: bool, piece: float) -> np.ndarray:
+def _lattice_masses(
+    quad: Quadrature,
+    region: Region,
+    means: np.ndarray,
+    covs: np.ndarray,
+    gauss_hermite: bool,
+    piece: float,
+) -> np.ndarray:
     """Node masses ``(G, K)`` of narrow or singular Gaussians, by exact 1-D masses axis after axis.
 
     The first axis is split into pieces of half a cell, each with its exact mass and first
@@ -435,21 +496,35 @@ def _lattice_masses(quad: Quadrature, region: Region, means: np.ndarray, covs: n
             g = gb[:, a]
             cbb = covs[:, b, b]
             # axis b without spread of its own that depends on axis a: x_b = base + g x_a
-            tied = (vb <= 1e-12 * (step**2 + cbb)) & (np.abs(g) * step > 1e-12 * np.sqrt(cbb + step**2))
+            tied = (vb <= 1e-12 * (step**2 + cbb)) & (
+                np.abs(g) * step > 1e-12 * np.sqrt(cbb + step**2)
+            )
             sel = np.flatnonzero(tied[owner])
             if sel.size == 0:
                 continue
             o = owner[sel]
-            base = (means[o, b] + np.einsum("ki,ki->k", points[sel] - means[o, :a], gb[o, :a])
-                    - g[o] * means[o, a])
+            base = (
+                means[o, b]
+                + np.einsum("ki,ki->k", points[sel] - means[o, :a], gb[o, :a])
+                - g[o] * means[o, a]
+            )
             ends = np.stack([(region.lower[b] - base) / g[o], (region.upper[b] - base) / g[o]])
             clip_lo[sel] = np.maximum(clip_lo[sel], ends.min(axis=0))
             clip_hi[sel] = np.minimum(clip_hi[sel], ends.max(axis=0))
         # a rule of few points along axis a is safe when no later axis is cut by a face: the
         # cut would depend on this axis as sharply as the density is narrow
         smooth = np.all(inside[:, a + 1 :], axis=1)[owner]
-        own, pmass, centre = _interval_pieces(region.lower[a], region.upper[a], step, cmean, sd,
-                                              clip_lo, clip_hi, smooth, gauss_hermite)
+        own, pmass, centre = _interval_pieces(
+            region.lower[a],
+            region.upper[a],
+            step,
+            cmean,
+            sd,
+            clip_lo,
+            clip_hi,
+            smooth,
+            gauss_hermite,
+        )
         levels.append((owner[own] if a == 0 else own, centre))
         points = np.column_stack([points[own], centre])
         mass = mass[own] * pmass
@@ -467,9 +542,9 @@ def _uniform(axis: np.ndarray) -> bool:
     return float(np.max(np.abs(np.diff(axis) - h))) <= 1e-9 * abs(h)
 
 
-
-
-def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
+def _lagrange_stencils(
+    axis: np.ndarray, y: np.ndarray, order: int
+) -> tuple[np.ndarray, np.ndarray]:
     """First node index and Lagrange weights of the ``order``-degree stencil around each ``y``."""
     p = min(order, axis.size - 1)
     if p == 0:
@@ -482,9 +557,9 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
         u = (y - axis[0]) / h
         cell = np.floor(np.clip(u, -1.0, axis.size)).astype(np.intp)
         start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
-        diff = (u - start)[None, :] - offsets[:, None]                 # (p + 1, npts): rows contiguous
+        diff = (u - start)[None, :] - offsets[:, None]  # (p + 1, npts): rows contiguous
         gaps = offsets[:, None] - offsets[None, :] + np.eye(p + 1, dtype=np.intp)
-        denom = gaps.prod(axis=1).astype(float)[:, None]            # the same for every stencil
+        denom = gaps.prod(axis=1).astype(float)[:, None]  # the same for every stencil
     else:
         cell = np.searchsorted(axis, y, side="right") - 1
         start = np.clip(cell - (p - 1) // 2, 0, axis.size - p - 1)
@@ -506,8 +581,13 @@ def _lagrange_stencils(axis: np.ndarray, y: np.ndarray, order: int) -> tuple[np.
     return start, L.T
 
 
-def _deposit(quad: Quadrature, levels: list[tuple[np.ndarray, np.ndarray]], mass: np.ndarray,
-             count: int, order: int = 3) -> np.ndarray:
+def _deposit(
+    quad: Quadrature,
+    levels: list[tuple[np.ndarray, np.ndarray]],
+    mass: np.ndarray,
+    count: int,
+    order: int = 3,
+) -> np.ndarray:
     """Share the lattice's masses between nearby nodes by tensor Lagrange interpolation weights.
 
     ``levels[a] = (parent, coord)``: the points found on axis ``a``, each with its parent
@@ -520,7 +600,7 @@ def _deposit(quad: Quadrature, levels: list[tuple[np.ndarray, np.ndarray]], mass
     mass (or, above the leaves, its children's deposit) goes to ``order + 1`` nodes of
     its own axis, summed per parent, so no point is expanded to ``(order + 1)^m`` nodes.
     """
-    block: np.ndarray | None = None       # deposit of each point of the level below: (n_a, nodes below)
+    block: np.ndarray | None = None  # deposit of each point of the level below: (n_a, nodes below)
     for a in range(quad.dim - 1, -1, -1):
         parent, coord = levels[a]
         n_parent = count if a == 0 else levels[a - 1][0].size
@@ -530,13 +610,14 @@ def _deposit(quad: Quadrature, levels: list[tuple[np.ndarray, np.ndarray]], mass
         start, L = _lagrange_stencils(quad.axes[a], coord, order)
         rows = (parent[:, None] * n_nodes + start[:, None] + np.arange(L.shape[1])[None, :]).ravel()
         if block is None:
-            block = np.bincount(rows, weights=(L * mass[:, None]).ravel(),
-                                minlength=n_parent * n_nodes).reshape(n_parent, n_nodes)
+            block = np.bincount(
+                rows, weights=(L * mass[:, None]).ravel(), minlength=n_parent * n_nodes
+            ).reshape(n_parent, n_nodes)
         else:
             cols = np.repeat(np.arange(coord.size), L.shape[1])
-            spread = sparse.csr_array((L.ravel(), (rows, cols)), shape=(n_parent * n_nodes, coord.size))
+            spread = sparse.csr_array(
+                (L.ravel(), (rows, cols)), shape=(n_parent * n_nodes, coord.size)
+            )
             block = (spread @ block).reshape(n_parent, n_nodes * block.shape[1])
     assert block is not None
     return block
-
-

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from . import status as st
+from .buffered import BufferedSolver
 from .objective import CoverageObjective
 from .scenario import Planner, Scenario
 from .solver_options import IPOPT_WARM_START, option_error, solver_defaults
@@ -53,48 +54,6 @@ class WindowSolution:
     record: StepRecord
 
 
-class _Buffered:
-    """A CasADi solver called through its buffer interface.
-
-    Its inputs and outputs are the arrays of ``io``, read and written in place: a call with
-    NumPy arguments converts every entry, which for a thousand parameters costs more than
-    an SQP iteration.
-    """
-
-    def __init__(self, solver: ca.Function) -> None:
-        self.io = {name: np.zeros(solver.nnz_in(i)) for i, name in enumerate(solver.name_in())}
-        self.io.update({name: np.zeros(solver.nnz_out(i)) for i, name in enumerate(solver.name_out())})
-        self._buffer, self._trigger = solver.buffer()
-        # (CasADi's stubs spell out the C signature (pointer, size); Python passes a memoryview)
-        for i, name in enumerate(solver.name_in()):
-            self._buffer.set_arg(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
-        for i, name in enumerate(solver.name_out()):
-            self._buffer.set_res(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
-        self._totals: dict[str, float] = {}
-        self._stats: dict[str, Any] | None = None
-
-    def evaluate(self) -> None:
-        """Solve with the current ``io`` inputs; the outputs land in ``io``."""
-        self._stats = None
-        self._trigger()
-        try:
-            stats = dict(self._buffer.stats())
-        except RuntimeError:
-            return
-        # the buffer's timers and call counters add up over its calls: keep this call's share
-        for key, value in stats.items():
-            if key.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(value, (int, float)):
-                stats[key] = value - self._totals.get(key, 0)
-                self._totals[key] = value
-        self._stats = stats
-
-    def stats(self) -> dict[str, Any]:
-        """Statistics of the last :meth:`evaluate` (RuntimeError when the solver gave none)."""
-        if self._stats is None:
-            raise RuntimeError("no statistics for the last solve")
-        return dict(self._stats)
-
-
 def _with_gradient(value: ca.Function, gradient: ca.Function) -> ca.Function:
     """``value`` with its Jacobian supplied by ``gradient`` (compiled code has no AD of its own).
 
@@ -105,12 +64,19 @@ def _with_gradient(value: ca.Function, gradient: ca.Function) -> ca.Function:
     rest = [ca.MX(1, value.nnz_in(i)) for i in range(1, value.n_in())]
     names = [f"jac_H_{value.name_in(i)}" for i in range(value.n_in())]
     jac = ca.Function(
-        "jac_coverage_ad", [*ins, out], [gradient(*ins)[1].T, *rest],
-        [*[value.name_in(i) for i in range(value.n_in())], "out_H"], names,
+        "jac_coverage_ad",
+        [*ins, out],
+        [gradient(*ins)[1].T, *rest],
+        [*[value.name_in(i) for i in range(value.n_in())], "out_H"],
+        names,
     )
     diff = [True] + [False] * (value.n_in() - 1)
     return ca.Function(
-        "coverage_ad", ins, [value(*ins)], [value.name_in(i) for i in range(value.n_in())], ["H"],
+        "coverage_ad",
+        ins,
+        [value(*ins)],
+        [value.name_in(i) for i in range(value.n_in())],
+        ["H"],
         {"custom_jacobian": jac, "jac_penalty": 0, "is_diff_in": diff},
     )
 
@@ -145,14 +111,19 @@ class WindowProblem:
         dyn = scenario.dynamics
         self.dynamics, self.region, self.radius = dyn, scenario.region, scenario.collision_radius
         self.length = length
-        self.n, self.d, self.r, self.m = scenario.n_pursuers, dyn.state_dim, dyn.input_dim, scenario.dim
+        self.n, self.d, self.r, self.m = (
+            scenario.n_pursuers,
+            dyn.state_dim,
+            dyn.input_dim,
+            scenario.dim,
+        )
         self.identity_position = self.d == self.m and np.array_equal(dyn.C, np.eye(self.m))
         n = self.n
         self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)] if self.radius > 0 else []
         self._nx_states = length * n * self.d
         nlp, funcs, self.compiled = self._formulate(objective)
         self.solver = self._nlpsol(planner, nlp, funcs, f"p1_window{length}", {})
-        self._cold = _Buffered(self.solver)
+        self._cold = BufferedSolver(self.solver)
         # sqpmethod stops on absolute tolerances (tol_du on the Lagrangian's gradient), so
         # where more than one target is expected in Q per step its windows are solved with
         # the weights scaled down to one: the same accuracy per target, and about as many
@@ -160,12 +131,12 @@ class WindowProblem:
         # (Scaling up as well would only chase targets that have all but left Q.)  IPOPT's
         # test already scales the dual infeasibility by the multipliers' size.
         self.normalise = planner.solver == "sqpmethod"
-        self._warm: _Buffered | None = None
+        self._warm: BufferedSolver | None = None
         if planner.solver == "ipopt" and planner.strategy != "full":
             # A twin that starts from the previous solve's multipliers with a small barrier
             # parameter: IPOPT then needs markedly fewer iterations per step.
             name = f"p1_window{length}_warm"
-            self._warm = _Buffered(self._nlpsol(planner, nlp, funcs, name, IPOPT_WARM_START))
+            self._warm = BufferedSolver(self._nlpsol(planner, nlp, funcs, name, IPOPT_WARM_START))
         self._last = self._cold
         self._bounds_cache: dict[int, tuple[np.ndarray, ...]] = {}
         self.build_s = time.perf_counter() - t0
@@ -180,8 +151,10 @@ class WindowProblem:
         s_prev = ca.MX.sym("s_prev", n * d)
         W = ca.MX.sym("W", objective.quad.size, L)
         lam, f0 = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
-        x = ca.vertcat(*[S[t][i] for t in range(L) for i in range(n)],
-                       *[U[t][i] for t in range(L) for i in range(n)])
+        x = ca.vertcat(
+            *[S[t][i] for t in range(L) for i in range(n)],
+            *[U[t][i] for t in range(L) for i in range(n)],
+        )
         p = ca.vertcat(s_prev, ca.vec(W), lam, f0)
         g, positions = self._constraints(S, U, s_prev)
         (val_c, grad_fn, hess_fn), compiled = objective.derivatives()
@@ -205,10 +178,19 @@ class WindowProblem:
         lag = [x, p, lam_f, lam_g]
         names = ["x", "p", "lam_f", "lam_g"]
         funcs = {
-            "grad_f": ca.Function("nlp_grad_f", [x, p], [f_g, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"]),
-            "jac_fg": ca.Function("nlp_jac_fg", [x, p], [f_g, ca.densify(grad), g, ca.jacobian(g, x)],
-                                  ["x", "p"], ["f", "grad_f_x", "g", "jac_g_x"]),
-            "hess_triu": ca.Function("nlp_hess_l", lag, [ca.triu(hess_l)], names, ["triu_hess_gamma_x_x"]),
+            "grad_f": ca.Function(
+                "nlp_grad_f", [x, p], [f_g, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"]
+            ),
+            "jac_fg": ca.Function(
+                "nlp_jac_fg",
+                [x, p],
+                [f_g, ca.densify(grad), g, ca.jacobian(g, x)],
+                ["x", "p"],
+                ["f", "grad_f_x", "g", "jac_g_x"],
+            ),
+            "hess_triu": ca.Function(
+                "nlp_hess_l", lag, [ca.triu(hess_l)], names, ["triu_hess_gamma_x_x"]
+            ),
             "hess": ca.Function("nlp_hess_l", lag, [hess_l], names, ["hess_gamma_x_x"]),
         }
         return {"x": x, "p": p, "f": f, "g": g}, funcs, compiled
@@ -232,7 +214,11 @@ class WindowProblem:
         return ca.vertcat(*g_parts), positions
 
     def _nlpsol(
-        self, planner: Planner, nlp: dict[str, ca.MX], funcs: dict[str, ca.Function], name: str,
+        self,
+        planner: Planner,
+        nlp: dict[str, ca.MX],
+        funcs: dict[str, ca.Function],
+        name: str,
         extra: Any,
     ) -> ca.Function:
         """The CasADi solver of ``nlp`` with the planner's settings (its options last)."""
@@ -262,7 +248,9 @@ class WindowProblem:
         """The last solve's multipliers of the bounds and of the constraints (copies)."""
         return self._last.io["lam_x"].copy(), self._last.io["lam_g"].copy()
 
-    def shift_multipliers(self, lam_x: np.ndarray, lam_g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def shift_multipliers(
+        self, lam_x: np.ndarray, lam_g: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Multipliers moved one step on, as a window's plan is (last step repeated)."""
         L, k = self.length, self._nx_states
         parts = [lam_x[:k].reshape(L, -1), lam_x[k:].reshape(L, -1), lam_g.reshape(L, -1)]
@@ -309,7 +297,9 @@ class WindowProblem:
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States ``(L, n, d)`` and inputs ``(L, n, r)`` of a decision vector."""
         k = self._nx_states
-        return x[:k].reshape(self.length, self.n, self.d), x[k:].reshape(self.length, self.n, self.r)
+        return x[:k].reshape(self.length, self.n, self.d), x[k:].reshape(
+            self.length, self.n, self.r
+        )
 
     def solve(
         self,
@@ -331,7 +321,9 @@ class WindowProblem:
         io = solver.io
         ns, n = s_prev.size, self.n
         io["p"][:ns] = np.ravel(s_prev)
-        W = io["p"][ns : io["p"].size - 2 * n].reshape(self.length, -1)  # vec of (K, L) = rows of (L, K)
+        W = io["p"][ns : io["p"].size - 2 * n].reshape(
+            self.length, -1
+        )  # vec of (K, L) = rows of (L, K)
         W[:active] = weights[:active]
         W[active:] = 0.0
         if self.normalise:
@@ -348,7 +340,7 @@ class WindowProblem:
         self._last = solver
         return self._run(solver, x0)
 
-    def _run(self, solver: _Buffered, x0: np.ndarray) -> WindowSolution:
+    def _run(self, solver: BufferedSolver, x0: np.ndarray) -> WindowSolution:
         """Call the solver on its prepared buffers; its iterate and record."""
         t0 = time.perf_counter()
         stats: dict[str, Any]
@@ -356,7 +348,10 @@ class WindowProblem:
             solver.evaluate()
             x = solver.io["x"].copy()
         except RuntimeError as exc:  # a solver that throws instead of returning a status
-            x, stats = x0, {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False}
+            x, stats = (
+                x0,
+                {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False},
+            )
         else:
             try:
                 stats = solver.stats()
@@ -365,4 +360,6 @@ class WindowProblem:
         elapsed = time.perf_counter() - t0
         status, raw = st.classify(stats)
         states, inputs = self.unpack(x)
-        return WindowSolution(states, inputs, StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed))
+        return WindowSolution(
+            states, inputs, StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed)
+        )

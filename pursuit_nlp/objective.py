@@ -99,7 +99,7 @@ def _node_terms(
 
         dH/dP_aj          = w f_j d_aj prod_{l != j} g_l
         d2H/dP_aj dP_bj   = w f_j (d_aj d_bj - 2 lambda_j [a = b]) prod_{l != j} g_l
-        d2H/dP_aj dP_bl   = -w f_j d_aj f_l d_bl prod_{i != j, l} g_i           (j != l)
+        d2H/dP_aj dP_bk   = -w f_j d_aj f_k d_bk prod_{i != j, k} g_i           (j != k)
     """
     m, n = P.shape
     f = []
@@ -131,14 +131,14 @@ def _node_terms(
                 hess[a + m * j, b + m * j] = h
                 hess[b + m * j, a + m * j] = h
         between = ca.SX(1.0)  # prod_{j < i < l} g_i
-        for l in range(j + 1, n):
-            cross = -w * f[j] * f[l] * prefix[j] * between * suffix[l + 1]
+        for k in range(j + 1, n):
+            cross = -w * f[j] * f[k] * prefix[j] * between * suffix[k + 1]
             for a in range(m):
                 for b in range(m):
-                    h = cross * d[j][a] * d[l][b]
-                    hess[a + m * j, b + m * l] = h
-                    hess[b + m * l, a + m * j] = h
-            between = between * g[l]
+                    h = cross * d[j][a] * d[k][b]
+                    hess[a + m * j, b + m * k] = h
+                    hess[b + m * k, a + m * j] = h
+            between = between * g[k]
     return value, grad, hess
 
 
@@ -194,7 +194,13 @@ def coverage_derivatives(axes: Sequence[np.ndarray], n: int) -> list[ca.Function
             results = [ca.densify(ca.triu2symm(results[0]))]
         names_out = ["H", "dH"][: len(results)] if name != "hess" else ["d2H"]
         out.append(
-            ca.Function(f"coverage_{name}", [Pm, Wm, lam_m, f0_m], results, ["P", "W", "lam", "f0"], names_out)
+            ca.Function(
+                f"coverage_{name}",
+                [Pm, Wm, lam_m, f0_m],
+                results,
+                ["P", "W", "lam", "f0"],
+                names_out,
+            )
         )
     return out
 
@@ -215,13 +221,19 @@ def _nested_sum(
     q, e, w = symbols[3 : m + 3], symbols[m + 3 : 2 * m + 3], symbols[-1]
     reduce = list(range(len(exprs)))
     fn = ca.Function(f"coverage_{name}_node", [*fixed, *q[:-1], *e[:-1], q[-1], e[-1], w], exprs)
-    loop = fn.map(f"coverage_{name}_axis{m - 1}", "serial", sizes[-1], list(range(2 * m + 1)), reduce)
+    loop = fn.map(
+        f"coverage_{name}_axis{m - 1}", "serial", sizes[-1], list(range(2 * m + 1)), reduce
+    )
     for a in range(m - 2, -1, -1):
-        fixed_a = [ca.MX.sym(label, s.sparsity()) for label, s in zip(("P", "lam", "f0"), fixed, strict=True)]
+        fixed_a = [
+            ca.MX.sym(label, s.sparsity())
+            for label, s in zip(("P", "lam", "f0"), fixed, strict=True)
+        ]
         qa = [ca.MX.sym(f"q{b}") for b in range(a + 1)]
         ea = [ca.MX.sym(f"e{b}", n) for b in range(a + 1)]
         grid = [
-            (ca.MX.sym(f"X{b}", 1, sizes[b]), ca.MX.sym(f"E{b}", n, sizes[b])) for b in range(a + 1, m)
+            (ca.MX.sym(f"X{b}", 1, sizes[b]), ca.MX.sym(f"E{b}", n, sizes[b]))
+            for b in range(a + 1, m)
         ]
         wa = ca.MX.sym("w", 1, int(np.prod(sizes[a + 1 :])))
         deeper = [v for pair in grid[1:] for v in pair]

@@ -67,8 +67,14 @@ def window_problem(
     t0 = time.perf_counter()
     cache: dict[str, WindowProblem] = _PROBLEMS.__dict__.setdefault("cache", {})
     key = fingerprint(
-        scenario.dynamics, scenario.region, scenario.collision_radius, scenario.n_pursuers,
-        objective.quad, planner, length, compiler(),
+        scenario.dynamics,
+        scenario.region,
+        scenario.collision_radius,
+        scenario.n_pursuers,
+        objective.quad,
+        planner,
+        length,
+        compiler(),
     )
     problem = cache.pop(key, None)
     if problem is None:
@@ -84,7 +90,11 @@ def window_problem(
 
 
 def _run(
-    stepper: Stepper, s0: np.ndarray, weights: np.ndarray, steps: int, whole: bool,
+    stepper: Stepper,
+    s0: np.ndarray,
+    weights: np.ndarray,
+    steps: int,
+    whole: bool,
     progress: Callable[[int], None] | None,
 ) -> tuple[np.ndarray, np.ndarray, list[StepRecord]]:
     """Move the fleet from ``s0`` over ``steps`` steps, window after window."""
@@ -96,8 +106,9 @@ def _run(
     t = 0
     while t < steps:
         active = min(L, steps - t)
-        for step in stepper.advance(states[t], weights[t + 1 : t + 1 + active], active,
-                                    apply=active if whole else 1):
+        for step in stepper.advance(
+            states[t], weights[t + 1 : t + 1 + active], active, apply=active if whole else 1
+        ):
             states[t + 1], inputs[t] = step.state, step.inputs
             records.append(step.record)
             t += 1
@@ -107,8 +118,12 @@ def _run(
 
 
 def greedy_guess(
-    scenario: Scenario, objective: CoverageObjective, s0: np.ndarray, weights: np.ndarray,
-    steps: int, max_iter: int,
+    scenario: Scenario,
+    objective: CoverageObjective,
+    s0: np.ndarray,
+    weights: np.ndarray,
+    steps: int,
+    max_iter: int,
 ) -> Plan:
     """The greedy plan over ``steps`` steps from ``s0`` (``weights``: rows 0 .. steps).
 
@@ -170,10 +185,14 @@ def plan(
         # a full window that did not converge may end below the greedy plan it started
         # from (a stalled SQP, say); that plan is feasible, so the better of the two is kept
         C, W = scenario.dynamics.C.T, weights[1 : T + 1]
-        if objective.values(W, warm.states[1:] @ C).sum() > objective.values(W, states[1:] @ C).sum():
+        if (
+            objective.values(W, warm.states[1:] @ C).sum()
+            > objective.values(W, states[1:] @ C).sum()
+        ):
             result.states, result.inputs = warm.states.copy(), warm.inputs.copy()
             result.records = [
-                StepRecord(r.status, r.raw_status, r.iterations, r.solve_s, "warm_start") for r in records
+                StepRecord(r.status, r.raw_status, r.iterations, r.solve_s, "warm_start")
+                for r in records
             ]
     failed = result.failed_steps
     if failed:

@@ -1,74 +1,55 @@
 """Figures of a run: trajectory snapshots (Fig. 4), aggregate density (Fig. 3), control
-effort (Fig. 8) and the objective per step, and the helpers every figure shares.
+effort (Fig. 8) and the objective per step.
 
-Every function is pure: it draws on the ``ax`` it is given (or on a new
-:class:`matplotlib.figure.Figure` with an Agg canvas, never through ``pyplot``) and
-returns what it drew on.  Nothing is shown and no global state is touched, so the
-functions work the same in a script, a notebook or a test.  They draw what the result
-holds (positions, controls, the targets' moments, the coverage weights) and compute
-nothing of the method again.  Spatial figures are for 2-D regions.  The sweeps of
-Figs. 2, 7 and 8 are in :mod:`pursuit_nlp.sweep_plots`, the animation in
-:mod:`pursuit_nlp.animation`, a campaign's figures in :mod:`pursuit_nlp.campaign_plots`.
+Every function is pure (see :mod:`pursuit_nlp.plotting`) and draws what the result holds
+(positions, controls, the targets' moments, the coverage weights), computing nothing of
+the method again.  Spatial figures are for 2-D regions.  The sweeps of Figs. 2, 7 and 8
+are in :mod:`pursuit_nlp.sweep_plots`, the animation in :mod:`pursuit_nlp.animation`, a
+campaign's figures in :mod:`pursuit_nlp.campaign_plots`.
 """
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure, FigureBase
-from matplotlib.patches import Circle, Ellipse, Rectangle
+from matplotlib.patches import Ellipse
 
-from .files import write_file
-from .quadrature import Quadrature, integration_grid
+from .plotting import (
+    check_step,
+    colour,
+    density_image,
+    draw_footprints,
+    draw_region,
+    legend_below,
+    need_2d,
+    new_axes,
+    result_inputs,
+    result_moments,
+    result_weights,
+    save_figure,
+)
+from .quadrature import integration_grid
 from .results import RunResult
 from .scenario import Scenario
-from .sensing import footprint_radius
 
 __all__ = [
     "FIGURE_FILES",
-    "PURSUER_COLOURS",
-    "check_step",
-    "colour",
-    "density_image",
-    "draw_footprints",
-    "draw_region",
-    "legend_below",
-    "need_2d",
-    "new_axes",
     "plot_aggregate_density",
     "plot_control_effort",
     "plot_density",
     "plot_objective",
     "plot_snapshot",
     "plot_snapshots",
-    "result_inputs",
-    "result_moments",
-    "result_weights",
-    "save_figure",
     "save_figures",
     "snapshot_times",
 ]
 
-#: Pursuers 1, 2, 3 are green, blue and red as in the paper; then the rest of ``tab10``.
-PURSUER_COLOURS = (
-    "tab:green",
-    "tab:blue",
-    "tab:red",
-    "tab:orange",
-    "tab:purple",
-    "tab:brown",
-    "tab:pink",
-    "tab:olive",
-    "tab:cyan",
-    "tab:gray",
-)
 #: Files written by :func:`save_figures`, by figure.
 FIGURE_FILES = {
     "trajectories": "trajectories.png",
@@ -78,61 +59,6 @@ FIGURE_FILES = {
     "animation": "animation.gif",
 }
 _PAPER_TIMES = (6, 14, 22, 30)
-
-
-def colour(i: int) -> str:
-    """The colour of pursuer ``i`` (0-based)."""
-    return PURSUER_COLOURS[i % len(PURSUER_COLOURS)]
-
-
-def new_axes(ax: Axes | None, size: tuple[float, float] = (5.0, 4.6)) -> Axes:
-    """``ax``, or the axes of a new figure with an Agg canvas (never ``pyplot``)."""
-    if ax is not None:
-        return ax
-    fig = Figure(figsize=size, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig.add_subplot()
-
-
-def legend_below(ax: Axes, ncol: int = 3) -> Any:
-    """A legend under the axes, outside the region (it would hide the pursuers inside)."""
-    return ax.legend(
-        loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=ncol, fontsize="small", frameon=False
-    )
-
-
-def need_2d(scenario: Scenario) -> None:
-    """Raise ``ValueError`` unless the region is 2-D (the spatial figures' condition)."""
-    if scenario.dim != 2:
-        raise ValueError(f"spatial figures need a 2-D region, not {scenario.dim}-D")
-
-
-def check_step(t: int, steps: int) -> int:
-    """``t`` as an int, or ``ValueError`` unless it is a step in ``0..steps``."""
-    if isinstance(t, bool) or not isinstance(t, (int, np.integer)) or not 0 <= t <= steps:
-        raise ValueError(f"t: must be an integer step in 0..{steps}, not {t!r}")
-    return int(t)
-
-
-def result_moments(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
-    """The targets' means ``(T+1, N, m)`` and covariances the result holds."""
-    if result.target_means is None or result.target_covs is None:
-        raise ValueError("the result holds no target moments (a result file of an older version)")
-    return result.target_means, result.target_covs
-
-
-def result_weights(result: RunResult) -> np.ndarray:
-    """The coverage weights ``(T+1, K)`` the result holds."""
-    if result.weights is None:
-        raise ValueError("the result holds no coverage weights (result.json has none: read result.npz)")
-    return result.weights
-
-
-def result_inputs(result: RunResult) -> tuple[np.ndarray, str]:
-    """P2's inputs, or P1's when P2 was not solved, and which they are."""
-    if result.control_found and np.all(np.isfinite(result.controls)):
-        return np.asarray(result.controls), "P2"
-    return np.asarray(result.plan_controls), "P1 (P2 not solved)"
 
 
 def snapshot_times(steps: int) -> tuple[int, ...]:
@@ -145,51 +71,41 @@ def _ellipse_axes(cov: np.ndarray) -> tuple[float, float, float]:
     """Semi-axes (major, minor) and angle in degrees of the 1-sigma ellipse of a 2x2 covariance."""
     s, V = np.linalg.eigh(cov)
     s = np.clip(s, 0.0, None)
-    return float(np.sqrt(s[1])), float(np.sqrt(s[0])), float(np.degrees(np.arctan2(V[1, 1], V[0, 1])))
+    return (
+        float(np.sqrt(s[1])),
+        float(np.sqrt(s[0])),
+        float(np.degrees(np.arctan2(V[1, 1], V[0, 1]))),
+    )
 
 
-def draw_region(ax: Axes, scenario: Scenario) -> Rectangle:
-    """Draw the region box, set equal aspect, limits and labels; return the box."""
-    lo, hi = scenario.region.lower, scenario.region.upper
-    box = Rectangle(tuple(lo), *(hi - lo), fill=False, edgecolor="0.2", linewidth=1.0, label="region Q",
-                    zorder=1)
-    ax.add_patch(box)
-    pad = 0.04 * float(np.max(hi - lo))
-    ax.set_xlim(lo[0] - pad, hi[0] + pad)
-    ax.set_ylim(lo[1] - pad, hi[1] + pad)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    return box
-
-
-def _draw_targets(ax: Axes, means: np.ndarray, covs: np.ndarray, sigmas: Sequence[float] = (1.0, 2.0)) -> None:
+def _draw_targets(
+    ax: Axes, means: np.ndarray, covs: np.ndarray, sigmas: Sequence[float] = (1.0, 2.0)
+) -> None:
     for k, (mu, cov) in enumerate(zip(means, covs, strict=True)):
         a, b, angle = _ellipse_axes(cov)
         if a <= 1e-9:
             continue
         for s in sigmas:
-            ax.add_patch(Ellipse(tuple(mu), 2 * s * a, 2 * s * b, angle=angle, fill=False, edgecolor="0.35",
-                                 linewidth=0.8, linestyle="-" if s == 1 else ":",
-                                 label=f"{s:g}-sigma" if k == 0 else "_nolegend_", zorder=2))
+            ax.add_patch(
+                Ellipse(
+                    tuple(mu),
+                    2 * s * a,
+                    2 * s * b,
+                    angle=angle,
+                    fill=False,
+                    edgecolor="0.35",
+                    linewidth=0.8,
+                    linestyle="-" if s == 1 else ":",
+                    label=f"{s:g}-sigma" if k == 0 else "_nolegend_",
+                    zorder=2,
+                )
+            )
     ax.plot(means[:, 0], means[:, 1], "k*", markersize=9, label="target means", zorder=5)
 
 
-def draw_footprints(ax: Axes, scenario: Scenario, positions: np.ndarray) -> list[Circle]:
-    """The circle where each pursuer's sensing (eq. 6) falls to 0.5; returns the circles."""
-    circles = []
-    for i, (p, pur) in enumerate(zip(positions, scenario.pursuers, strict=True)):
-        r = footprint_radius(pur.sensing.lam, pur.sensing.f0)
-        if math.isfinite(r):
-            circle = Circle(tuple(p), r, fill=False, edgecolor=colour(i), linestyle="--", linewidth=0.9,
-                            alpha=0.8, zorder=3, label="f = 0.5 footprint" if i == 0 else "_nolegend_")
-            ax.add_patch(circle)
-            circles.append(circle)
-    return circles
-
-
-def plot_snapshot(result: RunResult, scenario: Scenario, t: int, ax: Axes | None = None,
-                  legend: bool = True) -> Axes:
+def plot_snapshot(
+    result: RunResult, scenario: Scenario, t: int, ax: Axes | None = None, legend: bool = True
+) -> Axes:
     """The fleet and the targets at step ``t`` (one panel of Fig. 4).
 
     Draws the region box, the targets' means (black ``*``) with their 1- and 2-sigma
@@ -204,10 +120,26 @@ def plot_snapshot(result: RunResult, scenario: Scenario, t: int, ax: Axes | None
     _draw_targets(ax, means[t], covs[t])
     pos = result.positions
     for i in range(pos.shape[1]):
-        ax.plot(pos[: t + 1, i, 0], pos[: t + 1, i, 1], "-s", color=colour(i), markersize=3.0,
-                linewidth=1.2, label=f"pursuer {i + 1}", zorder=4)
-        ax.plot(pos[t, i, 0], pos[t, i, 1], "s", color=colour(i), markersize=8, markeredgecolor="k",
-                label="_nolegend_", zorder=6)
+        ax.plot(
+            pos[: t + 1, i, 0],
+            pos[: t + 1, i, 1],
+            "-s",
+            color=colour(i),
+            markersize=3.0,
+            linewidth=1.2,
+            label=f"pursuer {i + 1}",
+            zorder=4,
+        )
+        ax.plot(
+            pos[t, i, 0],
+            pos[t, i, 1],
+            "s",
+            color=colour(i),
+            markersize=8,
+            markeredgecolor="k",
+            label="_nolegend_",
+            zorder=6,
+        )
     draw_footprints(ax, scenario, pos[t])
     ax.set_title(f"t = {t}")
     if legend:
@@ -215,7 +147,9 @@ def plot_snapshot(result: RunResult, scenario: Scenario, t: int, ax: Axes | None
     return ax
 
 
-def plot_snapshots(result: RunResult, scenario: Scenario, times: Sequence[int] | None = None) -> Figure:
+def plot_snapshots(
+    result: RunResult, scenario: Scenario, times: Sequence[int] | None = None
+) -> Figure:
     """Fig. 4: snapshots side by side (default ``t = 6, 14, 22, 30`` scaled to the run's steps).
 
     The figure's last axes holds only the shared legend.
@@ -232,23 +166,26 @@ def plot_snapshots(result: RunResult, scenario: Scenario, times: Sequence[int] |
         if k:
             ax.set_ylabel("")
             ax.tick_params(labelleft=False)
-    fig.suptitle(f"{result.scenario} ({result.strategy}, {result.solver}): pursuer paths and target means")
+    fig.suptitle(
+        f"{result.scenario} ({result.strategy}, {result.solver}): pursuer paths and target means"
+    )
     key = fig.add_subplot(grid[1, :])
     key.axis("off")
     handles, labels = axes[0].get_legend_handles_labels()
-    key.legend(handles, labels, loc="center", ncol=min(len(labels), 8), fontsize="small", frameon=False)
+    key.legend(
+        handles, labels, loc="center", ncol=min(len(labels), 8), fontsize="small", frameon=False
+    )
     return fig
 
 
-def density_image(quad: Quadrature, weights: np.ndarray) -> np.ndarray:
-    """One step's coverage weights ``(K,)`` as a density on the grid, shape ``(ny, nx)``
-    (each weight divided by its node's share of the area; negative weights shown as 0)."""
-    return np.clip(weights / quad.weights, 0.0, None).reshape(quad.shape).T
-
-
 def plot_aggregate_density(
-    scenario: Scenario, t: int, weights: np.ndarray, ax: Axes | None = None,
-    positions: np.ndarray | None = None, means: np.ndarray | None = None, colorbar: bool = True,
+    scenario: Scenario,
+    t: int,
+    weights: np.ndarray,
+    ax: Axes | None = None,
+    positions: np.ndarray | None = None,
+    means: np.ndarray | None = None,
+    colorbar: bool = True,
 ) -> Axes:
     """Fig. 3: the aggregate likelihood ``Phi_bar_t`` over Q at step ``t``, as image and contours.
 
@@ -267,13 +204,29 @@ def plot_aggregate_density(
         ax.contour(x, y, Z, levels=6, colors="white", linewidths=0.6, alpha=0.7, zorder=1)
     draw_region(ax, scenario)
     if means is not None:
-        ax.plot(means[:, 0], means[:, 1], "*", color="w", markeredgecolor="k", markersize=10,
-                label="target means", zorder=5)
+        ax.plot(
+            means[:, 0],
+            means[:, 1],
+            "*",
+            color="w",
+            markeredgecolor="k",
+            markersize=10,
+            label="target means",
+            zorder=5,
+        )
     if positions is not None:
         pos = np.asarray(positions)
         for i, p in enumerate(pos):
-            ax.plot(p[0], p[1], "s", color=colour(i), markersize=9, markeredgecolor="white",
-                    label=f"pursuer {i + 1}", zorder=6)
+            ax.plot(
+                p[0],
+                p[1],
+                "s",
+                color=colour(i),
+                markersize=9,
+                markeredgecolor="white",
+                label=f"pursuer {i + 1}",
+                zorder=6,
+            )
         draw_footprints(ax, scenario, pos)
     if means is not None or positions is not None:
         legend_below(ax)
@@ -284,12 +237,15 @@ def plot_aggregate_density(
     return ax
 
 
-def plot_density(result: RunResult, scenario: Scenario, t: int | None = None, ax: Axes | None = None) -> Axes:
+def plot_density(
+    result: RunResult, scenario: Scenario, t: int | None = None, ax: Axes | None = None
+) -> Axes:
     """The aggregate density at step ``t`` (default: the last) under the pursuers of ``result``."""
     t = scenario.steps if t is None else check_step(t, scenario.steps)
     means, _ = result_moments(result)
-    ax = plot_aggregate_density(scenario, t, result_weights(result)[t], ax=ax,
-                                positions=result.positions[t], means=means[t])
+    ax = plot_aggregate_density(
+        scenario, t, result_weights(result)[t], ax=ax, positions=result.positions[t], means=means[t]
+    )
     ax.set_title(f"{result.scenario}: density and fleet, t = {t}")
     return ax
 
@@ -312,9 +268,17 @@ def plot_control_effort(result: RunResult) -> Figure:
     ax_bar.margins(y=0.15)
     steps = np.arange(1, T + 1)
     for i in range(n):
-        ax_line.plot(steps, np.linalg.norm(u[:, i], axis=-1), "-o", markersize=3, color=colour(i),
-                     label=f"pursuer {i + 1}")
-    ax_line.set(xlabel="step t", ylabel=r"$\|u^i_t\|_2$", title=f"input magnitude per step ({source})")
+        ax_line.plot(
+            steps,
+            np.linalg.norm(u[:, i], axis=-1),
+            "-o",
+            markersize=3,
+            color=colour(i),
+            label=f"pursuer {i + 1}",
+        )
+    ax_line.set(
+        xlabel="step t", ylabel=r"$\|u^i_t\|_2$", title=f"input magnitude per step ({source})"
+    )
     ax_line.legend(fontsize="small")
     ax_line.set_ylim(bottom=0)
     fig.suptitle(result.scenario)
@@ -333,24 +297,21 @@ def plot_objective(result: RunResult, ax: Axes | None = None) -> Axes:
     ax.plot(steps, H, "-o", color="tab:blue", markersize=3.5, label=r"$\bar H_t(p_t)$")
     bad = np.array(result.failed_steps, dtype=int)
     if bad.size:
-        ax.plot(bad, H[bad - 1], "x", color="tab:red", markersize=9, mew=2, label="did not converge")
+        ax.plot(
+            bad, H[bad - 1], "x", color="tab:red", markersize=9, mew=2, label="did not converge"
+        )
     if result.weights is not None:
         mass = result.weights.sum(axis=1)[1:]
         ax.plot(steps, mass, "--", color="0.4", label=r"mass of $\bar\Phi_t$ in Q (bound)")
-    ax.set(xlabel="step t", ylabel="expected coverage",
-           title=f"{result.scenario}: objective per step (total {result.objective_total:.4g})")
+    ax.set(
+        xlabel="step t",
+        ylabel="expected coverage",
+        title=f"{result.scenario}: objective per step (total {result.objective_total:.4g})",
+    )
     ax.set_ylim(bottom=0)
     ax.legend(fontsize="small")
     ax.grid(alpha=0.3)
     return ax
-
-
-def save_figure(fig: FigureBase, path: str | os.PathLike[str], dpi: int = 130) -> Path:
-    """Save a figure (or the figure an axes or subfigure belongs to) as PNG, atomically."""
-    root = fig.get_figure(root=True)
-    if not isinstance(root, Figure):
-        raise TypeError("the figure to save has no root figure")
-    return write_file(path, lambda f: root.savefig(f, format="png", dpi=dpi))
 
 
 def save_figures(

@@ -66,8 +66,10 @@ class Quadrature(Value):
     @cached_property
     def lattice(self) -> bool:
         """True when the nodes along every axis are one cell apart (the midpoint rule)."""
-        return all(a.size < 2 or np.allclose(np.diff(a), h, rtol=1e-9, atol=0.0)
-                   for a, h in zip(self.axes, self.cell_width, strict=True))
+        return all(
+            a.size < 2 or np.allclose(np.diff(a), h, rtol=1e-9, atol=0.0)
+            for a, h in zip(self.axes, self.cell_width, strict=True)
+        )
 
     @cached_property
     def weights(self) -> np.ndarray:
@@ -100,5 +102,3 @@ def integration_grid(region: Region, grid: Grid) -> Quadrature:
         weights.append(w)
         widths.append(h)
     return Quadrature(tuple(axes), tuple(weights), np.array(widths))
-
-

@@ -17,9 +17,12 @@ from . import status as st
 from .constraints import trajectory_violations
 from .exceptions import ResultError
 from .files import write_file
+from .objective import coverage_value
+from .quadrature import integration_grid
 from .scenario import Scenario
+from .weights import coverage_weights
 
-__all__ = ["RunResult", "verify"]
+__all__ = ["RunResult", "objective_error", "read_result", "shape_problems", "verify"]
 
 _ARRAYS = ("states", "positions", "controls", "plan_controls", "objective", "iterations")
 #: Arrays a result may lack (files of earlier versions; the weights are not in JSON).
@@ -209,34 +212,86 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
+def read_result(path: str | os.PathLike[str]) -> RunResult:
+    """A result file, ``result.npz`` or (any other name) ``result.json``.
+
+    Raises
+    ------
+    ResultError
+        If there is no such file, or it is not a pursuit-nlp result.
+    """
+    file = Path(path)
+    if not file.is_file():
+        raise ResultError("no such file" if not file.exists() else "is not a file")
+    return RunResult.from_npz(file) if file.suffix == ".npz" else RunResult.from_json(file)
+
+
+def shape_problems(scenario: Scenario, result: RunResult) -> list[str]:
+    """Every way the result's arrays and lists do not have the shapes the scenario implies
+    (another number of steps, pursuers or dimensions); empty when they all fit."""
+    T, n, m = scenario.steps, scenario.n_pursuers, scenario.dim
+    d, r = scenario.dynamics.state_dim, scenario.dynamics.input_dim
+    want = {
+        "states": (T + 1, n, d),
+        "positions": (T + 1, n, m),
+        "controls": (T, n, r),
+        "plan_controls": (T, n, r),
+        "objective": (T,),
+    }
+    out = [
+        f"{name} has shape {tuple(np.shape(getattr(result, name)))}, the scenario needs {shape}"
+        for name, shape in want.items()
+        if np.shape(getattr(result, name)) != shape
+    ]
+    out += [
+        f"{name} has {len(getattr(result, name))} entries, the scenario has {T} steps"
+        for name in ("status", "solver_status")
+        if len(getattr(result, name)) != T
+    ]
+    return out
+
+
 def verify(scenario: Scenario, result: RunResult) -> dict[str, float]:
     """Re-check a result against its scenario, independently of the planner.
 
     Returns the largest violation of each constraint (``initial``, ``dynamics``
     of the planned inputs, ``input``, ``region``, ``collision``), plus
-    ``control_dynamics`` for P2's inputs and ``positions`` (``C s`` against the
-    stored positions).  A result is feasible when every value is at most
+    ``control_dynamics`` and ``control_input`` for P2's inputs and ``positions`` (``C s``
+    against the stored positions).  A result is feasible when every value is at most
     :data:`pursuit_nlp.constraints.TOL`; a value that cannot be computed (NaN in the
     result) is reported as ``inf``, so that ``max(verify(...).values())`` is meaningful.
 
     Raises
     ------
     ResultError
-        If the result's arrays do not have the shapes the scenario implies (another
-        number of steps, pursuers or dimensions): such a result is not checked at all.
+        If the result's arrays do not have the shapes the scenario implies
+        (:func:`shape_problems`): such a result is not checked at all.
     """
-    T, n = scenario.steps, scenario.n_pursuers
-    d, r, m = scenario.dynamics.state_dim, scenario.dynamics.input_dim, scenario.dim
-    want = {"states": (T + 1, n, d), "positions": (T + 1, n, m),
-            "controls": (T, n, r), "plan_controls": (T, n, r)}
-    for name, shape in want.items():
-        got = np.shape(getattr(result, name))
-        if got != shape:
-            raise ResultError(f"{name}: has shape {got}, the scenario needs {shape}")
+    problems = shape_problems(scenario, result)
+    if problems:
+        raise ResultError(problems[0])
     with np.errstate(invalid="ignore", over="ignore"):
         viol = trajectory_violations(scenario, result.states, result.plan_controls)
         ctrl = trajectory_violations(scenario, result.states, result.controls)
         viol["control_dynamics"] = ctrl["dynamics"]
         viol["control_input"] = ctrl["input"]
-        viol["positions"] = float(np.max(np.abs(result.states @ scenario.dynamics.C.T - result.positions)))
+        C = scenario.dynamics.C
+        viol["positions"] = float(np.max(np.abs(result.states @ C.T - result.positions)))
     return {k: (float("inf") if np.isnan(v) else v) for k, v in viol.items()}
+
+
+def objective_error(scenario: Scenario, result: RunResult) -> float:
+    """Largest relative difference between the stored and the recomputed ``H_bar_t(p_t)``,
+    recomputed by eq. 8 node by node (not the factorised form the planner reports with)."""
+    if not np.all(np.isfinite(result.objective)):
+        return float("inf")
+    quad = integration_grid(scenario.region, scenario.grid)
+    W = coverage_weights(scenario, quad)
+    sc = scenario
+    H = np.array(
+        [
+            coverage_value(quad.nodes, W[t], result.positions[t], sc.lambdas, sc.f0s)
+            for t in range(1, sc.steps + 1)
+        ]
+    )
+    return float(np.max(np.abs(H - result.objective) / np.maximum(1.0, np.abs(H)), initial=0.0))

@@ -23,8 +23,12 @@ __all__ = ["solve", "versions"]
 
 def versions() -> dict[str, str]:
     """Versions of the software that produced a result."""
-    return {"pursuit_nlp": __version__, "casadi": str(getattr(ca, "__version__", "?")), "numpy": np.__version__,
-            "python": platform.python_version()}
+    return {
+        "pursuit_nlp": __version__,
+        "casadi": str(getattr(ca, "__version__", "?")),
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def solve(
@@ -87,8 +91,13 @@ def solve(
         iterations=np.array([r.iterations for r in p1.records]),
         control_residual=p2.residual,
         control_found=p2.found,
-        timings={"weights_s": t_weights, "build_s": p1.build_s, "solve_s": p1.solve_s,
-                 "control_s": p2.solve_s, "total_s": time.perf_counter() - t_start},
+        timings={
+            "weights_s": t_weights,
+            "build_s": p1.build_s,
+            "solve_s": p1.solve_s,
+            "control_s": p2.solve_s,
+            "total_s": time.perf_counter() - t_start,
+        },
         versions=versions(),
         target_means=means,
         target_covs=covs,

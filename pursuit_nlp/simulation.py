@@ -47,7 +47,9 @@ class Evaluation:
     seed: int
 
 
-def evaluate(result: RunResult, scenario: Scenario, *, runs: int = 1000, seed: int | None = None) -> Evaluation:
+def evaluate(
+    result: RunResult, scenario: Scenario, *, runs: int = 1000, seed: int | None = None
+) -> Evaluation:
     """Estimate detection rates of ``result`` by simulating ``runs`` target realisations.
 
     Parameters
@@ -70,13 +72,17 @@ def evaluate(result: RunResult, scenario: Scenario, *, runs: int = 1000, seed: i
         raise ValueError(f"runs: must be an integer >= 2, not {runs!r}")
     T = scenario.steps
     if result.positions.shape != (T + 1, scenario.n_pursuers, scenario.dim):
-        raise ValueError("result: its positions do not match the scenario's steps, pursuers and dimension")
+        raise ValueError(
+            "result: its positions do not match the scenario's steps, pursuers and dimension"
+        )
     seed = scenario.seed if seed is None else seed
-    x = sample_target_trajectories(scenario, runs, rng=seed)          # (runs, T+1, N, m)
+    x = sample_target_trajectories(scenario, runs, rng=seed)  # (runs, T+1, N, m)
     prob = np.empty((runs, T, scenario.n_targets))
     for t in range(1, T + 1):
-        prob[:, t - 1] = joint_detection_at(x[:, t], result.positions[t], scenario.lambdas, scenario.f0s)
-    inside = scenario.region.contains(x[:, 1:])                        # (runs, T, N)
+        prob[:, t - 1] = joint_detection_at(
+            x[:, t], result.positions[t], scenario.lambdas, scenario.f0s
+        )
+    inside = scenario.region.contains(x[:, 1:])  # (runs, T, N)
     mean = prob.mean(axis=0)
     return Evaluation(
         detection_probability=mean,

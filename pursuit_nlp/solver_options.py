@@ -73,7 +73,9 @@ def _casadi_reason(text: str) -> str:
     """The informative line of a CasADi error, without its source-file prefix."""
     lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
     keys = ("Unknown option", "No such", "mismatch", "Invalid", "not")
-    line = next((ln for ln in lines if any(k in ln for k in keys)), lines[-1] if lines else "rejected")
+    line = next(
+        (ln for ln in lines if any(k in ln for k in keys)), lines[-1] if lines else "rejected"
+    )
     return re.sub(r"^\S*\.(?:cpp|hpp):\d+:\s*", "", line)[:160]
 
 

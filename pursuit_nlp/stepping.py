@@ -41,7 +41,9 @@ def coast(dynamics: PursuerDynamics, s0: np.ndarray, length: int) -> tuple[np.nd
     return states, u
 
 
-def shift(states: np.ndarray, inputs: np.ndarray, dynamics: PursuerDynamics) -> tuple[np.ndarray, np.ndarray]:
+def shift(
+    states: np.ndarray, inputs: np.ndarray, dynamics: PursuerDynamics
+) -> tuple[np.ndarray, np.ndarray]:
     """A window's plan moved one step on: its first step dropped, its last input repeated.
 
     For ``greedy`` that is the step just taken, repeated: pursuers that follow their
@@ -110,7 +112,9 @@ class Stepper:
         again.record.iterations += sol.record.iterations
         return again if again.record.status in st.CONVERGED else sol
 
-    def advance(self, s_prev: np.ndarray, weights: np.ndarray, active: int, apply: int = 1) -> list[AppliedStep]:
+    def advance(
+        self, s_prev: np.ndarray, weights: np.ndarray, active: int, apply: int = 1
+    ) -> list[AppliedStep]:
         """Solve the window from ``s_prev`` with ``weights`` (its first ``active`` rows live)
         and apply its first ``apply`` steps; returns them as applied."""
         sol = self._solve(s_prev, weights, active)
@@ -125,7 +129,9 @@ class Stepper:
             name: str | None = None
             u_new = sol.inputs[k]
             if not (good and self.fallbacks.feasible(s, sol.states[k], sol.inputs[k])):
-                name, _, u_new = self.fallbacks.step(s, candidates, sol.states[k] @ self.dynamics.C.T)
+                name, _, u_new = self.fallbacks.step(
+                    s, candidates, sol.states[k] @ self.dynamics.C.T
+                )
                 if name == "iterate" and not good:
                     name = "iterate_feasible"
                 good = False  # later steps of the window no longer start where it planned
@@ -134,13 +140,20 @@ class Stepper:
             rec = sol.record
             if k > 0:
                 rec = StepRecord(rec.status, rec.raw_status, 0, 0.0)
-            applied.append(AppliedStep(s, u_new, StepRecord(rec.status, rec.raw_status, rec.iterations,
-                                                            rec.solve_s, name)))
+            applied.append(
+                AppliedStep(
+                    s,
+                    u_new,
+                    StepRecord(rec.status, rec.raw_status, rec.iterations, rec.solve_s, name),
+                )
+            )
         self._guess = shift(sol.states, sol.inputs, self.dynamics)
         self._coasting, self._planned = False, True
         # the multipliers are worth starting from only after a clean solve
         self._multipliers = None
         if good:
             lam = self.problem.multipliers()
-            self._multipliers = self.problem.shift_multipliers(*lam) if self.problem.length > 1 else lam
+            self._multipliers = (
+                self.problem.shift_multipliers(*lam) if self.problem.length > 1 else lam
+            )
         return applied

@@ -12,7 +12,15 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .plots import check_step, colour, draw_region, need_2d, new_axes, result_inputs, result_moments
+from .plotting import (
+    check_step,
+    colour,
+    draw_region,
+    need_2d,
+    new_axes,
+    result_inputs,
+    result_moments,
+)
 from .results import RunResult
 from .scenario import Scenario
 from .sensing import sensing_function
@@ -21,7 +29,10 @@ __all__ = ["plot_effort_comparison", "plot_final_configurations", "plot_sensing"
 
 
 def plot_sensing(
-    lams: Sequence[float] = (0.25, 1.0, 2.0), f0: float = 1.0, d_max: float = 4.0, ax: Axes | None = None
+    lams: Sequence[float] = (0.25, 1.0, 2.0),
+    f0: float = 1.0,
+    d_max: float = 4.0,
+    ax: Axes | None = None,
 ) -> Axes:
     """Fig. 2: the sensing function ``f(d) = f0 exp(-lambda d^2)`` (eq. 6), one line per lambda."""
     ax = new_axes(ax, (5.5, 3.6))
@@ -29,8 +40,13 @@ def plot_sensing(
     for k, lam in enumerate(lams):
         ax.plot(d, sensing_function(d**2, lam, f0), color=f"C{k}", label=rf"$\lambda = {lam:g}$")
     ax.axhline(0.5, color="0.6", linestyle=":", linewidth=0.8)
-    ax.set(xlabel=r"distance $d = \|q - p\|$", ylabel=r"detection probability $f(d)$",
-           title=rf"sensing function, $f_0 = {f0:g}$", xlim=(0, d_max), ylim=(0, 1.05))
+    ax.set(
+        xlabel=r"distance $d = \|q - p\|$",
+        ylabel=r"detection probability $f(d)$",
+        title=rf"sensing function, $f_0 = {f0:g}$",
+        xlim=(0, d_max),
+        ylim=(0, 1.05),
+    )
     ax.legend()
     ax.grid(alpha=0.3)
     return ax
@@ -40,9 +56,42 @@ _MARKERS = ("s", "o", "D", "^", "v", "P")
 _STYLES: tuple[Any, ...] = ("-", "--", ":", "-.")
 
 
+def _sweep_legend(n: int, labels: Sequence[str], t: int) -> list[Line2D]:
+    """Legend entries: one colour per pursuer, one marker and line style per run, the stars."""
+    handles = [
+        Line2D([], [], color=colour(i), linewidth=2, label=f"pursuer {i + 1}") for i in range(n)
+    ]
+    handles += [
+        Line2D(
+            [],
+            [],
+            color="0.3",
+            marker=_MARKERS[k % len(_MARKERS)],
+            linestyle=_STYLES[k % len(_STYLES)],
+            label=lab,
+        )
+        for k, lab in enumerate(labels)
+    ]
+    handles.append(
+        Line2D(
+            [],
+            [],
+            color="k",
+            marker="*",
+            markersize=11,
+            linestyle="none",
+            label=f"target means (t = {t})",
+        )
+    )
+    return handles
+
+
 def plot_final_configurations(
-    results: Sequence[RunResult], scenarios: Sequence[Scenario], labels: Sequence[str],
-    ax: Axes | None = None, t: int | None = None,
+    results: Sequence[RunResult],
+    scenarios: Sequence[Scenario],
+    labels: Sequence[str],
+    ax: Axes | None = None,
+    t: int | None = None,
 ) -> Axes:
     """Fig. 7: several runs of one fleet overlaid, pursuer colours kept, one marker per run.
 
@@ -61,19 +110,37 @@ def plot_final_configurations(
         pos = res.positions
         mk, ls = _MARKERS[k % len(_MARKERS)], _STYLES[k % len(_STYLES)]
         for i in range(pos.shape[1]):
-            ax.plot(pos[: t + 1, i, 0], pos[: t + 1, i, 1], linestyle=ls, marker=mk, color=colour(i),
-                    markersize=4, markevery=max(1, t // 10), linewidth=1.0, alpha=0.85, label="_nolegend_")
-            ax.plot(*pos[t, i], marker=mk, color=colour(i), markersize=10, markeredgecolor="k",
-                    linestyle="none", label="_nolegend_", zorder=5)
+            ax.plot(
+                pos[: t + 1, i, 0],
+                pos[: t + 1, i, 1],
+                linestyle=ls,
+                marker=mk,
+                color=colour(i),
+                markersize=4,
+                markevery=max(1, t // 10),
+                linewidth=1.0,
+                alpha=0.85,
+                label="_nolegend_",
+            )
+            ax.plot(
+                *pos[t, i],
+                marker=mk,
+                color=colour(i),
+                markersize=10,
+                markeredgecolor="k",
+                linestyle="none",
+                label="_nolegend_",
+                zorder=5,
+            )
     means, _ = result_moments(results[0])
     ax.plot(means[t, :, 0], means[t, :, 1], "k*", markersize=11, label="_nolegend_", zorder=6)
-    handles = [Line2D([], [], color=colour(i), linewidth=2, label=f"pursuer {i + 1}")
-               for i in range(results[0].positions.shape[1])]
-    handles += [Line2D([], [], color="0.3", marker=_MARKERS[k % len(_MARKERS)],
-                       linestyle=_STYLES[k % len(_STYLES)], label=lab) for k, lab in enumerate(labels)]
-    handles.append(Line2D([], [], color="k", marker="*", markersize=11, linestyle="none",
-                          label=f"target means (t = {t})"))
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small", frameon=False)
+    ax.legend(
+        handles=_sweep_legend(results[0].positions.shape[1], labels, t),
+        loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+        fontsize="small",
+        frameon=False,
+    )
     ax.set_title(f"final configuration at t = {t}")
     return ax
 

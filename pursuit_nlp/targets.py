@@ -31,8 +31,9 @@ __all__ = [
 ]
 
 
-def _recursion(A: np.ndarray, drift: np.ndarray, noise: np.ndarray, x0: np.ndarray,
-               steps: int) -> tuple[np.ndarray, np.ndarray]:
+def _recursion(
+    A: np.ndarray, drift: np.ndarray, noise: np.ndarray, x0: np.ndarray, steps: int
+) -> tuple[np.ndarray, np.ndarray]:
     """``mu_{t+1} = A mu_t + drift``, ``Sigma_{t+1} = A Sigma_t A^T + noise`` for a batch of
     targets: ``A``, ``noise`` ``(N, m, m)``, ``drift``, ``x0`` ``(N, m)`` -> ``(steps + 1, N, m)``
     and ``(steps + 1, N, m, m)``."""
@@ -57,8 +58,13 @@ def reach_moments(target: Target, steps: int) -> tuple[np.ndarray, np.ndarray]:
     means : ndarray, shape (steps + 1, m)
     covs : ndarray, shape (steps + 1, m, m)
     """
-    means, covs = _recursion(target.A[None], (target.B @ target.w_mean)[None],
-                             (target.B @ target.w_cov @ target.B.T)[None], target.x0[None], steps)
+    means, covs = _recursion(
+        target.A[None],
+        (target.B @ target.w_mean)[None],
+        (target.B @ target.w_cov @ target.B.T)[None],
+        target.x0[None],
+        steps,
+    )
     return means[:, 0], covs[:, 0]
 
 
@@ -76,9 +82,13 @@ def lemma2_moments(target: Target, t: int) -> tuple[np.ndarray, np.ndarray]:
 def all_target_moments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Moments of every target at every step: shapes ``(T+1, N, m)`` and ``(T+1, N, m, m)``."""
     tgts = scenario.targets
-    return _recursion(np.stack([tg.A for tg in tgts]), np.stack([tg.B @ tg.w_mean for tg in tgts]),
-                      np.stack([tg.B @ tg.w_cov @ tg.B.T for tg in tgts]), np.stack([tg.x0 for tg in tgts]),
-                      scenario.steps)
+    return _recursion(
+        np.stack([tg.A for tg in tgts]),
+        np.stack([tg.B @ tg.w_mean for tg in tgts]),
+        np.stack([tg.B @ tg.w_cov @ tg.B.T for tg in tgts]),
+        np.stack([tg.x0 for tg in tgts]),
+        scenario.steps,
+    )
 
 
 def target_moments(scenario: Scenario, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -119,16 +129,18 @@ def sample_target_trajectories(
     -------
     ndarray, shape (runs, T + 1, N, m)
     """
-    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(
-        scenario.seed if rng is None else rng
+    gen = (
+        rng
+        if isinstance(rng, np.random.Generator)
+        else np.random.default_rng(scenario.seed if rng is None else rng)
     )
     T, m = scenario.steps, scenario.dim
     out = np.empty((runs, T + 1, scenario.n_targets, m))
     for i, tg in enumerate(scenario.targets):
         L = psd_sqrt(tg.w_cov)
         z = gen.standard_normal((runs, T, L.shape[1]))
-        w = tg.w_mean + z @ L.T                      # (runs, T, p)
-        bw = w @ tg.B.T                              # (runs, T, m)
+        w = tg.w_mean + z @ L.T  # (runs, T, p)
+        bw = w @ tg.B.T  # (runs, T, m)
         x = np.broadcast_to(tg.x0, (runs, m)).copy()
         out[:, 0, i] = x
         for t in range(T):

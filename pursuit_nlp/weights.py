@@ -32,7 +32,9 @@ def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
 def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:
     """Coverage weights ``W_{t,k}`` of one step ``t``, shape ``(K,)``."""
     means, covs = target_moments(scenario, t)
-    return aggregate_weights(gaussian_masses(quad, scenario.region, means, covs), scenario.aggregate)
+    return aggregate_weights(
+        gaussian_masses(quad, scenario.region, means, covs), scenario.aggregate
+    )
 
 
 def coverage_weights(scenario: Scenario, quad: Quadrature | None = None) -> np.ndarray:
@@ -40,5 +42,7 @@ def coverage_weights(scenario: Scenario, quad: Quadrature | None = None) -> np.n
     quad = quad or integration_grid(scenario.region, scenario.grid)
     means, covs = all_target_moments(scenario)  # (T+1, N, m), (T+1, N, m, m)
     T1, N, m = means.shape
-    masses = gaussian_masses(quad, scenario.region, means.reshape(T1 * N, m), covs.reshape(T1 * N, m, m))
+    masses = gaussian_masses(
+        quad, scenario.region, means.reshape(T1 * N, m), covs.reshape(T1 * N, m, m)
+    )
     return aggregate_weights(masses.reshape(T1, N, quad.size), scenario.aggregate)

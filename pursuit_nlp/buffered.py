@@ -1,0 +1,61 @@
+"""A CasADi solver called through its buffer interface: in-place arrays, no conversion.
+
+The window NLPs are re-solved hundreds of times per run with a thousand or more
+parameters; a call with NumPy arguments converts every entry each time, which costs more
+than an SQP iteration of a one-step window.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["BufferedSolver"]
+
+
+class BufferedSolver:
+    """A CasADi solver called through its buffer interface.
+
+    Its inputs and outputs are the arrays of ``io``, read and written in place: a call with
+    NumPy arguments converts every entry, which for a thousand parameters costs more than
+    an SQP iteration.
+    """
+
+    def __init__(self, solver: ca.Function) -> None:
+        self.io = {name: np.zeros(solver.nnz_in(i)) for i, name in enumerate(solver.name_in())}
+        self.io.update(
+            {name: np.zeros(solver.nnz_out(i)) for i, name in enumerate(solver.name_out())}
+        )
+        self._buffer, self._trigger = solver.buffer()
+        # (CasADi's stubs spell out the C signature (pointer, size); Python passes a memoryview)
+        for i, name in enumerate(solver.name_in()):
+            self._buffer.set_arg(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
+        for i, name in enumerate(solver.name_out()):
+            self._buffer.set_res(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
+        self._totals: dict[str, float] = {}
+        self._stats: dict[str, Any] | None = None
+
+    def evaluate(self) -> None:
+        """Solve with the current ``io`` inputs; the outputs land in ``io``."""
+        self._stats = None
+        self._trigger()
+        try:
+            stats = dict(self._buffer.stats())
+        except RuntimeError:
+            return
+        # the buffer's timers and call counters add up over its calls: keep this call's share
+        for key, value in stats.items():
+            if key.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(
+                value, (int, float)
+            ):
+                stats[key] = value - self._totals.get(key, 0)
+                self._totals[key] = value
+        self._stats = stats
+
+    def stats(self) -> dict[str, Any]:
+        """Statistics of the last :meth:`evaluate` (RuntimeError when the solver gave none)."""
+        if self._stats is None:
+            raise RuntimeError("no statistics for the last solve")
+        return dict(self._stats)

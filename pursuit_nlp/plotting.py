@@ -1,0 +1,173 @@
+"""What every figure shares: axes on an Agg canvas, pursuer colours, the region, the
+sensors' footprints, reading what a result holds, and saving a figure atomically.
+
+The figure modules (:mod:`pursuit_nlp.plots`, :mod:`pursuit_nlp.sweep_plots`,
+:mod:`pursuit_nlp.animation`, :mod:`pursuit_nlp.campaign_plots`) are pure: they draw on
+the ``ax`` they are given (or on a new figure from :func:`new_axes`, never through
+``pyplot``) and return what they drew on, so they work the same in a script, a notebook
+or a test.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure, FigureBase
+from matplotlib.patches import Circle, Rectangle
+
+from .files import write_file
+from .quadrature import Quadrature
+from .results import RunResult
+from .scenario import Scenario
+from .sensing import footprint_radius
+
+__all__ = [
+    "PURSUER_COLOURS",
+    "check_step",
+    "colour",
+    "density_image",
+    "draw_footprints",
+    "draw_region",
+    "legend_below",
+    "need_2d",
+    "new_axes",
+    "result_inputs",
+    "result_moments",
+    "result_weights",
+    "save_figure",
+]
+
+#: Pursuers 1, 2, 3 are green, blue and red as in the paper; then the rest of ``tab10``.
+PURSUER_COLOURS = (
+    "tab:green",
+    "tab:blue",
+    "tab:red",
+    "tab:orange",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+    "tab:gray",
+)
+
+
+def colour(i: int) -> str:
+    """The colour of pursuer ``i`` (0-based)."""
+    return PURSUER_COLOURS[i % len(PURSUER_COLOURS)]
+
+
+def new_axes(ax: Axes | None, size: tuple[float, float] = (5.0, 4.6)) -> Axes:
+    """``ax``, or the axes of a new figure with an Agg canvas (never ``pyplot``)."""
+    if ax is not None:
+        return ax
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig.add_subplot()
+
+
+def legend_below(ax: Axes, ncol: int = 3) -> Any:
+    """A legend under the axes, outside the region (it would hide the pursuers inside)."""
+    return ax.legend(
+        loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=ncol, fontsize="small", frameon=False
+    )
+
+
+def need_2d(scenario: Scenario) -> None:
+    """Raise ``ValueError`` unless the region is 2-D (the spatial figures' condition)."""
+    if scenario.dim != 2:
+        raise ValueError(f"spatial figures need a 2-D region, not {scenario.dim}-D")
+
+
+def check_step(t: int, steps: int) -> int:
+    """``t`` as an int, or ``ValueError`` unless it is a step in ``0..steps``."""
+    if isinstance(t, bool) or not isinstance(t, (int, np.integer)) or not 0 <= t <= steps:
+        raise ValueError(f"t: must be an integer step in 0..{steps}, not {t!r}")
+    return int(t)
+
+
+def result_moments(result: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """The targets' means ``(T+1, N, m)`` and covariances the result holds."""
+    if result.target_means is None or result.target_covs is None:
+        raise ValueError("the result holds no target moments (a result file of an older version)")
+    return result.target_means, result.target_covs
+
+
+def result_weights(result: RunResult) -> np.ndarray:
+    """The coverage weights ``(T+1, K)`` the result holds."""
+    if result.weights is None:
+        raise ValueError(
+            "the result holds no coverage weights (result.json has none: read result.npz)"
+        )
+    return result.weights
+
+
+def result_inputs(result: RunResult) -> tuple[np.ndarray, str]:
+    """P2's inputs, or P1's when P2 was not solved, and which they are."""
+    if result.control_found and np.all(np.isfinite(result.controls)):
+        return np.asarray(result.controls), "P2"
+    return np.asarray(result.plan_controls), "P1 (P2 not solved)"
+
+
+def draw_region(ax: Axes, scenario: Scenario) -> Rectangle:
+    """Draw the region box, set equal aspect, limits and labels; return the box."""
+    lo, hi = scenario.region.lower, scenario.region.upper
+    box = Rectangle(
+        tuple(lo),
+        *(hi - lo),
+        fill=False,
+        edgecolor="0.2",
+        linewidth=1.0,
+        label="region Q",
+        zorder=1,
+    )
+    ax.add_patch(box)
+    pad = 0.04 * float(np.max(hi - lo))
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    return box
+
+
+def draw_footprints(ax: Axes, scenario: Scenario, positions: np.ndarray) -> list[Circle]:
+    """The circle where each pursuer's sensing (eq. 6) falls to 0.5; returns the circles."""
+    circles = []
+    for i, (p, pur) in enumerate(zip(positions, scenario.pursuers, strict=True)):
+        r = footprint_radius(pur.sensing.lam, pur.sensing.f0)
+        if math.isfinite(r):
+            circle = Circle(
+                tuple(p),
+                r,
+                fill=False,
+                edgecolor=colour(i),
+                linestyle="--",
+                linewidth=0.9,
+                alpha=0.8,
+                zorder=3,
+                label="f = 0.5 footprint" if i == 0 else "_nolegend_",
+            )
+            ax.add_patch(circle)
+            circles.append(circle)
+    return circles
+
+
+def density_image(quad: Quadrature, weights: np.ndarray) -> np.ndarray:
+    """One step's coverage weights ``(K,)`` as a density on the grid, shape ``(ny, nx)``
+    (each weight divided by its node's share of the area; negative weights shown as 0)."""
+    return np.clip(weights / quad.weights, 0.0, None).reshape(quad.shape).T
+
+
+def save_figure(fig: FigureBase, path: str | os.PathLike[str], dpi: int = 130) -> Path:
+    """Save a figure (or the figure an axes or subfigure belongs to) as PNG, atomically."""
+    root = fig.get_figure(root=True)
+    if not isinstance(root, Figure):
+        raise TypeError("the figure to save has no root figure")
+    return write_file(path, lambda f: root.savefig(f, format="png", dpi=dpi))
