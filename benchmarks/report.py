@@ -8,10 +8,11 @@ from pathlib import Path
 from typing import Any
 
 from .harness import RESULTS, load_study
+from .sensors import section as sensors_section
 
 __all__ = ["readme_path", "write_readme"]
 
-ORDER = ("baseline", "profile", "targets", "pursuers", "horizon", "scale")
+ORDER = ("baseline", "profile", "sensors", "targets", "pursuers", "horizon", "scale")
 
 
 def readme_path(out: Path) -> Path:
@@ -369,7 +370,7 @@ def _section_scale(d: dict[str, Any], rel: str) -> list[str]:
 
 def _targets(studies: dict[str, dict[str, Any]]) -> list[str]:
     lines = [
-        "## Targets of issue 5",
+        "## Targets",
         "",
         (
             "Measured by the studies below (medians; ratios per alternating pair of runs, then median). "
@@ -444,7 +445,7 @@ def _problems(studies: dict[str, dict[str, Any]]) -> list[str]:
 
 HEAD = """# Benchmarks
 
-A harness that times pursuit-nlp as its work grows (SPEC §5, issue 5). Every study writes
+A harness that times pursuit-nlp as its work grows. Every study writes
 `results/<study>.csv` (one row per configuration: median, min and max of each metric),
 `results/<study>_runs.csv` (every run), `results/<study>.json` (parameters, machine and
 versions, summary, targets) and `results/<study>.png`; `results/history.csv` gains one line
@@ -506,6 +507,8 @@ def write_readme(out: Path) -> Path:
             lines += _section_baseline(d, rel)
         elif name == "profile":
             lines += _section_profile(d, rel)
+        elif name == "sensors":
+            lines += sensors_section(d, rel)
         elif name == "targets":
             lines += _section_counts(
                 d,

@@ -1,4 +1,4 @@
-"""The studies of SPEC section 5 and issue 5.  Each writes ``<study>.csv``, ``<study>_runs.csv``,
+"""The benchmark studies.  Each writes ``<study>.csv``, ``<study>_runs.csv``,
 ``<study>.json`` and ``<study>.png`` into ``out`` and returns the JSON data.
 
 ``horizon``   receding horizons 1..30 and ``full`` on ``paper_fig4.yaml``, both solvers;
@@ -50,6 +50,7 @@ from .harness import (
     write_csv,
 )
 from .plotting import COLORS, bars, errorbar, footer, log_axis, plt, save
+from .sensors import sensors
 
 __all__ = [
     "EXTRA_PURSUERS",
@@ -1249,6 +1250,7 @@ def _profile_plot(
 
 STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
     "baseline": baseline,
+    "sensors": sensors,
     "profile": profile,
     "targets": targets,
     "pursuers": pursuers,
@@ -1258,6 +1260,7 @@ STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
 #: Repeats used when ``--repeats`` is not given.
 DEFAULT_REPEATS = {
     "baseline": 5,
+    "sensors": 3,
     "profile": 5,
     "targets": 5,
     "pursuers": 5,

@@ -42,7 +42,6 @@ pursuers:
     - s0: [1.0, 0.0]
 planner:
   strategy: greedy
-  horizon: 1
   solver: ipopt
   max_iter: 200
 control:
