@@ -14,9 +14,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from ._version import __version__
-
 if TYPE_CHECKING:
+    from ._version import __version__
     from .beliefs import BeliefFilter
     from .campaign import Campaign, campaign_metrics, run_campaign
     from .episodes import Episode, EpisodeRunner
@@ -33,6 +32,7 @@ if TYPE_CHECKING:
 
 #: Where each public name lives.
 _HOMES = {
+    "__version__": "_version",
     "BeliefFilter": "beliefs",
     "Campaign": "campaign",
     "CoverageObjective": "objective",

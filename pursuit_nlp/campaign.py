@@ -14,14 +14,15 @@ The figures of a campaign are drawn by :mod:`pursuit_nlp.campaign_plots`.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
+import contextlib
 import csv
 import json
 import math
 import multiprocessing
 import os
+import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -105,6 +106,9 @@ _POOL_SCENARIO: tuple[Scenario, str] | None = None
 def _pool_init(scenario: Scenario, key: str) -> None:
     global _POOL_SCENARIO
     _POOL_SCENARIO = (scenario, key)
+    # Ctrl-C reaches the whole process group: the parent stops the campaign (and the
+    # workers with it), the workers do not each print an interrupt of their own
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 #: Thread pools of the numerical libraries, one thread each in a worker process (the
@@ -112,9 +116,50 @@ def _pool_init(scenario: Scenario, key: str) -> None:
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _pool_task(episode: int, mode: str, seed: int) -> Episode:
+def _pool_task(job: tuple[int, str, int]) -> Episode:
     assert _POOL_SCENARIO is not None
-    return _task(_POOL_SCENARIO[0], _POOL_SCENARIO[1], episode, mode, seed)
+    return _task(_POOL_SCENARIO[0], _POOL_SCENARIO[1], *job)
+
+
+@contextlib.contextmanager
+def _single_threaded_workers() -> Iterator[None]:
+    """The numerical libraries' thread pools set to one thread in the environment that
+    spawned workers inherit (the workers are the parallelism)."""
+    saved = {v: os.environ.get(v) for v in _THREAD_VARS}
+    os.environ.update({v: "1" for v in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
+
+
+def _run_pool(
+    scenario: Scenario,
+    key: str,
+    jobs: list[tuple[int, str, int]],
+    workers: int,
+    done: Callable[[Episode], None],
+) -> None:
+    """The jobs on ``workers`` spawned processes, each building its runner once; episodes
+    are handed out in chunks.  However the loop ends (an error, Ctrl-C, SIGTERM), the
+    workers are stopped with it."""
+    ctx = multiprocessing.get_context("spawn")
+    with _single_threaded_workers():
+        pool = ctx.Pool(workers, initializer=_pool_init, initargs=(scenario, key))
+    chunk = max(1, len(jobs) // (4 * workers))
+    try:
+        for episode in pool.imap_unordered(_pool_task, jobs, chunksize=chunk):
+            done(episode)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
 
 
 def run_campaign(
@@ -178,31 +223,7 @@ def run_campaign(
             done(_task(scenario, key, e, mode, seed))
     else:
         backend, used = "pool", workers
-        ctx = multiprocessing.get_context("spawn")
-        saved = {v: os.environ.get(v) for v in _THREAD_VARS}
-        os.environ.update({v: "1" for v in _THREAD_VARS})  # inherited by the spawned workers
-        try:
-            pool = cf.ProcessPoolExecutor(
-                max_workers=workers,
-                mp_context=ctx,
-                initializer=_pool_init,
-                initargs=(scenario, key),
-            )
-            futures = [pool.submit(_pool_task, e, mode, seed) for e in range(runs)]
-        finally:
-            for v, old in saved.items():
-                if old is None:
-                    os.environ.pop(v, None)
-                else:
-                    os.environ[v] = old
-        with pool:
-            try:
-                for fut in cf.as_completed(futures):
-                    done(fut.result())
-            except BaseException:
-                for fut in futures:
-                    fut.cancel()
-                raise
+        _run_pool(scenario, key, [(e, mode, seed) for e in range(runs)], workers, done)
     episodes = [results[e] for e in range(runs)]
     return Campaign(scenario.name, mode, seed, episodes, time.perf_counter() - t0, used, backend)
 

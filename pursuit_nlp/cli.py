@@ -16,9 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
-from .console import EXIT_BAD_INPUT, EXIT_INTERRUPTED, print_error
-from .constraints import TOL
-from .scenario import SOLVERS, STRATEGIES
+from .console import EXIT_BAD_INPUT, exit_status, print_error, signals_stop
 
 __all__ = ["build_parser", "main"]
 
@@ -28,9 +26,10 @@ and track targets that move stochastically (CasADi/IPOPT), then the least-effort
 controls that fly them.
 
 quick start:
-  pursuit-nlp validate scenarios/paper_fig4.yaml     check a scenario file
-  pursuit-nlp solve scenarios/paper_fig4.yaml        plan; results in results/paper-fig4/
-  pursuit-nlp check results/paper-fig4/result.json scenarios/paper_fig4.yaml
+  pursuit-nlp examples                               the shipped scenarios
+  pursuit-nlp validate paper_fig4                    check a scenario (a file, or a shipped name)
+  pursuit-nlp solve paper_fig4                       plan; results in results/paper-fig4/
+  pursuit-nlp check results/paper-fig4/result.json paper_fig4
 
 The scenario format is described in docs/scenario.md.  Run 'pursuit-nlp solve --help'
 for the options of a command."""
@@ -100,6 +99,8 @@ _FMT = argparse.RawDescriptionHelpFormatter
 
 
 def _add_solve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from .scenario import SOLVERS, STRATEGIES
+
     p = sub.add_parser(
         "solve",
         help="plan a scenario and write the result and figures",
@@ -135,10 +136,18 @@ def _add_solve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--no-plots", action="store_true", help="write result.json and result.npz only")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no summary")
+    p.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="show the NLP solver's own log (its iterations) on standard output",
+    )
     p.set_defaults(run="solve")
 
 
 def _add_validate_and_check(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from .constraints import TOL
+
     p = sub.add_parser(
         "validate",
         help="check a scenario file and describe it",
@@ -216,31 +225,59 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     p.set_defaults(run="simulate")
 
 
+def _add_examples(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "examples",
+        help="list the shipped scenarios, or copy them into a folder",
+        description="List the scenarios shipped with pursuit-nlp (usable by name anywhere:\n"
+        "'pursuit-nlp solve paper_fig4'), or with a folder, copy them there to edit.",
+        formatter_class=_FMT,
+    )
+    p.add_argument(
+        "folder",
+        metavar="DIR",
+        nargs="?",
+        type=Path,
+        help="copy the shipped scenarios into this folder (no file is overwritten)",
+    )
+    p.set_defaults(run="examples")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pursuit-nlp``."""
-    from . import __version__
+    from ._version import describe_versions
 
     parser = _Parser(
         prog="pursuit-nlp", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=_FMT
     )
-    parser.add_argument("--version", action="version", version=f"pursuit-nlp {__version__}")
+    parser.add_argument("--version", action="version", version=describe_versions())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     _add_solve(sub)
     _add_validate_and_check(sub)
     _add_simulate(sub)
+    _add_examples(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command is None:
-        parser.error("a command is required: solve, validate, check or simulate")
-    try:
-        from . import commands
+    """Run the command line; returns the exit status.
 
-        return int(getattr(commands, args.run)(args))
-    except KeyboardInterrupt:
-        print_error("interrupted; nothing was written")
-        return EXIT_INTERRUPTED
+    Signals stop it cleanly from here on (:func:`~pursuit_nlp.console.signals_stop`): the
+    method is imported only now, inside the handlers.
+    """
+    try:
+        with signals_stop():
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            if args.command is None:
+                parser.error("a command is required: solve, validate, check, simulate or examples")
+            from . import commands
+            from .examples import scenario_path
+
+            if getattr(args, "scenario", None) is not None:
+                args.scenario = str(scenario_path(args.scenario))
+            return int(getattr(commands, args.run)(args))
+    except KeyboardInterrupt as exc:
+        name = getattr(exc, "args", ("SIGINT",))[0] if getattr(exc, "signum", None) else "SIGINT"
+        print_error(f"interrupted ({name}); nothing was written")
+        return exit_status(exc)

@@ -8,20 +8,16 @@ so that a failed or interrupted run leaves no partial file.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import signal
 import sys
 import time
 import warnings
-from collections.abc import Iterator
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
 
-from .console import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, print_error
+from .console import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, print_error, raise_pending
 from .constraints import TOL
 from .exceptions import ResultError, ScenarioError, SolverWarning
 from .files import staged_folder
@@ -31,7 +27,7 @@ from .scenario import Scenario
 from .solver_options import check_solver_options
 from .summary import count, simulate_summary, solve_summary
 
-__all__ = ["OUTPUT_FILES", "check", "simulate", "solve", "validate"]
+__all__ = ["OUTPUT_FILES", "check", "examples", "simulate", "solve", "validate"]
 
 #: Every file ``solve`` may write into OUTDIR.
 OUTPUT_FILES = (
@@ -43,37 +39,6 @@ OUTPUT_FILES = (
     "objective.png",
     "animation.gif",
 )
-
-
-class _Interrupt:
-    """SIGINT while CasADi runs a solver is caught by CasADi, which ends that solve with a
-    failure status, and the planner would go on.  This handler remembers the interrupt, so
-    that the progress callback (or the end of the solve) can raise it again."""
-
-    def __init__(self) -> None:
-        self.seen = False
-
-    def __call__(self, signum: int, frame: FrameType | None) -> None:
-        self.seen = True
-        raise KeyboardInterrupt
-
-    def check(self) -> None:
-        if self.seen:
-            raise KeyboardInterrupt
-
-
-@contextlib.contextmanager
-def _sigint(handler: Any) -> Iterator[None]:
-    """Install a SIGINT handler for the block (only possible in the main thread)."""
-    try:
-        old = signal.signal(signal.SIGINT, handler)
-    except ValueError:  # not the main thread: leave signals alone
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
 
 
 def _check_outdir(outdir: Path) -> str | None:
@@ -141,13 +106,12 @@ def _with_options(sc: Scenario, args: argparse.Namespace) -> Scenario:
         raise
 
 
-def _run_solver(sc: Scenario, quiet: bool) -> tuple[RunResult, list[str]]:
+def _run_solver(sc: Scenario, quiet: bool, verbose: bool) -> tuple[RunResult, list[str]]:
     """Solve with a progress bar; returns the result and the warnings, summarised."""
     from tqdm import tqdm
 
     from .run import solve
 
-    interrupt = _Interrupt()
     bar = tqdm(
         total=sc.steps,
         desc=f"planning {sc.name}",
@@ -159,14 +123,14 @@ def _run_solver(sc: Scenario, quiet: bool) -> tuple[RunResult, list[str]]:
     )
 
     def progress(done: int) -> None:
-        interrupt.check()
+        raise_pending()  # a signal a solver swallowed
         bar.update(done - bar.n)
 
     try:
-        with _sigint(interrupt), warnings.catch_warnings(record=True) as caught:
+        with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            result = solve(sc, progress=progress)
-            interrupt.check()
+            result = solve(sc, progress=progress, verbose=verbose)
+            raise_pending()
     finally:
         bar.close()
     notes = []
@@ -212,7 +176,7 @@ def solve(args: argparse.Namespace) -> int:
         print_error(problem, outdir)
         return EXIT_BAD_INPUT
     try:
-        result, notes = _run_solver(sc, args.quiet)
+        result, notes = _run_solver(sc, args.quiet, args.verbose)
     except ScenarioError as exc:  # e.g. planner.options that CasADi rejects
         print_error(exc.message, args.scenario, exc.path)
         return EXIT_BAD_INPUT
@@ -383,3 +347,22 @@ def simulate(args: argparse.Namespace) -> int:
         print(simulate_summary(metrics, outdir))
     failed = sum(m["solves_not_converged"] for m in metrics)
     return EXIT_OK if failed == 0 else EXIT_FAILED
+
+
+def examples(args: argparse.Namespace) -> int:
+    """``pursuit-nlp examples``."""
+    from .examples import copy_examples
+    from .examples import examples as shipped
+
+    if args.folder is None:
+        for name, description in shipped().items():
+            print(f"{name:<22} {description}")
+        return EXIT_OK
+    try:
+        written = copy_examples(args.folder)
+    except OSError as exc:
+        print_error(f"{exc.strerror or exc}; nothing was copied", exc.filename or args.folder)
+        return EXIT_BAD_INPUT
+    for path in written:
+        print(f"wrote {path}")
+    return EXIT_OK

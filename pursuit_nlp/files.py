@@ -4,7 +4,8 @@ Everything pursuit-nlp writes goes through here.  :func:`write_file` writes one 
 through a temporary sibling that is renamed into place; :func:`staged_folder` stages a
 run's outputs in a hidden folder next to the output folder and moves them in at the end.
 A failure or an interrupt leaves the old files or none, never half a file, and nothing
-staged behind.  One permission rule: a file gets the mode of the file it replaces, else
+staged behind; what a run killed outright (``kill -9``) staged is swept by the next run
+that writes into the same folder.  One permission rule: a file gets the mode of the file it replaces, else
 that of a normally created file (``0666`` less the umask); a folder ``0777`` less the umask.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import signal
 import stat
@@ -19,6 +21,8 @@ import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
+
+from .console import SIGNALS
 
 __all__ = ["file_mode", "folder_mode", "staged_folder", "write_file"]
 
@@ -52,8 +56,10 @@ def write_file(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any]) -
         When the folder of ``path`` does not exist (the message names ``path``).
     """
     target = Path(path)
+    if target.parent.is_dir():
+        _sweep(target.parent, ".part")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+        fd, tmp = tempfile.mkstemp(prefix=_stage_prefix(target), suffix=".part", dir=target.parent)
     except FileNotFoundError:
         raise FileNotFoundError(2, "no such folder", str(target)) from None
     try:
@@ -69,18 +75,55 @@ def write_file(path: str | os.PathLike[str], write: Callable[[BinaryIO], Any]) -
     return target
 
 
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Ctrl-C ignored for the block (only possible in the main thread)."""
+def _stage_prefix(target: Path) -> str:
+    """``.<name>.<pid>.``: what a staged file or folder of ``target`` is named after, so that
+    the ones a killed run (``kill -9``) left behind can be told from those of a live run."""
+    return f".{target.name}.{os.getpid()}."
+
+
+_STAGED = re.compile(r"^\..+\.(\d+)\.[A-Za-z0-9_]{8}(\.part|\.tmp)$")
+
+
+def _alive(pid: int) -> bool:
     try:
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # somebody else's process
+        return True
+    return True
+
+
+def _sweep(folder: Path, suffix: str) -> None:
+    """Remove what killed runs staged in ``folder`` (their process is gone)."""
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return
+    for entry in entries:
+        found = _STAGED.match(entry.name)
+        if found and found.group(2) == suffix and not _alive(int(found.group(1))):
+            with contextlib.suppress(OSError):
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry)
+                else:
+                    entry.unlink()
+
+
+@contextlib.contextmanager
+def _signals_ignored() -> Iterator[None]:
+    """The stopping signals ignored for the block (only possible in the main thread): the
+    few renames of a commit are not cut in half."""
+    try:
+        old = {s: signal.signal(s, signal.SIG_IGN) for s in SIGNALS}
     except ValueError:  # not the main thread
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def _make_parents(folder: Path) -> list[Path]:
@@ -97,7 +140,7 @@ def _commit(tmp: Path, outdir: Path, managed: Iterable[str]) -> list[str]:
     """Move the staged outputs into ``outdir``; names of ``managed`` that this run did not
     write are removed (they belong to an earlier run).  Returns the names moved in."""
     names = sorted(p.name for p in tmp.iterdir())
-    with _sigint_ignored():
+    with _signals_ignored():
         if not outdir.exists():
             os.chmod(tmp, folder_mode())
             os.rename(tmp, outdir)  # one atomic step
@@ -130,8 +173,9 @@ def staged_folder(outdir: str | os.PathLike[str], managed: Iterable[str] = ()) -
     """
     out = Path(outdir)
     created = _make_parents(out)
+    _sweep(out.parent, ".tmp")
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=_stage_prefix(out), suffix=".tmp", dir=out.parent))
     except BaseException:
         _remove_folders(created)
         raise

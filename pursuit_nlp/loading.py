@@ -302,14 +302,13 @@ def with_planner(scenario: Scenario, **changes: Any) -> Scenario:
     pl = scenario.planner
     data: dict[str, Any] = {
         "strategy": pl.strategy,
-        "horizon": pl.horizon,
         "solver": pl.solver,
         "max_iter": pl.max_iter,
         "options": thaw(pl.options),
     }
     given = {k: v for k, v in changes.items() if v is not None}
-    if given.get("strategy", "receding") != "receding" and "horizon" not in given:
-        del data["horizon"]
+    if pl.strategy == "receding" and given.get("strategy", "receding") == "receding":
+        data["horizon"] = pl.horizon  # kept only while the strategy has a horizon
     data.update(given)
     return replace(scenario, planner=planner_section(data, scenario.steps))
 

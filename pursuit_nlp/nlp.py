@@ -54,6 +54,23 @@ class WindowSolution:
     record: StepRecord
 
 
+def _interrupt_in(exc: BaseException) -> BaseException | None:
+    """The ``KeyboardInterrupt`` that CasADi wrapped into ``exc``, if any.
+
+    A signal handler that raises while CasADi checks for signals inside a solve leaves the
+    interrupt as the context of CasADi's own error (``KeyboardInterruptException``, or a
+    ``SystemError`` from the buffer call); it is what the caller must see.
+    """
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    if "KeyboardInterrupt" in str(exc):
+        return KeyboardInterrupt()
+    return None
+
+
 def _with_gradient(value: ca.Function, gradient: ca.Function) -> ca.Function:
     """``value`` with its Jacobian supplied by ``gradient`` (compiled code has no AD of its own).
 
@@ -95,6 +112,8 @@ class WindowProblem:
         The coverage objective (its grid and compiled derivatives).
     length
         Number of steps ``L`` in the window.
+    verbose
+        Whether the solver prints its own log.
 
     Attributes
     ----------
@@ -105,12 +124,18 @@ class WindowProblem:
     """
 
     def __init__(
-        self, scenario: Scenario, planner: Planner, objective: CoverageObjective, length: int
+        self,
+        scenario: Scenario,
+        planner: Planner,
+        objective: CoverageObjective,
+        length: int,
+        verbose: bool = False,
     ) -> None:
         t0 = time.perf_counter()
         dyn = scenario.dynamics
         self.dynamics, self.region, self.radius = dyn, scenario.region, scenario.collision_radius
         self.length = length
+        self.verbose = verbose
         self.n, self.d, self.r, self.m = (
             scenario.n_pursuers,
             dyn.state_dim,
@@ -222,7 +247,7 @@ class WindowProblem:
         extra: Any,
     ) -> ca.Function:
         """The CasADi solver of ``nlp`` with the planner's settings (its options last)."""
-        opts: dict[str, Any] = solver_defaults(planner.solver, planner.max_iter)
+        opts: dict[str, Any] = solver_defaults(planner.solver, planner.max_iter, self.verbose)
         opts["calc_lam_p"] = False  # no sensitivities to the parameters are needed
         if planner.solver == "sqpmethod" and planner.strategy == "full":
             # started from the greedy plan, the first step is ~0 but brings the duals; without a
@@ -347,7 +372,11 @@ class WindowProblem:
         try:
             solver.evaluate()
             x = solver.io["x"].copy()
-        except RuntimeError as exc:  # a solver that throws instead of returning a status
+        except (RuntimeError, SystemError) as exc:
+            interrupt = _interrupt_in(exc)
+            if interrupt is not None:  # Ctrl-C (or a signal) caught by CasADi's own check
+                raise interrupt from None
+            # a solver that throws instead of returning a status
             x, stats = (
                 x0,
                 {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False},

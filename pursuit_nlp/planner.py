@@ -54,7 +54,11 @@ class Plan:
 
 
 def window_problem(
-    scenario: Scenario, planner: Planner, objective: CoverageObjective, length: int
+    scenario: Scenario,
+    planner: Planner,
+    objective: CoverageObjective,
+    length: int,
+    verbose: bool = False,
 ) -> WindowProblem:
     """A :class:`~pursuit_nlp.nlp.WindowProblem`, built once per problem shape and kept for
     the thread.
@@ -74,11 +78,12 @@ def window_problem(
         objective.quad,
         planner,
         length,
+        verbose,
         compiler(),
     )
     problem = cache.pop(key, None)
     if problem is None:
-        problem = WindowProblem(scenario, planner, objective, length)
+        problem = WindowProblem(scenario, planner, objective, length, verbose)
         built = problem.build_s
     else:
         built = time.perf_counter() - t0
@@ -146,6 +151,7 @@ def plan(
     *,
     planner: Planner | None = None,
     steps: int | None = None,
+    verbose: bool = False,
 ) -> Plan:
     """Solve P1 over the run.
 
@@ -163,6 +169,8 @@ def plan(
         The method (default: the scenario's ``planner`` section).
     steps
         Plan only the first ``T = steps`` steps (default: the scenario's ``steps``).
+    verbose
+        Whether the solver prints its own log (not that of the greedy first guess).
 
     Returns
     -------
@@ -175,7 +183,9 @@ def plan(
     L = pl.window(T)
     whole = pl.strategy == "full"
     s0 = scenario.initial_states
-    stepper = Stepper(scenario, window_problem(scenario, pl, objective, L), retry=not whole)
+    stepper = Stepper(
+        scenario, window_problem(scenario, pl, objective, L, verbose), retry=not whole
+    )
     warm = greedy_guess(scenario, objective, s0, weights, L, pl.max_iter) if L > 1 else None
     stepper.start(None if warm is None else (warm.states[1:].copy(), warm.inputs.copy()))
     states, inputs, records = _run(stepper, s0, weights, T, whole, progress)

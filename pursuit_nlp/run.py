@@ -9,7 +9,7 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from ._version import __version__
+from ._version import __version__, installed_version, ipopt_version
 from .control import synthesize_controls
 from .loading import with_planner
 from .objective import CoverageObjective
@@ -26,6 +26,8 @@ def versions() -> dict[str, str]:
     return {
         "pursuit_nlp": __version__,
         "casadi": str(getattr(ca, "__version__", "?")),
+        "ipopt": ipopt_version(),
+        "osqp": installed_version("osqp"),
         "numpy": np.__version__,
         "python": platform.python_version(),
     }
@@ -38,6 +40,7 @@ def solve(
     horizon: int | None = None,
     solver: str | None = None,
     progress: Callable[[int], None] | None = None,
+    verbose: bool = False,
 ) -> RunResult:
     """Plan the pursuers' trajectories (P1) and their controls (P2).
 
@@ -50,6 +53,8 @@ def solve(
         (:func:`~pursuit_nlp.loading.with_planner`: a horizon only with ``receding``).
     progress
         Called with the number of steps done after each step.
+    verbose
+        Whether the NLP solver prints its own log to standard output.
 
     Returns
     -------
@@ -69,7 +74,7 @@ def solve(
     objective = CoverageObjective(scenario)
     weights = objective.weights()
     t_weights = time.perf_counter() - t0
-    p1 = plan(scenario, objective, weights, progress=progress)
+    p1 = plan(scenario, objective, weights, progress=progress, verbose=verbose)
     p2 = synthesize_controls(scenario, p1.states, guess=p1.inputs)
     positions = p1.states @ scenario.dynamics.C.T
     values = objective.values(weights[1:], positions[1:])

@@ -13,12 +13,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
-from .values import Value, frozen_array
+from .values import FrozenDict, Value, frozen_array
 
 __all__ = [
     "AGGREGATES",
@@ -156,7 +155,7 @@ class Planner(Value):
     horizon: int = 1
     solver: str = "ipopt"
     max_iter: int = 200
-    options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    options: Mapping[str, Any] = field(default_factory=FrozenDict)
 
     def window(self, steps: int) -> int:
         """Steps that one solve plans ahead, for a run of ``steps`` steps.

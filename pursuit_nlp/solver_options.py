@@ -10,19 +10,18 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
-from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
 
 from .exceptions import ScenarioError
 from .scenario import Planner
-from .values import thaw
+from .values import FrozenDict, thaw
 
 __all__ = ["IPOPT_WARM_START", "check_solver_options", "option_error", "solver_defaults"]
 
 #: IPOPT options of the warm-started twin (the scenario's planner.options still come last).
-IPOPT_WARM_START: Mapping[str, Any] = MappingProxyType(
+IPOPT_WARM_START: Mapping[str, Any] = FrozenDict(
     {
         "ipopt.warm_start_init_point": "yes",
         "ipopt.mu_init": 1e-6,
@@ -33,13 +32,16 @@ IPOPT_WARM_START: Mapping[str, Any] = MappingProxyType(
 )
 
 
-def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
-    """CasADi options used unless the scenario's ``planner.options`` overrides them."""
+def solver_defaults(solver: str, max_iter: int, verbose: bool = False) -> dict[str, Any]:
+    """CasADi options used unless the scenario's ``planner.options`` overrides them.
+
+    ``verbose``: the solver prints its own log (iterations, timings) to standard output.
+    """
     if solver == "ipopt":
         return {
-            "print_time": False,
-            "ipopt.print_level": 0,
-            "ipopt.sb": "yes",
+            "print_time": verbose,
+            "ipopt.print_level": 5 if verbose else 0,
+            "ipopt.sb": "no" if verbose else "yes",
             "ipopt.max_iter": max_iter,
             "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6,
@@ -48,10 +50,10 @@ def solver_defaults(solver: str, max_iter: int) -> dict[str, Any]:
             "ipopt.mu_strategy": "adaptive",
         }
     return {
-        "print_time": False,
-        "print_header": False,
-        "print_iteration": False,
-        "print_status": False,
+        "print_time": verbose,
+        "print_header": verbose,
+        "print_iteration": verbose,
+        "print_status": verbose,
         "max_iter": max_iter,
         "tol_pr": 1e-8,
         "tol_du": 1e-8,

@@ -12,14 +12,43 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from functools import cached_property
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Value", "fingerprint", "freeze", "frozen_array", "thaw"]
+__all__ = ["FrozenDict", "Value", "fingerprint", "freeze", "frozen_array", "thaw"]
+
+
+class FrozenDict(Mapping[str, Any]):
+    """A read-only mapping that pickles (for worker processes) and compares by content."""
+
+    __slots__ = ("_data",)
+
+    def __init__(self, data: Mapping[str, Any] | None = None) -> None:
+        object.__setattr__(self, "_data", dict(data or {}))
+
+    def __getitem__(self, key: str) -> Any:
+        return self._data[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("a FrozenDict cannot be changed")
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (FrozenDict, (self._data,))
+
+    def __repr__(self) -> str:
+        return f"FrozenDict({self._data!r})"
+
+    def __hash__(self) -> int:
+        return hash(fingerprint(self))
 
 
 def frozen_array(a: Any) -> np.ndarray:
@@ -32,7 +61,7 @@ def frozen_array(a: Any) -> np.ndarray:
 def freeze(value: Any) -> Any:
     """``value`` with every mapping made read-only and every list a tuple, recursively."""
     if isinstance(value, Mapping):
-        return MappingProxyType({k: freeze(v) for k, v in value.items()})
+        return FrozenDict({k: freeze(v) for k, v in value.items()})
     if isinstance(value, (list, tuple)):
         return tuple(freeze(v) for v in value)
     return value
