@@ -46,14 +46,20 @@ class ControlSolution:
 
 
 def synthesize_controls(
-    scenario: Scenario, states: np.ndarray, guess: np.ndarray | None = None, *, qp: bool = False
+    scenario: Scenario,
+    states: np.ndarray,
+    guess: np.ndarray | None = None,
+    *,
+    qp: bool = False,
+    max_iter: int = 4000,
 ) -> ControlSolution:
     """Solve P2 for states ``(T+1, n, d)``.
 
     ``guess`` (optional, ``(T, n, r)``): inputs to warm-start OSQP from, e.g. the planner's.
     The answer does not depend on it (P2 is strictly convex); OSQP's ADMM only needs fewer
     iterations when inputs sit on their bounds.  ``qp``: solve the QP with OSQP even when
-    ``B``'s full column rank pins the inputs (the module's docstring).
+    ``B``'s full column rank pins the inputs (the module's docstring); ``max_iter``: OSQP's
+    iteration limit.
 
     Returns
     -------
@@ -101,7 +107,7 @@ def synthesize_controls(
             eps_abs=1e-9,
             eps_rel=1e-9,
             polishing=True,
-            max_iter=4000,
+            max_iter=max_iter,
             verbose=False,
             raise_error=False,
             initvals=None

@@ -2,8 +2,7 @@
 
 Every reader takes the raw value and the field's dotted path (``targets.list[4].w_cov``)
 and returns a checked value or raises :class:`~pursuit_nlp.exceptions.ScenarioError`
-whose message starts with that path.  :func:`read_yaml` reads a file with
-``yaml.safe_load`` only and turns every way a file can be unreadable into one such error.
+whose message starts with that path.
 """
 
 from __future__ import annotations
@@ -11,13 +10,10 @@ from __future__ import annotations
 import datetime
 import difflib
 import math
-import re
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from .exceptions import ScenarioError
 from .values import frozen_array
@@ -34,7 +30,6 @@ __all__ = [
     "number",
     "one_line",
     "psd",
-    "read_yaml",
     "show",
     "vector",
 ]
@@ -43,66 +38,6 @@ __all__ = [
 _SYM_TOL = 1e-9
 #: Longest text quoted back in an error message.
 _SHOW_MAX = 40
-#: Numbers such as ``1e-3`` that YAML 1.1 (PyYAML) reads as strings.
-_YAML11_EXP_RE = re.compile(r"[-+]?[0-9]+[eE][-+]?[0-9]+")
-_TAG_RE = re.compile(r"constructor for the tag '([^']*)'")
-
-
-def read_yaml(path: str) -> Any:
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError("", "no such file") from None
-    except IsADirectoryError:
-        raise ScenarioError("", "is a directory, not a scenario file") from None
-    except OSError as exc:
-        raise ScenarioError("", f"cannot be read ({exc.strerror})") from None
-    if b"\x00" in raw:
-        raise ScenarioError("", "is not a text file (it contains NUL bytes)")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ScenarioError("", "is not a UTF-8 text file") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.constructor.ConstructorError as exc:
-        where = _where(exc, column=False)
-        tag = _TAG_RE.search(exc.problem or "")
-        if tag is not None:
-            shown = re.sub(r"^tag:yaml\.org,2002:", "!!", tag.group(1))
-            raise ScenarioError(
-                "", f"{where}YAML tag {shown} not allowed (only plain YAML is read)"
-            ) from None
-        raise ScenarioError("", f"YAML error: {where}{one_line(exc.problem or str(exc))}") from None
-    except yaml.reader.ReaderError as exc:
-        line = text.count("\n", 0, exc.position) + 1
-        raise ScenarioError(
-            "", f"YAML syntax error: line {line}: {one_line(str(exc).splitlines()[0])}"
-        ) from None
-    except yaml.YAMLError as exc:
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ScenarioError("", f"YAML syntax error: {_where(exc)}{one_line(problem)}") from None
-    except (ValueError, TypeError, LookupError, AttributeError):
-        # PyYAML's own constructors fail like this on explicit tags such as ``!!int abc``,
-        # ``!!float x``, ``!!bool maybe`` or ``!!timestamp foo``, and on integers that
-        # Python refuses to convert (more than 4300 digits).
-        raise ScenarioError(
-            "",
-            "YAML error: a value cannot be converted (a number of more than 4300 digits, "
-            "or a value that does not fit its tag such as !!int, !!float, !!bool or !!timestamp)",
-        ) from None
-    except RecursionError:
-        raise ScenarioError("", "YAML error: the document is nested too deeply") from None
-
-
-def _where(exc: yaml.YAMLError, column: bool = True) -> str:
-    """``"line L, column C: "`` of a PyYAML error, or ``""`` when it has no position."""
-    mark = getattr(exc, "problem_mark", None)
-    if mark is None:
-        return ""
-    return (
-        f"line {mark.line + 1}, column {mark.column + 1}: " if column else f"line {mark.line + 1}: "
-    )
 
 
 def one_line(text: str) -> str:
@@ -190,11 +125,9 @@ def digits(n: int) -> int:
 def number(value: Any, path: str) -> float:
     """A finite number (a quoted number gets a hint)."""
     if isinstance(value, str) and _looks_numeric(value):
-        if _YAML11_EXP_RE.fullmatch(value.strip()):
-            hint = "YAML reads an exponent without a '.', such as 1e-3, as text: write 1.0e-3"
-        else:
-            hint = "remove the quotes"
-        raise ScenarioError(path, f"must be a number, not the string {show(value)} ({hint})")
+        raise ScenarioError(
+            path, f"must be a number, not the string {show(value)} (remove the quotes)"
+        )
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(path, f"must be a number, not {kind(value)}")
     try:

@@ -29,11 +29,12 @@ from .fields import (
     matrix,
     number,
     psd,
-    read_yaml,
     show,
     vector,
 )
 from .fleet import check_start, pursuers_section
+from .limits import check_limits
+from .reading import read_yaml
 from .scenario import (
     AGGREGATES,
     DEFAULT_MEASUREMENT_VAR,
@@ -147,6 +148,7 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         source=source,
         tracking=tracking,
     )
+    check_limits(sc)
     check_start(sc)
     return sc
 
@@ -317,7 +319,9 @@ def with_targets(scenario: Scenario, targets: tuple[Target, ...]) -> Scenario:
     """A copy with another list of targets."""
     if not targets:
         raise ScenarioError("targets.list", "must hold at least one target")
-    return replace(scenario, targets=tuple(targets))
+    sc = replace(scenario, targets=tuple(targets))
+    check_limits(sc)
+    return sc
 
 
 def with_pursuers(scenario: Scenario, pursuers: tuple[Pursuer, ...]) -> Scenario:
@@ -325,5 +329,6 @@ def with_pursuers(scenario: Scenario, pursuers: tuple[Pursuer, ...]) -> Scenario
     if not pursuers:
         raise ScenarioError("pursuers.list", "must hold at least one pursuer")
     sc = replace(scenario, pursuers=tuple(pursuers))
+    check_limits(sc)
     check_start(sc)
     return sc

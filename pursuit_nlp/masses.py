@@ -82,6 +82,17 @@ def gaussian_masses(
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
     out = np.zeros((means.shape[0], quad.size))
+    # densities with no mass near Q carry none (and far means would overflow the arithmetic)
+    near = np.flatnonzero(_near(region, means, covs))
+    if near.size < means.shape[0]:
+        opts = {
+            "running_products": running_products,
+            "gauss_hermite": gauss_hermite,
+            "piece": piece,
+        }
+        if near.size:
+            out[near] = gaussian_masses(quad, region, means[near], covs[near], **opts)
+        return out
     s, V = np.linalg.eigh(covs)
     wide = _resolved(quad, region, means, covs, s)
     idx = np.flatnonzero(wide)
@@ -95,6 +106,16 @@ def gaussian_masses(
             quad, region, means[narrow], covs[narrow], gauss_hermite=gauss_hermite, piece=piece
         )
     return out
+
+
+def _near(region: Region, means: np.ndarray, covs: np.ndarray) -> np.ndarray:
+    """``(G,)``: whether Gaussian ``g`` may carry mass in Q, i.e. its box of ``2 _Z_MAX``
+    marginal standard deviations meets Q (beyond, its mass is below 1e-25)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        sd = np.sqrt(np.clip(np.einsum("gii->gi", covs), 0.0, None))
+        reach = 2.0 * _Z_MAX * sd
+        meets = (means + reach >= region.lower) & (means - reach <= region.upper)
+    return np.all(meets & np.isfinite(means), axis=1)
 
 
 def _along(x: np.ndarray, a: int, ndim: int) -> np.ndarray:

@@ -363,10 +363,15 @@ class WindowProblem:
         if warm is not None and solver is self._warm:
             io["lam_x0"][:], io["lam_g0"][:] = warm
         self._last = solver
-        return self._run(solver, x0)
+        return self.run_solver(solver, x0)
 
-    def _run(self, solver: BufferedSolver, x0: np.ndarray) -> WindowSolution:
-        """Call the solver on its prepared buffers; its iterate and record."""
+    def run_solver(self, solver: BufferedSolver, x0: np.ndarray) -> WindowSolution:
+        """Call ``solver`` on its prepared buffers; its iterate and record.
+
+        ``solver`` is one of this problem's :class:`~pursuit_nlp.buffered.BufferedSolver`
+        (:meth:`solve` prepares its buffers), or anything with its ``evaluate()``, ``io``
+        and ``stats()``; ``x0`` is the start, kept as the iterate when the solver raises.
+        """
         t0 = time.perf_counter()
         stats: dict[str, Any]
         try:

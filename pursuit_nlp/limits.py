@@ -1,0 +1,112 @@
+"""What a scenario may ask for: sizes a run can finish, numbers that stay finite.
+
+Checked once, when a scenario is read or changed, so that no run starts that would
+overflow into infinities and NaNs half-way (a mean beyond ``1e308`` after a few steps, a
+region whose width is not a number, a radius whose square is not) or that could not
+finish in memory.  Every refusal is a :class:`~pursuit_nlp.exceptions.ScenarioError`
+naming the field and the limit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .exceptions import ScenarioError
+from .scenario import MAX_GRID_BYTES, Scenario
+
+__all__ = ["MAX_PURSUERS", "MAX_STEPS", "MAX_TARGETS", "check_limits"]
+
+#: Most planning steps of a scenario.
+MAX_STEPS = 100_000
+#: Most targets of a scenario.
+MAX_TARGETS = 100_000
+#: Most pursuers of a scenario (the collision constraints grow with their square).
+MAX_PURSUERS = 1_000
+
+
+def _check_counts(sc: Scenario) -> None:
+    for path, count, limit in (
+        ("steps", sc.steps, MAX_STEPS),
+        ("targets.list", sc.n_targets, MAX_TARGETS),
+        ("pursuers.list", sc.n_pursuers, MAX_PURSUERS),
+    ):
+        if count > limit:
+            raise ScenarioError(path, f"{count:,} is more than the {limit:,} a run may have")
+    m, T1, N = sc.dim, sc.steps + 1, sc.n_targets
+    need = 8 * T1 * (sc.grid.n_nodes + N * (m + m * m))  # the weights and the targets' moments
+    if need > MAX_GRID_BYTES:
+        raise ScenarioError(
+            "targets.list",
+            f"{N:,} targets over {sc.steps:,} steps need about {need / 1024**3:.1f} GiB "
+            f"(limit {MAX_GRID_BYTES / 1024**3:.0f} GiB); use fewer targets, steps or cells",
+        )
+
+
+def _check_region(sc: Scenario) -> None:
+    with np.errstate(over="ignore"):
+        width = sc.region.upper - sc.region.lower
+        cell = width / np.asarray(sc.grid.cells, dtype=float)
+    for a in range(sc.dim):
+        if not math.isfinite(width[a]):
+            raise ScenarioError(
+                f"region.upper[{a}]", "the region's width along this axis overflows"
+            )
+        if not cell[a] >= np.finfo(float).tiny:
+            raise ScenarioError(
+                f"grid.cells[{a}]", "the cells are too small to represent (below 1e-308)"
+            )
+    if not math.isfinite(sc.collision_radius**2 if sc.collision_radius < 1e154 else math.inf):
+        raise ScenarioError("pursuers.collision_radius", "is too large (its square overflows)")
+
+
+def _check_targets(sc: Scenario) -> None:
+    """Each target's mean and covariance stay finite over the run (Lemma 2's recursion)."""
+    for i, tg in enumerate(sc.targets):
+        mean, cov, t = tg.x0.copy(), np.zeros((sc.dim, sc.dim)), 0
+        with np.errstate(over="ignore", invalid="ignore"):
+            drift, noise = tg.B @ tg.w_mean, tg.B @ tg.w_cov @ tg.B.T
+            finite = bool(np.isfinite(drift).all() and np.isfinite(noise).all())
+            while finite and t < sc.steps:
+                t += 1
+                mean = tg.A @ mean + drift
+                cov = tg.A @ cov @ tg.A.T + noise
+                finite = bool(np.isfinite(mean).all() and np.isfinite(cov).all())
+        if not finite:
+            what = (
+                "mean"
+                if not np.isfinite(mean).all() or not np.isfinite(drift).all()
+                else "covariance"
+            )
+            culprits = "x0, A, B or w_mean" if what == "mean" else "A, B or w_cov"
+            raise ScenarioError(
+                f"targets.list[{i}]",
+                f"its {what} overflows by step {t} (beyond 1e308: {culprits} too large)",
+            )
+
+
+def _check_pursuers(sc: Scenario) -> None:
+    """The states the pursuers can reach under U stay finite over the run (a bound by norms)."""
+    dyn = sc.dynamics
+    a = float(np.linalg.norm(dyn.A, 2))
+    push = float(np.linalg.norm(dyn.B, 2)) * float(
+        np.linalg.norm(np.maximum(np.abs(dyn.u_lower), np.abs(dyn.u_upper)))
+    )
+    reach = float(np.max(np.linalg.norm(sc.initial_states, axis=1)))
+    with np.errstate(over="ignore"):
+        for step in range(1, sc.steps + 1):
+            reach = a * reach + push
+            if not math.isfinite(reach):
+                raise ScenarioError(
+                    "pursuers.dynamics.A",
+                    f"the states the pursuers can reach overflow by step {step} (values beyond 1e308)",
+                )
+
+
+def check_limits(sc: Scenario) -> None:
+    """Raise :class:`ScenarioError` for a scenario no run can finish or keep finite."""
+    _check_counts(sc)
+    _check_region(sc)
+    _check_targets(sc)
+    _check_pursuers(sc)
