@@ -22,9 +22,9 @@ from .constraints import TOL
 from .exceptions import ResultError, ScenarioError, SolverWarning
 from .files import staged_folder
 from .loading import load_scenario, with_planner
+from .planner import build
 from .results import RunResult, objective_error, read_result, shape_problems, verify
 from .scenario import Scenario
-from .solver_options import check_solver_options
 from .summary import count, simulate_summary, solve_summary
 
 __all__ = ["OUTPUT_FILES", "check", "examples", "simulate", "solve", "validate"]
@@ -63,7 +63,7 @@ def _load_checked(path: str) -> Scenario | None:
     """The scenario, with its solver options probed; on bad input print the one-line error."""
     try:
         sc = load_scenario(path)
-        check_solver_options(sc.planner)
+        build(sc)  # what solve builds: CasADi refuses a bad option here
     except ScenarioError as exc:
         print_error(exc.message, path, exc.path)
         return None

@@ -86,8 +86,12 @@ def synthesize_controls(
             )
             if solution.found:
                 return solution
-    # a tiny ridge keeps the QP strictly convex when the weight is only semidefinite
-    weight = 2.0 * np.asarray(scenario.control_weight, dtype=float) + 1e-12 * np.eye(r)
+    # the weight scaled to a largest eigenvalue of one (a positive factor does not move the
+    # answer, and OSQP's tolerances are absolute), and a tiny ridge that keeps the QP
+    # strictly convex when the weight is only semidefinite
+    weight = np.asarray(scenario.control_weight, dtype=float)
+    top = float(np.max(np.abs(np.linalg.eigvalsh(weight)), initial=0.0))
+    weight = 2.0 * weight / (top if top > 0 else 1.0) + 1e-12 * np.eye(r)
     P = sp.kron(sp.identity(blocks), sp.csc_matrix(weight), format="csc")
     A = sp.kron(sp.identity(blocks), sp.csc_matrix(dyn.B), format="csc")
     problem = qpsolvers.Problem(
@@ -120,11 +124,9 @@ def synthesize_controls(
     if sol.x is None or not np.all(np.isfinite(sol.x)):
         u = np.full((T, n, r), np.nan)
         return ControlSolution(u, False, float("inf"), np.full(n, np.nan), elapsed, osqp_status)
-    solution = _solution(dyn, delta.reshape(T, n, d), sol.x.reshape(T, n, r), elapsed, osqp_status)
-    # OSQP calls tight tolerances 'solved inaccurate' when it cannot certify them; the
-    # answer counts when its own residual (checked independently) is small
-    solution.found = solution.found or bool(sol.found)
-    return solution
+    # OSQP calls tight tolerances 'solved inaccurate' when it cannot certify them: the answer
+    # counts when its own residual, checked here, is small (and not when OSQP alone says so)
+    return _solution(dyn, delta.reshape(T, n, d), sol.x.reshape(T, n, r), elapsed, osqp_status)
 
 
 def _solution(

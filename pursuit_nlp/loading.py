@@ -34,6 +34,7 @@ from .fields import (
 )
 from .fleet import check_start, pursuers_section
 from .limits import check_limits
+from .planner_options import check_options
 from .reading import read_yaml
 from .scenario import (
     AGGREGATES,
@@ -261,7 +262,7 @@ def planner_section(data: Any, steps: int) -> Planner:
     for key in options:
         if not isinstance(key, str):
             raise ScenarioError("planner.options", f"option names must be strings, not {show(key)}")
-    return Planner(strategy, horizon, solver, max_iter, freeze(dict(options)))
+    return Planner(strategy, horizon, solver, max_iter, freeze(check_options(solver, options)))
 
 
 def _control(data: Any, r: int) -> np.ndarray:

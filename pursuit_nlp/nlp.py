@@ -247,7 +247,11 @@ class WindowProblem:
         extra: Any,
     ) -> ca.Function:
         """The CasADi solver of ``nlp`` with the planner's settings (its options last)."""
-        opts: dict[str, Any] = solver_defaults(planner.solver, planner.max_iter, self.verbose)
+        options = thaw(planner.options)
+        qpsol = options.get("qpsol", "qrqp")
+        opts: dict[str, Any] = solver_defaults(
+            planner.solver, planner.max_iter, self.verbose, qpsol
+        )
         opts["calc_lam_p"] = False  # no sensitivities to the parameters are needed
         if planner.solver == "sqpmethod" and planner.strategy == "full":
             # started from the greedy plan, the first step is ~0 but brings the duals; without a
@@ -257,7 +261,6 @@ class WindowProblem:
             opts.update(grad_f=funcs["grad_f"], hess_lag=funcs["hess_triu"])
         else:
             opts.update(jac_fg=funcs["jac_fg"], hess_lag=funcs["hess"])
-        options = thaw(planner.options)
         opts.update(extra)
         opts.update(options)
         try:

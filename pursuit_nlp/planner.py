@@ -30,7 +30,7 @@ from .scenario import Planner, Scenario
 from .stepping import Stepper
 from .values import fingerprint
 
-__all__ = ["Plan", "greedy_guess", "plan", "window_problem"]
+__all__ = ["Plan", "build", "greedy_guess", "plan", "window_problem"]
 
 #: Window problems kept for reuse, per thread (a CasADi solver is not re-entrant), oldest dropped first.
 _PROBLEMS = threading.local()
@@ -92,6 +92,17 @@ def window_problem(
         cache.pop(next(iter(cache)))
     problem.build_s = built
     return problem
+
+
+def build(scenario: Scenario, objective: CoverageObjective | None = None) -> WindowProblem:
+    """The window NLP a run of ``scenario`` solves, built as :func:`plan` builds it (and kept).
+
+    What ``validate`` does to check the solver options: CasADi refuses an option when the
+    solver is built, as a :class:`~pursuit_nlp.exceptions.ScenarioError` naming it.
+    """
+    objective = objective or CoverageObjective(scenario)
+    pl = scenario.planner
+    return window_problem(scenario, pl, objective, pl.window(scenario.steps))
 
 
 def _run(

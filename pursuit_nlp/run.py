@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import platform
 import time
+import warnings
 from collections.abc import Callable
 
 import casadi as ca
@@ -11,6 +12,7 @@ import numpy as np
 
 from ._version import __version__, installed_version, ipopt_version
 from .control import synthesize_controls
+from .exceptions import SolverWarning
 from .loading import with_planner
 from .objective import CoverageObjective
 from .planner import plan
@@ -76,6 +78,13 @@ def solve(
     t_weights = time.perf_counter() - t0
     p1 = plan(scenario, objective, weights, progress=progress, verbose=verbose)
     p2 = synthesize_controls(scenario, p1.states, guess=p1.inputs)
+    if not p2.found:
+        warnings.warn(
+            f"the control QP (P2) was not solved: its inputs miss the plan by {p2.residual:.2g} "
+            f"(OSQP: {p2.osqp_status}); the plan's own inputs are in plan_controls",
+            SolverWarning,
+            stacklevel=2,
+        )
     positions = p1.states @ scenario.dynamics.C.T
     values = objective.values(weights[1:], positions[1:])
     pl = scenario.planner

@@ -1,9 +1,8 @@
-"""The options P1's solvers start from, and the check of the options a scenario adds.
+"""The options P1's solvers start from, and the message when CasADi refuses one.
 
 :func:`solver_defaults` are CasADi options every window NLP starts from; the scenario's
-``planner.options`` come last and may override them.  :func:`check_solver_options` asks
-CasADi about the scenario's options on a one-variable problem, so that ``validate``
-catches a bad option without planning, and names it.
+``planner.options`` (checked by :mod:`pursuit_nlp.planner_options`) come last and may
+override them.
 """
 
 from __future__ import annotations
@@ -15,10 +14,10 @@ from typing import Any
 import casadi as ca
 
 from .exceptions import ScenarioError
-from .scenario import Planner
-from .values import FrozenDict, thaw
+from .planner_options import qpsol_options
+from .values import FrozenDict
 
-__all__ = ["IPOPT_WARM_START", "check_solver_options", "option_error", "solver_defaults"]
+__all__ = ["IPOPT_WARM_START", "option_error", "solver_defaults"]
 
 #: IPOPT options of the warm-started twin (the scenario's planner.options still come last).
 IPOPT_WARM_START: Mapping[str, Any] = FrozenDict(
@@ -32,10 +31,13 @@ IPOPT_WARM_START: Mapping[str, Any] = FrozenDict(
 )
 
 
-def solver_defaults(solver: str, max_iter: int, verbose: bool = False) -> dict[str, Any]:
+def solver_defaults(
+    solver: str, max_iter: int, verbose: bool = False, qpsol: str = "qrqp"
+) -> dict[str, Any]:
     """CasADi options used unless the scenario's ``planner.options`` overrides them.
 
-    ``verbose``: the solver prints its own log (iterations, timings) to standard output.
+    ``verbose``: the solver prints its own log (iterations, timings) to standard output;
+    ``qpsol``: sqpmethod's QP solver (its options follow it).
     """
     if solver == "ipopt":
         return {
@@ -60,13 +62,8 @@ def solver_defaults(solver: str, max_iter: int, verbose: bool = False) -> dict[s
         "hessian_approximation": "exact",
         "convexify_strategy": "eigen-clip",
         "max_iter_eig": 10000,  # the default 50 is not enough for a double integrator's Hessian
-        "qpsol": "qrqp",
-        "qpsol_options": {
-            "print_iter": False,
-            "print_header": False,
-            "print_info": False,
-            "error_on_fail": False,
-        },
+        "qpsol": qpsol,
+        "qpsol_options": qpsol_options(qpsol),
         "error_on_fail": False,
     }
 
@@ -81,32 +78,12 @@ def _casadi_reason(text: str) -> str:
     return re.sub(r"^\S*\.(?:cpp|hpp):\d+:\s*", "", line)[:160]
 
 
-def _probe(solver: str, options: dict[str, Any]) -> None:
-    """Build a one-variable NLP with ``options`` (RuntimeError when CasADi rejects them)."""
-    x = ca.MX.sym("x")
-    ca.nlpsol("probe", solver, {"x": x, "f": x**2}, options)
-
-
-def check_solver_options(planner: Planner) -> None:
-    """Raise :class:`ScenarioError` naming the ``planner.options`` entry that CasADi rejects.
-
-    Builds a one-variable NLP with the planner's solver and options (cheap); used by
-    ``pursuit-nlp validate`` so that a bad option is caught without planning.
-    """
-    if not planner.options:
-        return
-    options = thaw(planner.options)
-    try:
-        _probe(planner.solver, options)
-    except RuntimeError as exc:
-        raise option_error(planner.solver, options, str(exc)) from None
-
-
 def option_error(solver: str, options: dict[str, Any], text: str) -> ScenarioError:
     """Name the option that CasADi rejected, by trying the user's options one at a time."""
+    x = ca.MX.sym("x")
     for key, value in options.items():
         try:
-            _probe(solver, {key: value})
+            ca.nlpsol("probe", solver, {"x": x, "f": x**2}, {key: value})
         except RuntimeError as exc:
             return ScenarioError(
                 f"planner.options.{key}", f"rejected by CasADi {solver}: {_casadi_reason(str(exc))}"
