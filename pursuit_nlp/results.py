@@ -19,6 +19,7 @@ from .exceptions import ResultError
 from .files import write_file
 from .objective import coverage_value
 from .quadrature import integration_grid
+from .result_io import check_fields, load_json, load_npz
 from .scenario import Scenario
 from .weights import coverage_weights
 
@@ -159,28 +160,38 @@ class RunResult:
         ResultError
             If the file is not a pursuit-nlp result.
         """
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                names = [*_ARRAYS, *(k for k in (*_OPTIONAL, "weights") if k in data.files)]
-                arrays = {name: np.array(data[name]) for name in names}
-        except (OSError, KeyError, ValueError) as exc:
-            raise ResultError(f"{path}: not a pursuit-nlp result ({exc})") from None
+        meta, arrays = load_npz(path, (*_ARRAYS, *_OPTIONAL, "weights"))
         return cls._from_parts(meta, arrays)
 
     @classmethod
     def from_json(cls, path: str | os.PathLike[str]) -> RunResult:
-        """Read a ``result.json`` written by :meth:`to_json`."""
-        try:
-            meta = json.loads(Path(path).read_text())
-            names = [*_ARRAYS, *(k for k in _OPTIONAL if k in meta)]
-            arrays = {name: np.array(meta[name], dtype=float) for name in names}
-        except (OSError, KeyError, ValueError, TypeError) as exc:
-            raise ResultError(f"{path}: not a pursuit-nlp result ({exc})") from None
+        """Read a ``result.json`` written by :meth:`to_json`.
+
+        Raises
+        ------
+        ResultError
+            If the file is not a pursuit-nlp result.
+        """
+        meta = load_json(path)
+        arrays = {}
+        for name in (*_ARRAYS, *(k for k in _OPTIONAL if k in meta)):
+            try:
+                arrays[name] = np.array(meta[name], dtype=float)
+            except KeyError:
+                raise ResultError(f"not a result file: the field {name!r} is missing") from None
+            except (ValueError, TypeError, RecursionError, OverflowError):
+                raise ResultError(f"not a result file: {name} is not an array of numbers") from None
         return cls._from_parts(meta, arrays)
 
     @classmethod
     def _from_parts(cls, meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> RunResult:
+        check_fields(meta)
+        for name in _ARRAYS:
+            if name not in arrays:
+                raise ResultError(f"not a result file: the array {name!r} is missing")
+            if arrays[name].dtype.kind not in "fiub":
+                raise ResultError(f"not a result file: {name} is not an array of numbers")
+        residual = meta.get("control_residual", 0.0)
         try:
             return cls(
                 scenario=str(meta["scenario"]),
@@ -190,15 +201,15 @@ class RunResult:
                 solver_status=[str(s) for s in meta["solver_status"]],
                 status=[str(s) for s in meta["status"]],
                 fallback=[str(s) for s in meta["fallback"]],
-                control_residual=float(meta.get("control_residual", 0.0)),
+                control_residual=float("inf") if residual is None else float(residual),
                 control_found=bool(meta.get("control_found", True)),
                 timings={k: float(v) for k, v in meta.get("timings", {}).items()},
                 versions={k: str(v) for k, v in meta.get("versions", {}).items()},
                 **{k: v for k, v in arrays.items() if k != "iterations"},
-                iterations=arrays["iterations"].astype(int),
+                iterations=np.nan_to_num(arrays["iterations"]).astype(int),
             )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ResultError(f"not a pursuit-nlp result (missing or bad field: {exc})") from None
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise ResultError(f"not a result file: a bad field ({exc})") from None
 
 
 def _json_safe(value: Any) -> Any:
