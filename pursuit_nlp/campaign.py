@@ -39,6 +39,7 @@ __all__ = [
     "MODES",
     "Campaign",
     "campaign_metrics",
+    "max_runs",
     "paired_difference",
     "per_step_band",
     "run_campaign",
@@ -50,6 +51,17 @@ __all__ = [
 MODES = ("open", "closed")
 
 _Z95 = 1.959963984540054
+
+#: Memory the episodes of one campaign may take (they are kept until the metrics are written).
+MAX_CAMPAIGN_BYTES = 2 * 1024**3
+
+
+def max_runs(scenario: Scenario) -> int:
+    """The most episodes one campaign of ``scenario`` may run (:data:`MAX_CAMPAIGN_BYTES`)."""
+    T1, N, n, m = scenario.steps + 1, scenario.n_targets, scenario.n_pursuers, scenario.dim
+    per_episode = 8 * T1 * (n * m + N * (2 * m + 4)) + 1024  # arrays of an Episode, and its object
+    return max(1, MAX_CAMPAIGN_BYTES // per_episode)
+
 
 #: What a campaign writes at the top of OUTDIR.
 CAMPAIGN_FILES = (
@@ -201,6 +213,8 @@ def run_campaign(
     """
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise ValueError(f"runs: must be a positive integer, not {runs!r}")
+    if runs > max_runs(scenario):
+        raise ValueError(f"runs: at most {max_runs(scenario):,} for this scenario, not {runs:,}")
     if mode not in MODES:
         raise ValueError(f"mode: must be one of {', '.join(MODES)}, not {mode!r}")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:

@@ -12,13 +12,26 @@ This module holds the parser only and imports the method when a command runs
 from __future__ import annotations
 
 import argparse
+import importlib
+import os
+import signal
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
-from .console import EXIT_BAD_INPUT, exit_status, print_error, signals_stop
+from .console import EXIT_BAD_INPUT, EXIT_INTERNAL, exit_status, print_error, signals_stop
 
 __all__ = ["build_parser", "main"]
+
+#: The module that runs each command.
+_COMMANDS = {
+    "solve": "commands",
+    "validate": "commands",
+    "check": "commands",
+    "examples": "commands",
+    "simulate": "simulate_command",
+}
 
 _DESCRIPTION = """\
 Plan trajectories for a fleet of UAV pursuers with range sensors that cover a region
@@ -265,19 +278,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     Signals stop it cleanly from here on (:func:`~pursuit_nlp.console.signals_stop`): the
     method is imported only now, inside the handlers.
     """
+    # file names that are not UTF-8 are printed escaped, not refused
+    for stream in (sys.stdout, sys.stderr):
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     try:
         with signals_stop():
             parser = build_parser()
             args = parser.parse_args(argv)
             if args.command is None:
                 parser.error("a command is required: solve, validate, check, simulate or examples")
-            from . import commands
             from .examples import scenario_path
 
             if getattr(args, "scenario", None) is not None:
                 args.scenario = str(scenario_path(args.scenario))
-            return int(getattr(commands, args.run)(args))
+            home = importlib.import_module(f".{_COMMANDS[args.run]}", __package__)
+            return int(getattr(home, args.run)(args))
+    except BrokenPipeError:  # the reader of standard output went away (| head, say)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # nothing more to flush at exit
+        return 128 + signal.SIGPIPE
     except KeyboardInterrupt as exc:
         name = getattr(exc, "args", ("SIGINT",))[0] if getattr(exc, "signum", None) else "SIGINT"
         print_error(f"interrupted ({name}); nothing was written")
         return exit_status(exc)
+    except Exception as exc:  # a bug: one line, and the traceback on request
+        if os.environ.get("PURSUIT_NLP_TRACEBACK"):
+            raise
+        reason = " ".join(str(exc).split())[:200]
+        print_error(
+            f"internal error ({type(exc).__name__}: {reason}); nothing was written. "
+            "Please report it; PURSUIT_NLP_TRACEBACK=1 shows where it happened"
+        )
+        return EXIT_INTERNAL

@@ -8,12 +8,12 @@ so that a failed or interrupted run leaves no partial file.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -25,9 +25,9 @@ from .loading import load_scenario, with_planner
 from .planner import build
 from .results import RunResult, objective_error, read_result, shape_problems, verify
 from .scenario import Scenario
-from .summary import count, simulate_summary, solve_summary
+from .summary import count, solve_summary
 
-__all__ = ["OUTPUT_FILES", "check", "examples", "simulate", "solve", "validate"]
+__all__ = ["OUTPUT_FILES", "check", "check_outdir", "examples", "load_checked", "solve", "validate"]
 
 #: Every file ``solve`` may write into OUTDIR.
 OUTPUT_FILES = (
@@ -41,7 +41,7 @@ OUTPUT_FILES = (
 )
 
 
-def _check_outdir(outdir: Path) -> str | None:
+def check_outdir(outdir: Path) -> str | None:
     """Why the outputs could not be written to ``outdir``, or None."""
     if outdir.exists() and not outdir.is_dir():
         return "exists and is not a folder"
@@ -59,7 +59,7 @@ def _check_outdir(outdir: Path) -> str | None:
 # validate
 
 
-def _load_checked(path: str) -> Scenario | None:
+def load_checked(path: str) -> Scenario | None:
     """The scenario, with its solver options probed; on bad input print the one-line error."""
     try:
         sc = load_scenario(path)
@@ -72,7 +72,7 @@ def _load_checked(path: str) -> Scenario | None:
 
 def validate(args: argparse.Namespace) -> int:
     """``pursuit-nlp validate``."""
-    sc = _load_checked(args.scenario)
+    sc = load_checked(args.scenario)
     if sc is None:
         return EXIT_BAD_INPUT
     pl = sc.planner
@@ -93,9 +93,22 @@ def validate(args: argparse.Namespace) -> int:
 # solve
 
 
+def _overwrites_input(outdir: Path, scenario: str) -> str | None:
+    """Why writing into ``outdir`` would overwrite the scenario file itself, or None."""
+    for name in OUTPUT_FILES:
+        with contextlib.suppress(OSError):
+            if (outdir / name).exists() and os.path.samefile(outdir / name, scenario):
+                return f"{name} there is the scenario file itself; choose another folder with -o"
+    return None
+
+
 def _with_options(sc: Scenario, args: argparse.Namespace) -> Scenario:
     """The scenario with the command line's planner options, by the file's rules
     (:func:`~pursuit_nlp.loading.with_planner`); a ScenarioError names the option."""
+    if args.strategy == "receding" and args.horizon is None and sc.planner.strategy != "receding":
+        raise ScenarioError(
+            "--horizon", "is required with --strategy receding (how many steps to look ahead)"
+        )
     changes = {"strategy": args.strategy, "horizon": args.horizon, "solver": args.solver}
     try:
         return with_planner(sc, **changes)
@@ -165,13 +178,16 @@ def _write_outputs(
 
 def solve(args: argparse.Namespace) -> int:
     """``pursuit-nlp solve``."""
+    if args.animate and args.no_plots:
+        print_error("--animate: makes a figure, so it cannot go with --no-plots")
+        return EXIT_BAD_INPUT
     try:
         sc = _with_options(load_scenario(args.scenario), args)
     except ScenarioError as exc:
         print_error(exc.message, args.scenario, exc.path)
         return EXIT_BAD_INPUT
     outdir: Path = args.output if args.output is not None else Path("results") / sc.name
-    problem = _check_outdir(outdir)
+    problem = check_outdir(outdir) or _overwrites_input(outdir, args.scenario)
     if problem is not None:
         print_error(problem, outdir)
         return EXIT_BAD_INPUT
@@ -252,101 +268,6 @@ def check(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     print("ok: every constraint holds and the objective matches")
     return EXIT_OK
-
-
-# ---------------------------------------------------------------------------
-# simulate
-
-
-def _simulate_input(args: argparse.Namespace) -> tuple[Scenario, Path] | None:
-    """The scenario and output folder of ``simulate``, or None after a one-line error."""
-    sc = _load_checked(args.scenario)
-    if sc is None:
-        return None
-    if args.seed is not None and args.seed < 0:
-        print_error(f"--seed: must be at least 0, not {args.seed}")
-        return None
-    if args.dask is not None:
-        try:
-            import distributed  # noqa: F401
-        except ImportError:
-            print_error(
-                "--dask: dask.distributed is not installed (pip install 'pursuit-nlp[dask]')"
-            )
-            return None
-    default = Path("results") / sc.name / f"simulate-{args.mode}"
-    outdir: Path = args.output if args.output is not None else default
-    problem = _check_outdir(outdir)
-    if problem is not None:
-        print_error(problem, outdir)
-        return None
-    return sc, outdir
-
-
-def _campaigns(sc: Scenario, args: argparse.Namespace) -> list[Any]:
-    """Run the campaign of each mode asked for, with a progress bar each."""
-    from tqdm import tqdm
-
-    from .campaign import run_campaign
-
-    modes = ("open", "closed") if args.mode == "both" else (args.mode,)
-    campaigns = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", SolverWarning)
-        for mode in modes:
-            shown = not args.quiet and sys.stderr.isatty()
-            bar = tqdm(
-                total=args.runs,
-                desc=f"{mode} loop",
-                unit="episode",
-                file=sys.stderr,
-                disable=not shown,
-                leave=False,
-                dynamic_ncols=True,
-            )
-            try:
-                campaigns.append(
-                    run_campaign(
-                        sc,
-                        args.runs,
-                        mode,
-                        seed=args.seed,
-                        workers=args.workers,
-                        dask=args.dask,
-                        progress=lambda done, bar=bar: bar.update(done - bar.n),
-                    )
-                )
-            finally:
-                bar.close()
-    return campaigns
-
-
-def simulate(args: argparse.Namespace) -> int:
-    """``pursuit-nlp simulate``."""
-    from .campaign import campaign_metrics, write_campaign
-
-    given = _simulate_input(args)
-    if given is None:
-        return EXIT_BAD_INPUT
-    sc, outdir = given
-    try:
-        campaigns = _campaigns(sc, args)
-    except OSError as exc:  # e.g. a Dask scheduler that cannot be reached
-        reason = " ".join(str(exc).split())[:200]
-        print_error(f"cannot run the campaign ({reason}); nothing was written", args.dask or "")
-        return EXIT_BAD_INPUT
-    try:
-        write_campaign(outdir, campaigns, plots=not args.no_plots)
-    except OSError as exc:
-        print_error(
-            f"cannot write the outputs ({exc.strerror or exc}); nothing was written", outdir
-        )
-        return EXIT_BAD_INPUT
-    metrics = [campaign_metrics(c) for c in campaigns]
-    if not args.quiet:
-        print(simulate_summary(metrics, outdir))
-    failed = sum(m["solves_not_converged"] for m in metrics)
-    return EXIT_OK if failed == 0 else EXIT_FAILED
 
 
 def examples(args: argparse.Namespace) -> int:

@@ -23,6 +23,7 @@ from typing import TextIO
 __all__ = [
     "EXIT_BAD_INPUT",
     "EXIT_FAILED",
+    "EXIT_INTERNAL",
     "EXIT_INTERRUPTED",
     "EXIT_OK",
     "SIGNALS",
@@ -33,8 +34,9 @@ __all__ = [
     "signals_stop",
 ]
 
-#: Exit statuses: solved; not converged (or a check failed); bad input; interrupted (SIGINT).
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: Exit statuses: solved; not converged (or a check failed); bad input; an internal error
+#: (a bug: please report it); interrupted (SIGINT).
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: The signals that stop a command cleanly.
 SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s)
 

@@ -74,18 +74,10 @@ def synthesize_controls(
     # bounds widened by a hair, so that round-off in the states cannot make the QP infeasible;
     # the answer is clipped back into U and the residual reports what that costs
     slack = 1e-9 * np.maximum(1.0, np.abs(np.concatenate([dyn.u_lower, dyn.u_upper])).max())
-    t0 = time.perf_counter()
-    if not qp and np.linalg.matrix_rank(dyn.B) == r:
-        # the constraints pin every u_t: no optimisation is left to do
-        pinned = np.linalg.lstsq(dyn.B, delta.reshape(blocks, d).T, rcond=None)[0].T.reshape(
-            T, n, r
-        )
-        if np.all((pinned >= dyn.u_lower - slack) & (pinned <= dyn.u_upper + slack)):
-            solution = _solution(
-                dyn, delta.reshape(T, n, d), pinned, time.perf_counter() - t0, "unique"
-            )
-            if solution.found:
-                return solution
+    if not qp:
+        pinned = _pinned(dyn, delta.reshape(T, n, d), slack)
+        if pinned is not None:
+            return pinned
     # the weight scaled to a largest eigenvalue of one (a positive factor does not move the
     # answer, and OSQP's tolerances are absolute), and a tiny ridge that keeps the QP
     # strictly convex when the weight is only semidefinite
@@ -127,6 +119,21 @@ def synthesize_controls(
     # OSQP calls tight tolerances 'solved inaccurate' when it cannot certify them: the answer
     # counts when its own residual, checked here, is small (and not when OSQP alone says so)
     return _solution(dyn, delta.reshape(T, n, d), sol.x.reshape(T, n, r), elapsed, osqp_status)
+
+
+def _pinned(dyn: PursuerDynamics, delta: np.ndarray, slack: float) -> ControlSolution | None:
+    """The one input of each step when ``B`` has full column rank (the constraints pin it),
+    if it lies in U and reproduces the plan; else None (the QP decides)."""
+    T, n, d = delta.shape
+    r = dyn.input_dim
+    if np.linalg.matrix_rank(dyn.B) != r:
+        return None
+    t0 = time.perf_counter()
+    pinned = np.linalg.lstsq(dyn.B, delta.reshape(T * n, d).T, rcond=None)[0].T.reshape(T, n, r)
+    if not np.all((pinned >= dyn.u_lower - slack) & (pinned <= dyn.u_upper + slack)):
+        return None
+    solution = _solution(dyn, delta, pinned, time.perf_counter() - t0, "unique")
+    return solution if solution.found else None
 
 
 def _solution(
