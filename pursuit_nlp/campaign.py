@@ -287,14 +287,28 @@ def _mean_ci(x: np.ndarray) -> tuple[float, list[float]]:
     return mean, [mean - half, mean + half]
 
 
-def per_step_band(values: np.ndarray) -> dict[str, list[float]]:
-    """Mean and 95 % band per step of ``values`` ``(runs, T)``."""
+#: Resamples of the bootstrap band of a nonnegative quantity (seeded: the band is reproducible).
+_BOOTSTRAP = 1000
+
+
+def per_step_band(values: np.ndarray, positive: bool = False) -> dict[str, list[float]]:
+    """Mean and 95 % band per step of ``values`` ``(runs, T)``.
+
+    The band is the normal interval of the mean; for a nonnegative quantity
+    (``positive``, such as a distance) it is the bootstrap percentile interval of the mean
+    over episodes, which stays within the quantity's support where the normal one can
+    reach below zero on skewed values.
+    """
     mean = values.mean(axis=0)
-    half = (
-        _Z95 * values.std(axis=0, ddof=1) / math.sqrt(values.shape[0])
-        if values.shape[0] > 1
-        else np.zeros_like(mean)
-    )
+    runs = values.shape[0]
+    if runs < 2:
+        return {"mean": mean.tolist(), "low": mean.tolist(), "high": mean.tolist()}
+    if positive:
+        picks = np.random.default_rng(0).integers(0, runs, size=(_BOOTSTRAP, runs))
+        means = values[picks].mean(axis=1)  # (resamples, T)
+        low, high = np.percentile(means, [2.5, 97.5], axis=0)
+        return {"mean": mean.tolist(), "low": low.tolist(), "high": high.tolist()}
+    half = _Z95 * values.std(axis=0, ddof=1) / math.sqrt(runs)
     return {"mean": mean.tolist(), "low": (mean - half).tolist(), "high": (mean + half).tolist()}
 
 
@@ -318,7 +332,7 @@ def campaign_metrics(c: Campaign) -> dict[str, Any]:
         "detected_fraction_per_step": per_step_band(det),
         "tracking_error_mean": err_mean,
         "tracking_error_ci95": err_ci,
-        "tracking_error_per_step": per_step_band(err),
+        "tracking_error_per_step": per_step_band(err, positive=True),
         "first_detection_mean": float(seen.mean()) if seen.size else None,
         "never_detected_share": float(np.mean(np.isnan(first))),
         "solves_not_converged": int(sum(s not in st.CONVERGED for s in statuses)),

@@ -29,6 +29,7 @@ from .plotting import (
     legend_below,
     need_2d,
     new_axes,
+    region_size,
     result_inputs,
     result_moments,
     result_weights,
@@ -114,7 +115,7 @@ def plot_snapshot(
     """
     need_2d(scenario)
     t = check_step(t, scenario.steps)
-    ax = new_axes(ax)
+    ax = new_axes(ax, region_size(scenario, 5.0))
     draw_region(ax, scenario)
     means, covs = result_moments(result)
     _draw_targets(ax, means[t], covs[t])
@@ -155,7 +156,8 @@ def plot_snapshots(
     The figure's last axes holds only the shared legend.
     """
     times = tuple(times) if times is not None else snapshot_times(scenario.steps)
-    fig = Figure(figsize=(3.3 * len(times) + 0.4, 4.6), layout="constrained")
+    _, panel = region_size(scenario, 3.3, extra=1.2)
+    fig = Figure(figsize=(3.3 * len(times) + 0.4, panel + 0.5), layout="constrained")
     FigureCanvasAgg(fig)
     # The legend gets an axes row of its own: a figure legend "outside" the panels, or
     # sharey, throws constrained layout off with equal-aspect panels.
@@ -195,7 +197,8 @@ def plot_aggregate_density(
     """
     need_2d(scenario)
     t = check_step(t, scenario.steps)
-    ax = new_axes(ax)
+    # the region's axes take about 4.4 of the 6 inches; the colour bar and its label the rest
+    ax = new_axes(ax, (6.0, region_size(scenario, 4.4, extra=2.0)[1]))
     quad = integration_grid(scenario.region, scenario.grid)
     Z = density_image(quad, np.asarray(weights))
     x, y = quad.axes
@@ -232,7 +235,9 @@ def plot_aggregate_density(
         legend_below(ax)
     if colorbar:
         what = "aggregate likelihood" if scenario.aggregate == "sum" else "union likelihood"
-        ax.get_figure().colorbar(mesh, ax=ax, shrink=0.8, label=f"{what} (per unit area)")
+        # the colour bar as tall as the region's axes (not as their share of the figure)
+        cax = ax.inset_axes((1.03, 0.0, 0.04, 1.0))
+        ax.get_figure().colorbar(mesh, cax=cax, label=f"{what} (per unit area)")
     ax.set_title(f"aggregate density at t = {t}")
     return ax
 

@@ -37,6 +37,7 @@ __all__ = [
     "legend_below",
     "need_2d",
     "new_axes",
+    "region_size",
     "result_inputs",
     "result_moments",
     "result_weights",
@@ -73,10 +74,25 @@ def new_axes(ax: Axes | None, size: tuple[float, float] = (5.0, 4.6)) -> Axes:
 
 
 def legend_below(ax: Axes, ncol: int = 3) -> Any:
-    """A legend under the axes, outside the region (it would hide the pursuers inside)."""
+    """A legend under the axes and their x label, outside the region (it would hide the
+    pursuers inside); placed in font units below the axes, so it clears the label whatever
+    the axes' height."""
     return ax.legend(
-        loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=ncol, fontsize="small", frameon=False
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        borderaxespad=3.6,
+        ncol=ncol,
+        fontsize="small",
+        frameon=False,
     )
+
+
+def region_size(scenario: Scenario, width: float, extra: float = 1.4) -> tuple[float, float]:
+    """A figure size (inches) ``width`` wide whose height follows the region's shape: the
+    region's aspect ratio times the width, plus ``extra`` for titles, labels and a legend."""
+    lo, hi = scenario.region.lower, scenario.region.upper
+    aspect = float((hi[1] - lo[1]) / (hi[0] - lo[0])) if scenario.dim == 2 else 1.0
+    return width, min(max(width * aspect, 1.2), 3.0 * width) + extra
 
 
 def need_2d(scenario: Scenario) -> None:

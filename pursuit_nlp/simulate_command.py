@@ -10,7 +10,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from .campaign import campaign_metrics, max_runs, run_campaign, write_campaign
+from .campaign import campaign_metrics, max_runs, paired_difference, run_campaign, write_campaign
 from .commands import check_outdir, load_checked
 from .console import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, print_error
 from .exceptions import SolverWarning
@@ -136,6 +136,8 @@ def simulate(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
     metrics = [campaign_metrics(c) for c in campaigns]
     if not args.quiet:
-        print(simulate_summary(metrics, outdir))
+        by = {c.mode: c for c in campaigns}
+        paired = paired_difference(by["closed"], by["open"]) if len(by) == 2 else None
+        print(simulate_summary(metrics, outdir, paired))
     failed = sum(m["solves_not_converged"] for m in metrics)
     return EXIT_OK if failed == 0 else EXIT_FAILED

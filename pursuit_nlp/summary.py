@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -74,16 +75,26 @@ def solve_summary(
     return "\n".join(f"{k:<12} {v}" for k, v in rows)
 
 
-def simulate_summary(metrics: list[dict[str, object]], outdir: Path) -> str:
+def simulate_summary(
+    metrics: list[dict[str, Any]], outdir: Path, paired: dict[str, Any] | None = None
+) -> str:
     """What ``simulate`` found: per mode the detected share with its interval, the tracking
-    error and the speed; then where the outputs are."""
+    error and the speed; with both loops, their paired difference; where the outputs are."""
     lines = []
     for m in metrics:
-        lo, hi = m["detected_fraction_ci95"]  # type: ignore[misc]
+        lo, hi = m["detected_fraction_ci95"]
         lines.append(
             f"{m['mode']:>6} loop: {m['runs']} runs, detected {m['detected_fraction_mean']:.3f} "
             f"[{lo:.3f}, {hi:.3f}] of target-steps, tracking error "
             f"{m['tracking_error_mean']:.3f}, {m['episodes_per_second']:.2f} episodes/s"
+        )
+    if paired is not None:
+        lo, hi = paired["detected_fraction_difference_ci95"]
+        verdict = "a gain" if lo > 0 else ("a loss" if hi < 0 else "no clear difference")
+        lines.append(
+            f"closed - open: {paired['detected_fraction_difference_mean']:+.3f} [{lo:+.3f}, {hi:+.3f}] "
+            f"of target-steps, paired by episode ({verdict}); the closed loop did better in "
+            f"{100 * paired['closed_better_share']:.0f} % of the episodes"
         )
     lines.append(f"outputs in {outdir}")
     return "\n".join(lines)

@@ -96,8 +96,10 @@ def plot_final_configurations(
     """Fig. 7: several runs of one fleet overlaid, pursuer colours kept, one marker per run.
 
     Markers cycle through squares, circles and diamonds (the paper's order), and line styles
-    through solid, dashed and dotted; the final positions are large markers.  Target means
-    at ``t`` (default: the last step) are black ``*``, from the first result.
+    through solid, dashed and dotted; the final positions are large markers, each run's
+    smaller than the one before and drawn over it, so that runs ending in the same places
+    show every marker.  Target means at ``t`` (default: the last step) are black ``*``,
+    from the first result.
     """
     if not (len(results) == len(scenarios) == len(labels)) or not results:
         raise ValueError("results, scenarios and labels must be non-empty and of one length")
@@ -122,18 +124,20 @@ def plot_final_configurations(
                 alpha=0.85,
                 label="_nolegend_",
             )
+            # later runs' final markers smaller and on top: runs that end in the same
+            # configuration show as nested markers, none hidden under another
             ax.plot(
                 *pos[t, i],
                 marker=mk,
                 color=colour(i),
-                markersize=10,
+                markersize=max(14.0 - 3.5 * k, 4.0),
                 markeredgecolor="k",
                 linestyle="none",
                 label="_nolegend_",
-                zorder=5,
+                zorder=5 + k,
             )
     means, _ = result_moments(results[0])
-    ax.plot(means[t, :, 0], means[t, :, 1], "k*", markersize=11, label="_nolegend_", zorder=6)
+    ax.plot(means[t, :, 0], means[t, :, 1], "k*", markersize=11, label="_nolegend_", zorder=10)
     ax.legend(
         handles=_sweep_legend(results[0].positions.shape[1], labels, t),
         loc="upper left",
