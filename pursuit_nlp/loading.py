@@ -63,6 +63,8 @@ __all__ = [
 ]
 
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+#: Longest scenario name: it names the output folder, and its staging folder next to it.
+MAX_NAME = 100
 
 
 def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any]) -> Scenario:
@@ -110,6 +112,10 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         ("name", "description", "aggregate", "planner", "control", "seed", "tracking"),
     )
     name = data.get("name", default_name)
+    if isinstance(name, str) and len(name) > MAX_NAME:
+        raise ScenarioError(
+            "name", f"has {len(name)} characters; at most {MAX_NAME} (it names files and folders)"
+        )
     if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
         rule = "a word of letters, digits, '.', '_' or '-' (it names the output folder)"
         if "name" not in data:
