@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from . import status as st
+from .console import deferred
 from .episodes import Episode, EpisodeRunner
 from .files import staged_folder
 from .scenario import Scenario
@@ -429,6 +430,7 @@ def write_campaign(outdir: Path, campaigns: Sequence[Campaign], plots: bool = Tr
         if plots:
             from .campaign_plots import save_campaign_figures
 
-            save_campaign_figures(campaigns, tmp)
+            with deferred():  # a signal stops the run after the figure being drawn
+                save_campaign_figures(campaigns, tmp)
         names = sorted(p.name for p in tmp.iterdir())
     return names

@@ -283,7 +283,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if hasattr(stream, "reconfigure"):
             stream.reconfigure(errors="backslashreplace")
     try:
-        with signals_stop():
+        with signals_stop(final=argv is None):
             parser = build_parser()
             args = parser.parse_args(argv)
             if args.command is None:

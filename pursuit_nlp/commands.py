@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .console import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, print_error, raise_pending
+from .console import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, deferred, print_error, raise_pending
 from .constraints import TOL
 from .exceptions import ResultError, ScenarioError, SolverWarning
 from .files import staged_folder
@@ -170,7 +170,10 @@ def _write_outputs(
             from .plots import save_figures
 
             t0 = time.perf_counter()
-            save_figures(result, sc, tmp, animation=animate)
+            with deferred():  # a signal stops the run after the figure being drawn
+                save_figures(
+                    result, sc, tmp, animation=animate, on_figure=lambda _: raise_pending()
+                )
             t_plots = time.perf_counter() - t0
         names = sorted(p.name for p in tmp.iterdir())
     return names, t_plots

@@ -28,7 +28,9 @@ __all__ = [
     "EXIT_OK",
     "SIGNALS",
     "Interrupted",
+    "deferred",
     "exit_status",
+    "pending",
     "print_error",
     "raise_pending",
     "signals_stop",
@@ -51,17 +53,40 @@ class Interrupted(KeyboardInterrupt):
 
 
 _pending: list[int] = []
+_deferring: list[bool] = []
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
     _pending.append(signum)
-    raise Interrupted(signum)
+    if not _deferring:
+        raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """A stopping signal that arrives in the block is raised when the block ends, not
+    inside it: for code that turns an exception raised in its midst into an error of its
+    own (matplotlib's drawing does)."""
+    _deferring.append(True)
+    try:
+        yield
+    finally:
+        _deferring.pop()
+    if not _deferring:
+        raise_pending()
+
+
+def pending() -> Interrupted | None:
+    """The interrupt of the first stopping signal that arrived, if any (for code that must
+    tell which signal stopped a solve that CasADi ended with an error of its own)."""
+    return Interrupted(_pending[0]) if _pending else None
 
 
 def raise_pending() -> None:
     """Raise the interrupt of a signal that arrived but did not stop the run by itself."""
-    if _pending:
-        raise Interrupted(_pending[0])
+    interrupt = pending()
+    if interrupt is not None:
+        raise interrupt
 
 
 class _WithoutInterruptWarnings(io.TextIOBase):
@@ -96,9 +121,14 @@ class _WithoutInterruptWarnings(io.TextIOBase):
 
 
 @contextlib.contextmanager
-def signals_stop() -> Iterator[None]:
+def signals_stop(final: bool = False) -> Iterator[None]:
     """For the block, SIGINT, SIGTERM and SIGHUP raise :class:`Interrupted` (main thread
-    only), and CasADi's own warning of an interrupted solve is not printed."""
+    only), and CasADi's own warning of an interrupted solve is not printed.
+
+    ``final``: the block is the whole process's work (the command line): after it the
+    signals are ignored, not given back their default action, so that one arriving while
+    the interpreter shuts down cannot kill a run that has finished.
+    """
     try:
         old = {s: signal.signal(s, _handler) for s in SIGNALS}
     except ValueError:  # not the main thread: leave signals alone
@@ -111,7 +141,7 @@ def signals_stop() -> Iterator[None]:
     finally:
         sys.stderr = stderr
         for s, h in old.items():
-            signal.signal(s, h)
+            signal.signal(s, signal.SIG_IGN if final else h)
 
 
 def exit_status(exc: BaseException) -> int:

@@ -26,6 +26,7 @@ import numpy as np
 
 from . import status as st
 from .buffered import BufferedSolver
+from .console import pending
 from .objective import CoverageObjective
 from .scenario import Planner, Scenario
 from .solver_options import IPOPT_WARM_START, option_error, solver_defaults
@@ -66,8 +67,8 @@ def _interrupt_in(exc: BaseException) -> BaseException | None:
         if isinstance(seen, KeyboardInterrupt):
             return seen
         seen = seen.__cause__ or seen.__context__
-    if "KeyboardInterrupt" in str(exc):
-        return KeyboardInterrupt()
+    if "KeyboardInterrupt" in str(exc):  # CasADi kept only the name: which signal was it?
+        return pending() or KeyboardInterrupt()
     return None
 
 
