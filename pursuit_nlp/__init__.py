@@ -17,10 +17,11 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from ._version import __version__
     from .beliefs import BeliefFilter
-    from .campaign import Campaign, campaign_metrics, run_campaign
+    from .campaign import Campaign, run_campaign
     from .episodes import Episode, EpisodeRunner
     from .exceptions import PursuitError, ResultError, ScenarioError, SolverWarning
     from .loading import load_scenario, with_planner
+    from .metrics import campaign_metrics
     from .objective import CoverageObjective, expected_coverage
     from .quadrature import integration_grid
     from .results import RunResult, verify
@@ -45,7 +46,7 @@ _HOMES = {
     "Scenario": "scenario",
     "ScenarioError": "exceptions",
     "SolverWarning": "exceptions",
-    "campaign_metrics": "campaign",
+    "campaign_metrics": "metrics",
     "coverage_weights": "weights",
     "evaluate": "simulation",
     "expected_coverage": "objective",

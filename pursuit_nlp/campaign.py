@@ -9,49 +9,31 @@ closed loop of one episode see the same targets (a paired comparison).
 Episodes run in-process (``workers=1``), on a pool of local worker processes (each
 builds its own filter and NLP once: CasADi objects do not pickle), or with ``dask=``
 on an existing ``dask.distributed`` cluster (a scheduler address, or a ``Client``).
-The figures of a campaign are drawn by :mod:`pursuit_nlp.campaign_plots`.
+What a campaign measured is :mod:`pursuit_nlp.metrics`; its files are
+:mod:`pursuit_nlp.campaign_files`; its figures :mod:`pursuit_nlp.campaign_plots`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
-import json
-import math
 import multiprocessing
 import os
 import signal
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import status as st
-from .console import deferred
 from .episodes import Episode, EpisodeRunner
-from .files import staged_folder
 from .scenario import Scenario
 
-__all__ = [
-    "CAMPAIGN_FILES",
-    "MODES",
-    "Campaign",
-    "campaign_metrics",
-    "max_runs",
-    "paired_difference",
-    "per_step_band",
-    "run_campaign",
-    "write_campaign",
-]
+__all__ = ["MAX_CAMPAIGN_BYTES", "MODES", "Campaign", "max_runs", "run_campaign"]
 
 #: Episode modes: open loop (the paper's plan from the priors) and closed loop (replanned
 #: from the beliefs).
 MODES = ("open", "closed")
-
-_Z95 = 1.959963984540054
 
 #: Memory the episodes of one campaign may take (they are kept until the metrics are written).
 MAX_CAMPAIGN_BYTES = 2 * 1024**3
@@ -62,16 +44,6 @@ def max_runs(scenario: Scenario) -> int:
     T1, N, n, m = scenario.steps + 1, scenario.n_targets, scenario.n_pursuers, scenario.dim
     per_episode = 8 * T1 * (n * m + N * (2 * m + 4)) + 1024  # arrays of an Episode, and its object
     return max(1, MAX_CAMPAIGN_BYTES // per_episode)
-
-
-#: What a campaign writes at the top of OUTDIR.
-CAMPAIGN_FILES = (
-    "metrics.json",
-    "episodes",
-    "detected_fraction.png",
-    "tracking_error.png",
-    "first_detection.png",
-)
 
 
 @dataclass
@@ -272,165 +244,3 @@ def _run_dask(
     finally:
         if client is not target:
             client.close()
-
-
-# ---------------------------------------------------------------------------
-# Metrics
-
-
-def _mean_ci(x: np.ndarray) -> tuple[float, list[float]]:
-    """Mean and the normal 95 % confidence interval of the mean over episodes."""
-    x = np.asarray(x, dtype=float)
-    mean = float(np.mean(x))
-    if x.size < 2:
-        return mean, [mean, mean]
-    half = _Z95 * float(np.std(x, ddof=1)) / math.sqrt(x.size)
-    return mean, [mean - half, mean + half]
-
-
-#: Resamples of the bootstrap band of a nonnegative quantity (seeded: the band is reproducible).
-_BOOTSTRAP = 1000
-
-
-def per_step_band(values: np.ndarray, positive: bool = False) -> dict[str, list[float]]:
-    """Mean and 95 % band per step of ``values`` ``(runs, T)``.
-
-    The band is the normal interval of the mean; for a nonnegative quantity
-    (``positive``, such as a distance) it is the bootstrap percentile interval of the mean
-    over episodes, which stays within the quantity's support where the normal one can
-    reach below zero on skewed values.
-    """
-    mean = values.mean(axis=0)
-    runs = values.shape[0]
-    if runs < 2:
-        return {"mean": mean.tolist(), "low": mean.tolist(), "high": mean.tolist()}
-    if positive:
-        picks = np.random.default_rng(0).integers(0, runs, size=(_BOOTSTRAP, runs))
-        means = values[picks].mean(axis=1)  # (resamples, T)
-        low, high = np.percentile(means, [2.5, 97.5], axis=0)
-        return {"mean": mean.tolist(), "low": low.tolist(), "high": high.tolist()}
-    half = _Z95 * values.std(axis=0, ddof=1) / math.sqrt(runs)
-    return {"mean": mean.tolist(), "low": (mean - half).tolist(), "high": (mean + half).tolist()}
-
-
-def campaign_metrics(c: Campaign) -> dict[str, Any]:
-    """The figures of ``metrics.json`` for one campaign."""
-    frac = c.detected_fractions
-    mean, ci = _mean_ci(frac)
-    det = np.stack([e.detected.mean(axis=1) for e in c.episodes])  # (runs, T)
-    err = np.stack([e.tracking_error.mean(axis=1) for e in c.episodes])  # (runs, T)
-    first = np.concatenate([e.first_detection for e in c.episodes])
-    err_mean, err_ci = _mean_ci(err.mean(axis=1))
-    seen = first[~np.isnan(first)]
-    statuses = [s for e in c.episodes for s in e.status]
-    return {
-        "scenario": c.scenario,
-        "mode": c.mode,
-        "runs": c.runs,
-        "seed": c.seed,
-        "detected_fraction_mean": mean,
-        "detected_fraction_ci95": ci,
-        "detected_fraction_per_step": per_step_band(det),
-        "tracking_error_mean": err_mean,
-        "tracking_error_ci95": err_ci,
-        "tracking_error_per_step": per_step_band(err, positive=True),
-        "first_detection_mean": float(seen.mean()) if seen.size else None,
-        "never_detected_share": float(np.mean(np.isnan(first))),
-        "solves_not_converged": int(sum(s not in st.CONVERGED for s in statuses)),
-        "fallback_steps": int(sum(e.fallbacks for e in c.episodes)),
-        "episode_solve_s_mean": float(np.mean([e.solve_s for e in c.episodes])),
-        "episode_wall_s_mean": float(np.mean([e.wall_s for e in c.episodes])),
-        "wall_s": c.wall_s,
-        "episodes_per_second": c.runs / c.wall_s if c.wall_s > 0 else None,
-        "workers": c.workers,
-        "backend": c.backend,
-    }
-
-
-def paired_difference(closed: Campaign, open_: Campaign) -> dict[str, Any]:
-    """Closed minus open detected fraction, paired by episode (same seeds), with its 95 % CI."""
-    if closed.seed != open_.seed or closed.runs != open_.runs:
-        raise ValueError("the campaigns must share their seed and number of runs")
-    mean, ci = _mean_ci(closed.detected_fractions - open_.detected_fractions)
-    return {
-        "detected_fraction_difference_mean": mean,
-        "detected_fraction_difference_ci95": ci,
-        "closed_better_share": float(np.mean(closed.detected_fractions > open_.detected_fractions)),
-    }
-
-
-# ---------------------------------------------------------------------------
-# Output
-
-
-def _episode_csv(path: Path, e: Episode) -> None:
-    m = e.truth.shape[-1]
-    axes = "xyz"[:m]
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(
-            [
-                "step",
-                "target",
-                *[f"true_{a}" for a in axes],
-                *[f"belief_{a}" for a in axes],
-                "belief_mass_in_region",
-                "detections",
-                "detected",
-                "tracking_error",
-            ]
-        )
-        T, N = e.detected.shape
-        for t in range(T):
-            for i in range(N):
-                w.writerow(
-                    [
-                        t + 1,
-                        i,
-                        *(f"{v:.6g}" for v in e.truth[t + 1, i]),
-                        *(f"{v:.6g}" for v in e.belief_mean[t, i]),
-                        f"{e.belief_inside[t, i]:.6g}",
-                        int(e.detections[t, i]),
-                        int(e.detected[t, i]),
-                        f"{e.tracking_error[t, i]:.6g}",
-                    ]
-                )
-
-
-def write_campaign(outdir: Path, campaigns: Sequence[Campaign], plots: bool = True) -> list[str]:
-    """Write ``metrics.json``, ``episodes/<mode>_<episode>.csv`` and the plots, atomically.
-
-    Everything is staged next to ``outdir`` and moved in at the end
-    (:func:`~pursuit_nlp.files.staged_folder`), so a failed run leaves no half-written file.
-    With two campaigns (open and closed on the same seeds) ``metrics.json`` also holds
-    their paired difference.  Returns the names written at the top of ``outdir``.
-    """
-    with staged_folder(outdir, CAMPAIGN_FILES) as tmp:
-        per = {c.mode: campaign_metrics(c) for c in campaigns}
-        if len(campaigns) == 1:
-            metrics: dict[str, Any] = per[campaigns[0].mode]
-        else:
-            by = {c.mode: c for c in campaigns}
-            metrics = {
-                "mode": "both",
-                "runs": campaigns[0].runs,
-                "seed": campaigns[0].seed,
-                "scenario": campaigns[0].scenario,
-                **per,
-                **paired_difference(by["closed"], by["open"]),
-            }
-            # the required top-level keys refer to the closed loop
-            for k in ("detected_fraction_mean", "detected_fraction_ci95", "episodes_per_second"):
-                metrics[k] = per["closed"][k]
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        (tmp / "episodes").mkdir()
-        for c in campaigns:
-            for e in c.episodes:
-                _episode_csv(tmp / "episodes" / f"{c.mode}_{e.episode:04d}.csv", e)
-        if plots:
-            from .campaign_plots import save_campaign_figures
-
-            with deferred():  # a signal stops the run after the figure being drawn
-                save_campaign_figures(campaigns, tmp)
-        names = sorted(p.name for p in tmp.iterdir())
-    return names

@@ -15,7 +15,8 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .campaign import Campaign, per_step_band
+from .campaign import Campaign
+from .metrics import per_step_band
 from .plotting import new_axes, save_figure
 
 __all__ = [

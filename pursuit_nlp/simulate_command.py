@@ -10,10 +10,12 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from .campaign import campaign_metrics, max_runs, paired_difference, run_campaign, write_campaign
+from .campaign import max_runs, run_campaign
+from .campaign_files import write_campaign
 from .commands import check_outdir, load_checked
 from .console import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, print_error
 from .exceptions import SolverWarning
+from .metrics import campaign_metrics, paired_difference
 from .scenario import Scenario
 from .summary import simulate_summary
 

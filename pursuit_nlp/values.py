@@ -141,3 +141,10 @@ class Value:
 
     def __hash__(self) -> int:
         return hash(self.fingerprint)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # unpickling (a worker process, Dask) makes arrays writeable again: freeze them
+        for value in state.values():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+        self.__dict__.update(state)

@@ -1,8 +1,12 @@
-"""Small scenario factories shared by the tests (plain dicts, loaded by the tests)."""
+"""Scenario factories shared by the tests: plain dicts (loaded by the tests) and their edits.
+
+Every factory returns a fresh dict, so a test may change it in place.
+"""
 
 from __future__ import annotations
 
 import copy
+import re
 from pathlib import Path
 from typing import Any
 
@@ -37,11 +41,22 @@ def small_dict(**changes: Any) -> dict[str, Any]:
         },
     }
     d = copy.deepcopy(d)
-    d.update(changes)
+    d.update(copy.deepcopy(changes))
     return d
 
 
-def one_dimensional(steps: int = 4, cells: int = 32, starts: tuple[float, ...] = (-1.0, 1.0)) -> dict[str, Any]:
+#: The steps of :func:`tiny`.
+TINY_STEPS = 4
+
+
+def tiny(**changes: Any) -> dict[str, Any]:
+    """``small_dict`` on 4 steps and 10 x 10 cells: the command line's and the figures' case."""
+    return small_dict(**{"steps": TINY_STEPS, "grid": {"cells": [10, 10]}, **changes})
+
+
+def one_dimensional(
+    steps: int = 4, cells: int = 32, starts: tuple[float, ...] = (-1.0, 1.0)
+) -> dict[str, Any]:
     """A valid 1-D scenario on [-2, 2]: one target drifting right, pursuers at ``starts``."""
     return {
         "name": "line",
@@ -58,3 +73,210 @@ def one_dimensional(steps: int = 4, cells: int = 32, starts: tuple[float, ...] =
             "list": [{"s0": [x]} for x in starts],
         },
     }
+
+
+def three_dimensional() -> dict[str, Any]:
+    """A valid 3-D scenario: the box [0, 1] x [0, 2] x [0, 3], Gauss-Legendre, one pursuer."""
+    eye = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]
+    return {
+        "name": "box",
+        "region": {"lower": [0, 0, 0], "upper": [1, 2, 3]},
+        "steps": 3,
+        "grid": {"cells": 8, "rule": "gauss-legendre"},
+        "targets": {
+            "dynamics": {"B": eye},
+            "list": [{"x0": [0.5, 1, 1], "w_mean": [0, 0, 0], "w_cov": eye}],
+        },
+        "pursuers": {
+            "dynamics": {"A": eye, "B": eye, "u_lower": [-1, -1, -1], "u_upper": [1, 1, 1]},
+            "sensing": {"lambda": 0.5},
+            "list": [{"s0": [0.5, 0.5, 0.5]}],
+        },
+    }
+
+
+def line_region() -> dict[str, Any]:
+    """A 1-D run with two pursuers and two targets (one of them a point mass)."""
+    return {
+        "name": "line",
+        "region": {"lower": [-2.0], "upper": [2.0]},
+        "steps": 4,
+        "grid": {"cells": [16]},
+        "targets": {
+            "dynamics": {"A": [[1.0]], "B": [[0.1]]},
+            "list": [
+                {"x0": [-1.0], "w_mean": [1.0], "w_cov": [[1.0]]},
+                {"x0": [1.5], "w_mean": [-0.5], "w_cov": [[0.0]]},
+            ],
+        },
+        "pursuers": {
+            "dynamics": {"A": [[1.0]], "B": [[0.1]], "u_lower": [-1.0], "u_upper": [1.0]},
+            "sensing": {"lambda": 1.0},
+            "collision_radius": 0.2,
+            "list": [{"s0": [-0.5]}, {"s0": [0.5]}],
+        },
+    }
+
+
+def box_region() -> dict[str, Any]:
+    """A 3-D run on [-1, 1]^3 with two pursuers and two targets (one of them a point mass)."""
+    eye = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    tenth = [[0.1 * x for x in row] for row in eye]
+    return {
+        "name": "box",
+        "region": {"lower": [-1.0] * 3, "upper": [1.0] * 3},
+        "steps": 3,
+        "grid": {"cells": [6, 6, 6]},
+        "targets": {
+            "dynamics": {"A": eye, "B": tenth},
+            "list": [
+                {
+                    "x0": [0.5, 0.5, 0.0],
+                    "w_mean": [0.0, 0.0, 1.0],
+                    "w_cov": [[0.5 * x for x in row] for row in eye],
+                },
+                {"x0": [-0.5, 0.0, 0.0], "w_mean": [0.0] * 3, "w_cov": [[0.0] * 3] * 3},
+            ],
+        },
+        "pursuers": {
+            "dynamics": {"A": eye, "B": tenth, "u_lower": [-1.0] * 3, "u_upper": [1.0] * 3},
+            "sensing": {"lambda": 1.0},
+            "collision_radius": 0.2,
+            "list": [{"s0": [0.0, 0.0, 0.5]}, {"s0": [0.0, 0.0, -0.5]}],
+        },
+    }
+
+
+def double_integrator(n: int = 2, steps: int = 6, **planner: Any) -> dict[str, Any]:
+    """``small_dict`` with ``n`` (at most 3) double integrators: state ``[x, y, vx, vy]``,
+    acceleration input (``dt = 0.2``), position ``p = C s``; ``planner`` its planner section."""
+    dt = 0.2
+    d = small_dict(steps=steps)
+    d["pursuers"]["dynamics"] = {
+        "A": [[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]],
+        "B": [[0.5 * dt**2, 0], [0, 0.5 * dt**2], [dt, 0], [0, dt]],
+        "u_lower": [-2.0, -2.0],
+        "u_upper": [2.0, 2.0],
+        "position": [[1, 0, 0, 0], [0, 1, 0, 0]],
+    }
+    starts = [[0.0, 1.0, 0.0, 0.0], [0.0, -1.0, 0.3, 0.0], [1.0, 0.0, 0.0, -0.3]]
+    d["pursuers"]["list"] = [{"s0": s} for s in starts[:n]]
+    planner = {k: v for k, v in planner.items() if v is not None}
+    if planner:
+        d["planner"] = planner
+    return d
+
+
+def redundant_inputs(steps: int = 6) -> dict[str, Any]:
+    """``small_dict`` with three inputs acting on a 2-D position (``B`` 2 x 3, rank 2): P2 is
+    then a QP (many inputs fly the plan), not the unique answer of a full-rank ``B``."""
+    d = small_dict(steps=steps)
+    d["pursuers"]["dynamics"] = {
+        "A": [[1.0, 0.0], [0.0, 1.0]],
+        "B": [[0.1, 0.0, 0.05], [0.0, 0.1, 0.05]],
+        "u_lower": [-1.0, -1.0, -1.0],
+        "u_upper": [1.0, 1.0, 1.0],
+    }
+    return d
+
+
+def one_target(**target: Any) -> dict[str, Any]:
+    """``small_dict`` with a single target (``B = 0.1 I`` unless the target says otherwise)."""
+    d = small_dict()
+    d["targets"]["list"] = [target]
+    return d
+
+
+def hard(**planner: Any) -> dict[str, Any]:
+    """Fast pursuers, sharp-ish sensors and a fast target: with ``max_iter`` 1 or 2 no
+    strategy x solver converges at every step (small_dict's scenario is too easy for that:
+    full + sqpmethod converges in 2 iterations from its greedy warm start)."""
+    d = small_dict(steps=4, grid={"cells": [12, 12]}, planner=dict(planner))
+    d["pursuers"]["dynamics"]["u_lower"] = [-3.0, -3.0]
+    d["pursuers"]["dynamics"]["u_upper"] = [3.0, 3.0]
+    d["pursuers"]["sensing"] = {"lambda": 2.0, "f0": 1.0}
+    d["targets"]["list"][0]["w_mean"] = [5.0, 0.0]
+    return d
+
+
+def lone_target(
+    A: Any, B: Any, w_mean: Any, w_cov: Any, cells: int = 60, **tracking: Any
+) -> dict[str, Any]:
+    """One target in the middle of [-3, 3]^2 over 12 steps, one pursuer whose sensor reaches
+    nowhere near it; ``tracking`` the tracking section, when given."""
+    d = small_dict(
+        region={"lower": [-3.0, -3.0], "upper": [3.0, 3.0]},
+        steps=12,
+        grid={"cells": [cells, cells]},
+    )
+    d["targets"] = {"list": [{"x0": [-0.4, 0.3], "w_mean": w_mean, "w_cov": w_cov, "A": A, "B": B}]}
+    d["pursuers"]["sensing"] = {"lambda": 50.0, "f0": 1.0}
+    d["pursuers"]["list"] = [{"s0": [2.9, -2.9]}]
+    if tracking:
+        d["tracking"] = tracking
+    return d
+
+
+def skewed_target() -> dict[str, Any]:
+    """One target with a non-symmetric, non-identity ``A``, a 2 x 3 ``B`` and a full noise
+    covariance, over 12 steps."""
+    d = small_dict(steps=12)
+    d["targets"] = {
+        "list": [
+            {
+                "x0": [0.3, -0.2],
+                "A": [[0.95, 0.2], [-0.1, 0.9]],
+                "B": [[0.1, 0.0, 0.05], [0.0, 0.1, -0.02]],
+                "w_mean": [1.0, -0.5, 0.2],
+                "w_cov": [[1.0, 0.2, 0.0], [0.2, 0.5, 0.1], [0.0, 0.1, 0.3]],
+            }
+        ]
+    }
+    return d
+
+
+# ---------------------------------------------------------------------------
+# Edits of a scenario dict by field path, and files
+
+
+def _split(path: str) -> list[str | int]:
+    """``"targets.list[0].w_cov"`` -> ``["targets", "list", 0, "w_cov"]``."""
+    keys: list[str | int] = []
+    for part in path.split("."):
+        name, *indices = re.split(r"\[", part)
+        if name:
+            keys.append(name)
+        keys.extend(int(i.rstrip("]")) for i in indices)
+    return keys
+
+
+def put(d: dict[str, Any], path: str, value: Any) -> dict[str, Any]:
+    """Set the field at ``path`` (creating mappings on the way) and return ``d``."""
+    *parents, last = _split(path)
+    node: Any = d
+    for k in parents:
+        if isinstance(k, str) and k not in node:
+            node[k] = {}
+        node = node[k]
+    node[last] = value
+    return d
+
+
+def drop(d: dict[str, Any], path: str) -> dict[str, Any]:
+    """Delete the field at ``path`` and return ``d``."""
+    *parents, last = _split(path)
+    node: Any = d
+    for k in parents:
+        node = node[k]
+    del node[last]
+    return d
+
+
+def write_text(folder: Path, text: str | bytes, name: str = "case.yaml") -> Path:
+    """``text`` (or bytes) written to ``folder / name``; the path."""
+    path = folder / name
+    if isinstance(text, bytes):
+        path.write_bytes(text)
+    else:
+        path.write_text(text, encoding="utf-8")
+    return path

@@ -1,4 +1,4 @@
-"""Smoke test of the benchmark harness's machinery on a tiny scenario (not of the timings)."""
+"""The benchmark harness (benchmarks/): its machinery on a tiny scenario, not its timings."""
 
 from __future__ import annotations
 
@@ -47,8 +47,17 @@ def _check_medians(rows: list[dict[str, str]]) -> int:
 def test_targets_study_files(tiny_out: Path) -> None:
     rows = _rows(tiny_out / "targets.csv")
     assert [r["targets"] for r in rows] == ["1", "2"]
-    for col in ("solver", "runs", "wall_s_median", "wall_s_min", "wall_s_max", "solve_s_median",
-                "per_solve_s_median", "objective_median", "converged"):
+    for col in (
+        "solver",
+        "runs",
+        "wall_s_median",
+        "wall_s_min",
+        "wall_s_max",
+        "solve_s_median",
+        "per_solve_s_median",
+        "objective_median",
+        "converged",
+    ):
         assert col in rows[0], col
     assert all(r["runs"] == "1" and r["errors"] == "0" for r in rows)
     assert _check_medians(rows) > 10
@@ -65,7 +74,12 @@ def test_baseline_study_files(tiny_out: Path) -> None:
     rows = _rows(tiny_out / "baseline.csv")
     assert [r["method"] for r in rows] == ["slsqp-greedy", "greedy sqpmethod"]
     ours = rows[1]
-    for col in ("speedup_incl_median", "speedup_excl_median", "objective_rel_median", "slowdown_incl_median"):
+    for col in (
+        "speedup_incl_median",
+        "speedup_excl_median",
+        "objective_rel_median",
+        "slowdown_incl_median",
+    ):
         assert ours[col] != "", col
     base = rows[0]
     assert float(base["loop_s_median"]) < float(base["wall_s_median"])  # the weights take time
@@ -77,7 +91,7 @@ def test_baseline_study_files(tiny_out: Path) -> None:
 
 def test_readme_and_history(tiny_out: Path) -> None:
     text = (tiny_out / "README.md").read_text()
-    assert "## Targets of issue 5" in text and "![targets](targets.png)" in text
+    assert "\n## Targets\n" in text and "![targets](targets.png)" in text
     assert "![baseline](baseline.png)" in text
     hist = _rows(tiny_out / "history.csv")
     assert {h["study"] for h in hist} == {"targets", "baseline"}
@@ -88,7 +102,10 @@ def test_stats_and_summary() -> None:
     assert all(math.isnan(x) for x in harness.stats([]))
     raw = [{"a": 1, "t": 1.0}, {"a": 1, "t": 3.0}, {"a": 2, "t": 5.0}, {"a": 2, "error": "boom"}]
     s = harness.summarize(raw, ["a"], ["t"])
-    assert [(r["a"], r["runs"], r["errors"], r["t_median"]) for r in s] == [(1, 2, 0, 2.0), (2, 1, 1, 5.0)]
+    assert [(r["a"], r["runs"], r["errors"], r["t_median"]) for r in s] == [
+        (1, 2, 0, 2.0),
+        (2, 1, 1, 5.0),
+    ]
 
 
 def test_extra_pursuers_are_valid() -> None:
@@ -99,9 +116,9 @@ def test_extra_pursuers_are_valid() -> None:
 def test_solver_floor_toy_is_solved_alike_by_both_solvers() -> None:
     """The toy of ``benchmarks.solver_floor``: IPOPT and sqpmethod reach the same point (so the
     per-iteration times compare like with like), IPOPT in more iterations."""
-    from benchmarks.solver_floor import _toy
+    from benchmarks.solver_floor import toy_problem
 
-    toys = {s: _toy(s) for s in ("ipopt", "sqpmethod")}
+    toys = {s: toy_problem(s) for s in ("ipopt", "sqpmethod")}
     for toy in toys.values():
         toy.evaluate()
     np.testing.assert_allclose(toys["ipopt"].io["x"], toys["sqpmethod"].io["x"], atol=1e-6)
@@ -115,7 +132,10 @@ def test_accuracy_study_shows_the_face_error_that_the_pieces_remove() -> None:
     than 1e-4 with the pieces; five standard deviations in, both are within 1e-4."""
     from benchmarks.accuracy import face_errors
 
-    rows = {(label, depth): (nodes, pieces) for label, depth, nodes, pieces in face_errors(ref_cells=1500)}
+    rows = {
+        (label, depth): (nodes, pieces)
+        for label, depth, nodes, pieces in face_errors(ref_cells=1500)
+    }
     nodes, pieces = rows["sd 1 cell", 0.0]
     assert abs(nodes) > 1e-3 and abs(pieces) < 1e-4
     for label in ("sd 1 cell", "sd 2 cells", "sd 4 cells"):

@@ -1,23 +1,34 @@
-"""Campaigns of seeded episodes: the same metrics on any number of workers, and the CLI."""
+"""Monte Carlo campaigns (campaign.py): the same metrics on one worker, several, or a
+Dask cluster; their confidence bands; and their files, staged like every output."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
-import yaml
-from factories import small_dict
+from factories import SCENARIOS, small_dict
+from references import files_in
 
 import pursuit_nlp as pn
-from pursuit_nlp.campaign import campaign_metrics, paired_difference, run_campaign
-from pursuit_nlp.cli import main
+from pursuit_nlp.campaign import run_campaign
+from pursuit_nlp.campaign_files import CAMPAIGN_FILES, write_campaign
+from pursuit_nlp.metrics import campaign_metrics, paired_difference, per_step_band
 
 RUNS = 4
 
+
 #: Figures that do not depend on timing or on where the episodes ran.
-_TIMING = {"wall_s", "episodes_per_second", "workers", "backend", "episode_solve_s_mean",
-           "episode_wall_s_mean"}
+_TIMING = {
+    "wall_s",
+    "episodes_per_second",
+    "workers",
+    "backend",
+    "episode_solve_s_mean",
+    "episode_wall_s_mean",
+}
 
 
 def _figures(metrics: dict) -> dict:
@@ -38,7 +49,13 @@ def test_same_metrics_on_one_and_two_workers(scenario: pn.Scenario, one_worker: 
     two = campaign_metrics(run_campaign(scenario, RUNS, "closed", workers=2))
     assert _figures(two) == _figures(one_worker)
     assert two["workers"] == 2 and two["backend"] == "pool"
-    for key in ("mode", "runs", "detected_fraction_mean", "detected_fraction_ci95", "episodes_per_second"):
+    for key in (
+        "mode",
+        "runs",
+        "detected_fraction_mean",
+        "detected_fraction_ci95",
+        "episodes_per_second",
+    ):
         assert key in two
     lo, hi = two["detected_fraction_ci95"]
     assert lo <= two["detected_fraction_mean"] <= hi
@@ -46,9 +63,12 @@ def test_same_metrics_on_one_and_two_workers(scenario: pn.Scenario, one_worker: 
 
 def test_same_metrics_on_a_dask_local_cluster(scenario: pn.Scenario, one_worker: dict) -> None:
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster:
-        on_dask = campaign_metrics(run_campaign(scenario, RUNS, "closed", dask=cluster.scheduler_address))
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        on_dask = campaign_metrics(
+            run_campaign(scenario, RUNS, "closed", dask=cluster.scheduler_address)
+        )
     assert _figures(on_dask) == _figures(one_worker)
     assert on_dask["backend"] == "dask"
 
@@ -64,34 +84,57 @@ def test_paired_difference_needs_the_same_seeds(scenario: pn.Scenario) -> None:
         run_campaign(scenario, 1, "half")
 
 
-def test_cli_simulate_writes_metrics_csv_and_plots(tmp_path: Path) -> None:
-    path = tmp_path / "small.yaml"
-    path.write_text(yaml.safe_dump(small_dict(steps=4, grid={"cells": [12, 12]})))
+@pytest.mark.slow
+def test_closed_loop_detects_more_than_open_loop_on_fig4() -> None:
+    sc = pn.load_scenario(SCENARIOS / "paper_fig4.yaml")
+    closed = run_campaign(sc, 100, "closed", workers=2)
+    open_ = run_campaign(sc, 100, "open", workers=2)
+    diff = paired_difference(closed, open_)
+    assert diff["detected_fraction_difference_ci95"][0] > 0
+
+
+def test_per_step_band_is_the_normal_95_percent_interval() -> None:
+    values = np.array([[0.0, 1.0], [2.0, 1.0], [4.0, 1.0]])
+    band = per_step_band(values)
+    half = 1.959963984540054 * 2.0 / math.sqrt(3)  # sd 2 of (0, 2, 4), 3 runs
+    np.testing.assert_allclose(band["mean"], [2.0, 1.0])
+    np.testing.assert_allclose(band["low"], [2.0 - half, 1.0])
+    np.testing.assert_allclose(band["high"], [2.0 + half, 1.0])
+    one = per_step_band(values[:1])
+    assert one["low"] == one["mean"] == one["high"] == [0.0, 1.0]
+
+
+def test_metrics_of_a_campaign(scenario: pn.Scenario) -> None:
+    c = run_campaign(scenario, 3, "open", seed=2)
+    assert (c.runs, c.mode, c.seed, c.workers, c.backend) == (3, "open", 2, 1, "process")
+    m = campaign_metrics(c)
+    assert m["detected_fraction_mean"] == pytest.approx(c.detected_fractions.mean())
+    lo, hi = m["detected_fraction_ci95"]
+    assert lo <= m["detected_fraction_mean"] <= hi
+    assert len(m["detected_fraction_per_step"]["mean"]) == scenario.steps
+    assert m["solves_not_converged"] == 0 and m["fallback_steps"] == 0  # the open loop solves once
+    assert 0.0 <= m["never_detected_share"] <= 1.0
+    with pytest.raises(ValueError, match="workers: must be a positive integer"):
+        run_campaign(scenario, 1, workers=0)
+
+
+def test_a_campaign_is_written_whole(scenario: pn.Scenario, tmp_path: Path) -> None:
+    """metrics.json, one CSV per episode and the figures, staged and moved in together;
+    with two campaigns on the same seeds, their paired difference as well."""
+    closed = run_campaign(scenario, 2, "closed", seed=3)
+    open_ = run_campaign(scenario, 2, "open", seed=3)
     out = tmp_path / "out"
-    code = main(["simulate", str(path), "--runs", "2", "--mode", "both", "-o", str(out), "--quiet"])
-    assert code == 0
+    names = write_campaign(out, [open_, closed])
+    assert names == files_in(out) == sorted(CAMPAIGN_FILES)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["mode"] == "both" and metrics["runs"] == 2
-    assert metrics["open"]["mode"] == "open" and metrics["closed"]["runs"] == 2
-    assert len(metrics["detected_fraction_ci95"]) == 2
-    assert "detected_fraction_difference_ci95" in metrics
-    assert sorted(p.name for p in (out / "episodes").iterdir()) == [
-        "closed_0000.csv", "closed_0001.csv", "open_0000.csv", "open_0001.csv"]
-    for name in ("detected_fraction.png", "tracking_error.png", "first_detection.png"):
-        assert (out / name).stat().st_size > 0
-    header = (out / "episodes" / "closed_0000.csv").read_text().splitlines()[0]
-    assert header.startswith("step,target,true_x,true_y,belief_x,belief_y")
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
-
-
-def test_cli_simulate_bad_input_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    path = tmp_path / "bad.yaml"
-    path.write_text(yaml.safe_dump(small_dict(tracking={"measurement_cov": [[1.0, 2.0], [2.0, 1.0]]})))
-    out = tmp_path / "out"
-    assert main(["simulate", str(path), "--runs", "2", "-o", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "tracking.measurement_cov: not positive semidefinite" in err[0]
-    assert not out.exists()
-    with pytest.raises(SystemExit) as exc:
-        main(["simulate", str(path), "--runs", "0"])
-    assert exc.value.code == 2
+    assert metrics["mode"] == "both" and metrics["runs"] == 2 and metrics["seed"] == 3
+    diff = paired_difference(closed, open_)
+    assert metrics["detected_fraction_difference_mean"] == diff["detected_fraction_difference_mean"]
+    assert metrics["detected_fraction_mean"] == metrics["closed"]["detected_fraction_mean"]
+    rows = (out / "episodes" / "open_0001.csv").read_text().splitlines()
+    assert len(rows) == 1 + scenario.steps * scenario.n_targets
+    assert files_in(tmp_path) == ["out"]
+    # without figures, and a single campaign: its own metrics at the top
+    names = write_campaign(out, [closed], plots=False)
+    assert names == ["episodes", "metrics.json"] and files_in(out) == names
+    assert json.loads((out / "metrics.json").read_text())["mode"] == "closed"

@@ -1,9 +1,11 @@
-"""End-to-end tests of the ``pursuit-nlp`` command line (SPEC section 3), mostly through
-``python -m pursuit_nlp`` in a subprocess, on a tiny scenario."""
+"""The ``pursuit-nlp`` command line (cli.py, commands.py, console.py): its commands end to
+end, mostly through ``python -m pursuit_nlp`` in a subprocess on a tiny scenario; bad input
+is one line and nothing written; a signal stops a run with nothing written."""
 
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import os
 import select
@@ -11,28 +13,25 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 import yaml
-from factories import ROOT, SCENARIOS, small_dict
+from factories import ROOT, SCENARIOS, TINY_STEPS, put, small_dict, tiny
 from PIL import Image
+from references import files_in
 
 import pursuit_nlp as pn
-from pursuit_nlp import cli
+from pursuit_nlp.cli import main
+from pursuit_nlp.commands import OUTPUT_FILES
 from pursuit_nlp.results import RunResult
 
-STEPS, N_PURSUERS, DIM = 4, 2, 2
-
-
-def tiny(**changes: Any) -> dict[str, Any]:
-    """2 pursuers, 2 targets, 4 steps, 10 x 10 cells."""
-    d = small_dict(steps=STEPS, grid={"cells": [10, 10]})
-    d.update(changes)
-    return d
+N_PURSUERS, DIM = 2, 2
 
 
 def write_scenario(folder: Path, data: dict[str, Any], name: str = "tiny.yaml") -> Path:
@@ -54,10 +53,6 @@ def run(
     )
 
 
-def files_in(folder: Path) -> list[str]:
-    return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
-
-
 @pytest.fixture(scope="module")
 def solved(
     tmp_path_factory: pytest.TempPathFactory,
@@ -77,12 +72,13 @@ def solved(
 def test_solve_exits_0_and_writes_every_output(solved):
     scenario, out, proc = solved
     assert proc.returncode == 0, proc.stderr
-    assert files_in(out) == sorted(cli.OUTPUT_FILES)
+    assert files_in(out) == sorted(OUTPUT_FILES)
     assert files_in(out.parent) == sorted(["out", scenario.name])  # no temporary folder left
     assert proc.stderr == ""  # no bar off a terminal, no warnings
 
 
-def test_result_json_has_the_spec_fields_and_shapes(solved):
+def test_result_json_has_the_documented_fields_and_shapes(solved):
+    """The fields of ``docs/result.md``."""
     _, out, _ = solved
     d = json.loads((out / "result.json").read_text())
     for key in (
@@ -108,11 +104,13 @@ def test_result_json_has_the_spec_fields_and_shapes(solved):
         "ipopt",
         1,
     )
-    assert np.shape(d["states"]) == (STEPS + 1, N_PURSUERS, 2)
-    assert np.shape(d["positions"]) == (STEPS + 1, N_PURSUERS, DIM)
-    assert np.shape(d["controls"]) == (STEPS, N_PURSUERS, 2)
-    assert np.shape(d["objective"]) == (STEPS,)
-    assert len(d["solver_status"]) == STEPS and d["success"] is True and d["failed_steps"] == []
+    assert np.shape(d["states"]) == (TINY_STEPS + 1, N_PURSUERS, 2)
+    assert np.shape(d["positions"]) == (TINY_STEPS + 1, N_PURSUERS, DIM)
+    assert np.shape(d["controls"]) == (TINY_STEPS, N_PURSUERS, 2)
+    assert np.shape(d["objective"]) == (TINY_STEPS,)
+    assert (
+        len(d["solver_status"]) == TINY_STEPS and d["success"] is True and d["failed_steps"] == []
+    )
     assert d["objective_total"] == pytest.approx(sum(d["objective"]))
     assert {"build_s", "solve_s", "control_s"} <= set(d["timings"])
     assert {"pursuit_nlp", "casadi", "python"} <= set(d["versions"])
@@ -130,7 +128,7 @@ def test_outputs_have_normal_permissions(solved):
     _, out, _ = solved
     umask = os.umask(0)
     os.umask(umask)
-    for name in cli.OUTPUT_FILES:
+    for name in OUTPUT_FILES:
         assert (out / name).stat().st_mode & 0o777 == 0o666 & ~umask, name
 
 
@@ -154,7 +152,7 @@ def test_animation_has_one_frame_per_step(solved):
     _, out, _ = solved
     with Image.open(out / "animation.gif") as img:
         assert img.format == "GIF"
-        assert img.n_frames == STEPS + 1
+        assert img.n_frames == TINY_STEPS + 1
 
 
 def test_summary_table_on_stdout(solved):
@@ -164,7 +162,7 @@ def test_summary_table_on_stdout(solved):
         "objective",
         "total",
         "statuses",
-        f"{STEPS} optimal",
+        f"{TINY_STEPS} optimal",
         "solve",
         "control",
         str(out),
@@ -226,7 +224,7 @@ def test_non_convergence_exits_1_and_still_writes_the_result(tmp_path):
     assert proc.returncode == 1, proc.stderr
     d = json.loads((out / "result.json").read_text())
     assert d["success"] is False
-    assert d["failed_steps"] == list(range(1, STEPS + 1))
+    assert d["failed_steps"] == list(range(1, TINY_STEPS + 1))
     # one summarised warning, not a Python warning per step
     lines = proc.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("warning: ") and "did not converge" in lines[0]
@@ -235,7 +233,7 @@ def test_non_convergence_exits_1_and_still_writes_the_result(tmp_path):
 
 
 # ---------------------------------------------------------------------------
-# bad input: exit 2, one line, nothing written
+# Bad input: exit 2, one line naming the file and the field, nothing written
 
 
 def _bad_scenario(kind: str) -> dict[str, Any]:
@@ -246,6 +244,8 @@ def _bad_scenario(kind: str) -> dict[str, Any]:
         d["pursuers"]["sensing"] = {"lamda": 0.25}
     elif kind == "casadi_option":
         d["planner"] = {"options": {"ipopt.no_such_option": 1}}
+    elif kind == "sqpmethod_option":
+        d["planner"] = {"solver": "sqpmethod", "options": {"max_iter": 3, "bogus": 1}}
     return d
 
 
@@ -254,12 +254,31 @@ def _bad_scenario(kind: str) -> dict[str, Any]:
     [
         ("not_psd", [], "targets.list[1].w_cov: not positive semidefinite"),
         ("typo", [], "pursuers.sensing.lamda: unknown key"),
-        ("casadi_option", [], "planner.options.ipopt.no_such_option: rejected by CasADi ipopt: No such IPOPT option"),
+        (
+            "casadi_option",
+            [],
+            "planner.options.ipopt.no_such_option: not an option pursuit-nlp passes on",
+        ),
+        (
+            "sqpmethod_option",
+            [],
+            "planner.options.bogus: not an option pursuit-nlp passes on",
+        ),
         ("missing_file", [], "no_such.yaml: no such file"),
         ("good", ["--strategy", "bogus"], "argument --strategy: invalid choice"),
         ("good", ["--strategy", "receding", "--horizon", "99"], "--horizon: must not exceed steps"),
         ("good", ["--horizon", "0"], "argument --horizon: must be a positive integer"),
         ("good", ["--horizon", "2"], "--horizon: is used by the receding strategy only"),
+        (
+            "good",
+            ["--strategy", "greedy", "--horizon", "3"],
+            "--horizon: is used by the receding strategy only (greedy plans 1 step at a time)",
+        ),
+        (
+            "good",
+            ["--strategy", "full", "--horizon", "2"],
+            "--horizon: is used by the receding strategy only (full plans 4 steps at a time)",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, kind, extra, needle):
@@ -282,56 +301,158 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, kind, extr
 def test_outdir_that_is_a_file_is_bad_input(tmp_path, capsys):
     scenario = write_scenario(tmp_path, tiny())
     (tmp_path / "taken").write_text("x")
-    assert cli.main(["solve", str(scenario), "-o", str(tmp_path / "taken")]) == 2
+    assert main(["solve", str(scenario), "-o", str(tmp_path / "taken")]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0] == f"error: {tmp_path / 'taken'}: exists and is not a folder"
 
 
 def test_no_command_is_a_usage_error(capsys):
     with pytest.raises(SystemExit) as exc:
-        cli.main([])
+        main([])
     assert exc.value.code == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("error: a command is required")
 
 
+Mutation = Callable[[dict[str, Any]], Any]
+
+
+def _set(path: str, value: Any) -> Mutation:
+    """A mutation that sets the field at ``a.b[1].c`` to ``value``."""
+    return lambda d: put(d, path, value)
+
+
+NAN, INF = float("nan"), float("inf")
+CASES: list[tuple[str, Mutation, str]] = [
+    # shape mismatches against the region's dimension (2) and between matrices
+    ("target A", _set("targets.dynamics.A", [[1.0]]), "targets.dynamics.A"),
+    ("target B rows", _set("targets.dynamics.B", [[0.1, 0.0]]), "targets.dynamics.B"),
+    ("x0 length", _set("targets.list[0].x0", [0.0, 0.0, 0.0]), "targets.list[0].x0"),
+    ("w_mean length", _set("targets.list[0].w_mean", [1.0]), "targets.list[0].w_mean"),
+    ("w_cov size", _set("targets.list[1].w_cov", [[1.0]]), "targets.list[1].w_cov"),
+    ("pursuer A square", _set("pursuers.dynamics.A", [[1.0, 0.0]]), "pursuers.dynamics.A"),
+    ("pursuer B rows", _set("pursuers.dynamics.B", [[0.1, 0.0]]), "pursuers.dynamics.B"),
+    ("u_lower length", _set("pursuers.dynamics.u_lower", [-1.0]), "pursuers.dynamics.u_lower"),
+    (
+        "u_upper length",
+        _set("pursuers.dynamics.u_upper", [1.0, 1.0, 1.0]),
+        "pursuers.dynamics.u_upper",
+    ),
+    (
+        "position shape",
+        _set("pursuers.dynamics.position", [[1.0, 0.0]]),
+        "pursuers.dynamics.position",
+    ),
+    ("s0 length", _set("pursuers.list[0].s0", [0.0]), "pursuers.list[0].s0"),
+    ("cells per axis", _set("grid.cells", [10, 10, 10]), "grid.cells"),
+    # non-finite numbers
+    ("nan x0", _set("targets.list[0].x0", [NAN, 0.0]), "targets.list[0].x0[0]"),
+    (
+        "inf w_cov",
+        _set("targets.list[0].w_cov", [[INF, 0.0], [0.0, 1.0]]),
+        "targets.list[0].w_cov[0][0]",
+    ),
+    ("nan lambda", _set("pursuers.sensing", {"lambda": NAN}), "pursuers.sensing.lambda"),
+    # matrices that are not symmetric / not PSD
+    (
+        "asymmetric w_cov",
+        _set("targets.list[0].w_cov", [[1.0, 0.5], [0.2, 1.0]]),
+        "targets.list[0].w_cov",
+    ),
+    (
+        "Table I Sigma_5",
+        _set("targets.list[1].w_cov", [[4.0, 6.0], [6.0, 3.0]]),
+        "targets.list[1].w_cov",
+    ),
+    ("weight not PSD", _set("control", {"weight": [[1.0, 2.0], [2.0, 1.0]]}), "control.weight"),
+    # inverted bounds, starts outside Q
+    ("inverted region", _set("region.upper", [2.0, -3.0]), "region.upper[1]"),
+    (
+        "inverted input bounds",
+        _set("pursuers.dynamics.u_upper", [1.0, -2.0]),
+        "pursuers.dynamics.u_upper[1]",
+    ),
+    ("start outside", _set("pursuers.list[1].s0", [0.0, -2.5]), "pursuers.list[1].s0"),
+    ("same start", _set("pursuers.list[1].s0", [0.0, 1.0]), "pursuers.list[1].s0"),
+    # counts
+    ("steps zero", _set("steps", 0), "steps"),
+    ("steps float", _set("steps", 2.5), "steps"),
+    ("cells negative", _set("grid.cells", [16, -1]), "grid.cells[1]"),
+    ("horizon zero", _set("planner", {"horizon": 0}), "planner.horizon"),
+    (
+        "horizon past end",
+        _set("planner", {"strategy": "receding", "horizon": 99}),
+        "planner.horizon",
+    ),
+    ("max_iter zero", _set("planner", {"max_iter": 0}), "planner.max_iter"),
+    ("grid too large", _set("grid.cells", [200_000, 200_000]), "grid.cells"),
+    # unknown keys and choices
+    ("typo lamda", _set("pursuers.sensing", {"lamda": 0.25}), "pursuers.sensing.lamda"),
+    ("unknown top key", _set("horizon", 3), "horizon"),
+    ("unknown strategy", _set("planner", {"strategy": "mpc"}), "planner.strategy"),
+    ("unknown solver", _set("planner", {"solver": "snopt"}), "planner.solver"),
+    ("unknown rule", _set("grid.rule", "simpson"), "grid.rule"),
+    ("unknown aggregate", _set("aggregate", "max"), "aggregate"),
+    (
+        "casadi option",
+        _set("planner", {"options": {"ipopt.no_such_option": 1}}),
+        "planner.options.ipopt.no_such_option",
+    ),
+]
+
+
+RAW: list[tuple[str, bytes, str]] = [
+    ("empty file", b"", "the scenario must be a mapping"),
+    ("yaml syntax", b"region: {lower: [0, 0]\nsteps: 3\n", "YAML syntax error: line"),
+    ("top-level list", b"- 1\n- 2\n", "the scenario must be a mapping"),
+    ("binary garbage", bytes(range(256)) * 4, "not"),
+    ("python tag", b'name: !!python/object/apply:os.system ["echo pwned"]\n', "YAML tag !!python"),
+]
+
+
+def _one_error_line(err: str, file: Path, needle: str) -> None:
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"error: {file}: "), lines[0]
+    assert needle in lines[0], lines[0]
+    assert "Traceback" not in err
+
+
+def _run_both(capsys: pytest.CaptureFixture[str], file: Path, out: Path, needle: str) -> None:
+    for argv in (["validate", str(file)], ["solve", str(file), "-o", str(out), "--quiet"]):
+        assert main(argv) == 2, argv
+        captured = capsys.readouterr()
+        _one_error_line(captured.err, file, needle)
+        assert not out.exists(), argv
+
+
+@pytest.mark.parametrize(("label", "mutate", "field"), CASES, ids=[c[0] for c in CASES])
+def test_bad_value_is_one_line_naming_the_field(
+    tmp_path: Path, capsys, label: str, mutate: Mutation, field: str
+) -> None:
+    d = copy.deepcopy(small_dict(steps=3, grid={"cells": [16, 16]}))
+    mutate(d)
+    file = tmp_path / "bad.yaml"
+    file.write_text(yaml.safe_dump(d))
+    _run_both(capsys, file, tmp_path / "out", f"{field}: ")
+
+
+@pytest.mark.parametrize(("label", "content", "needle"), RAW, ids=[c[0] for c in RAW])
+def test_unreadable_file_is_one_line(
+    tmp_path: Path, capsys, label: str, content: bytes, needle: str
+) -> None:
+    file = tmp_path / "bad.yaml"
+    file.write_bytes(content)
+    _run_both(capsys, file, tmp_path / "out", needle)
+    assert not (tmp_path / "pwned").exists()
+
+
+def test_missing_file_is_one_line(tmp_path: Path, capsys) -> None:
+    _run_both(capsys, tmp_path / "nope.yaml", tmp_path / "out", "no such file")
+
+
 # ---------------------------------------------------------------------------
-# interrupts: exit 130, nothing partial
-
-
-def test_interrupt_during_planning_writes_nothing(tmp_path, monkeypatch, capsys):
-    import pursuit_nlp.run
-
-    def interrupted(scenario, progress=None, **kw):
-        progress(1)
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(pursuit_nlp.run, "solve", interrupted)
-    scenario = write_scenario(tmp_path, tiny())
-    out = tmp_path / "results" / "out"
-    assert cli.main(["solve", str(scenario), "-o", str(out)]) == 130
-    assert capsys.readouterr().err.splitlines() == ["error: interrupted; nothing was written"]
-    assert files_in(tmp_path) == ["tiny.yaml"]
-
-
-def test_interrupt_while_writing_leaves_old_outputs_and_no_partial_file(tmp_path, monkeypatch):
-    import pursuit_nlp.plots
-
-    def half_written(result, scenario, outdir, **kw):
-        (Path(outdir) / "trajectories.png").write_bytes(b"\x89PNG half")
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(pursuit_nlp.plots, "save_figures", half_written)
-    scenario = write_scenario(tmp_path, tiny())
-    out = tmp_path / "new" / "deeper" / "out"
-    assert cli.main(["solve", str(scenario), "-o", str(out), "--quiet"]) == 130
-    assert files_in(tmp_path) == ["tiny.yaml"]  # not even the parent folders remain
-    old = tmp_path / "old"
-    old.mkdir()
-    (old / "result.json").write_text("previous")
-    assert cli.main(["solve", str(scenario), "-o", str(old), "--quiet"]) == 130
-    assert files_in(old) == ["result.json"] and (old / "result.json").read_text() == "previous"
-    assert files_in(tmp_path) == ["old", "tiny.yaml"]
+# Signals: exit 128 + signal, one line, nothing written
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="needs a pseudo-terminal and SIGINT")
@@ -367,9 +488,92 @@ def test_ctrl_c_on_a_terminal_shows_progress_then_exits_130(tmp_path):
         if proc.poll() is None:
             proc.kill()
         os.close(master)
-    assert b"error: interrupted; nothing was written" in seen
+    assert b"error: interrupted (SIGINT); nothing was written" in seen
     assert b"Traceback" not in seen
     assert not out.exists() and files_in(tmp_path) == ["tiny.yaml"]
+
+
+@contextlib.contextmanager
+def _signal_after(delay: float, signum: int) -> Iterator[list[int]]:
+    """Send ``signum`` to this process ``delay`` seconds into the block.
+
+    For the block, the test's own handler stands in for pytest's: a signal that landed
+    outside ``main`` (which installs its own handlers) is recorded, not fatal to the session.
+    """
+    outside: list[int] = []
+    old = signal.signal(signum, lambda s, frame: outside.append(s))
+    timer = threading.Timer(delay, os.kill, (os.getpid(), signum))
+    timer.start()
+    try:
+        yield outside
+    finally:
+        timer.cancel()
+        timer.join()
+        signal.signal(signum, old)
+
+
+#: Where a signal lands: (scenario changes, options, delays in seconds).  A long run with
+#: no figures is stopped while it loads, builds or plans; a short run with an animation
+#: while its figures are written into the staging folder.
+_PHASES = {
+    "planning": ({"steps": 4000, "grid": {"cells": [12, 12]}}, ["--no-plots"], (0.02, 0.3, 1.0)),
+    "writing": ({"steps": 120, "grid": {"cells": [12, 12]}}, ["--animate"], (0.8, 1.6)),
+}
+
+
+@pytest.mark.parametrize(
+    ("phase", "delay"), [(p, d) for p, (_, _, delays) in _PHASES.items() for d in delays]
+)
+def test_a_signal_stops_solve_with_nothing_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], phase: str, delay: float
+) -> None:
+    """SIGINT whenever it lands: exit status 130, one line on stderr, no output folder, no
+    parent folder made for it, no staging folder left."""
+    changes, options, _ = _PHASES[phase]
+    scenario = write_scenario(tmp_path, small_dict(**changes))
+    out = tmp_path / "new" / "out"
+    t0 = time.perf_counter()
+    with _signal_after(delay, signal.SIGINT) as outside:
+        rc = main(["solve", str(scenario), "-o", str(out), *options])
+    assert outside == [] and time.perf_counter() - t0 >= delay
+    assert rc == 130
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == ["error: interrupted (SIGINT); nothing was written"]
+    assert captured.out == ""
+    assert files_in(tmp_path) == ["tiny.yaml"]
+
+
+def test_sigterm_stops_solve_like_ctrl_c(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``kill`` (SIGTERM) stops a run the same way, with exit status 128 + 15; an old
+    output folder is left as it was."""
+    scenario = write_scenario(tmp_path, small_dict(steps=4000, grid={"cells": [12, 12]}))
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "result.json").write_text("previous")
+    with _signal_after(0.3, signal.SIGTERM) as outside:
+        rc = main(["solve", str(scenario), "-o", str(old), "--no-plots"])
+    assert outside == [] and rc == 143
+    assert capsys.readouterr().err.splitlines() == [
+        "error: interrupted (SIGTERM); nothing was written"
+    ]
+    assert files_in(old) == ["result.json"] and (old / "result.json").read_text() == "previous"
+    assert files_in(tmp_path) == ["old", "tiny.yaml"]
+
+
+def test_a_signal_stops_simulate_with_nothing_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scenario = write_scenario(tmp_path, small_dict(steps=8, grid={"cells": [12, 12]}))
+    out = tmp_path / "out"
+    with _signal_after(0.5, signal.SIGINT) as outside:
+        rc = main(["simulate", str(scenario), "--runs", "2000", "-o", str(out), "--quiet"])
+    assert outside == [] and rc == 130
+    assert capsys.readouterr().err.splitlines() == [
+        "error: interrupted (SIGINT); nothing was written"
+    ]
+    assert files_in(tmp_path) == ["tiny.yaml"]
 
 
 # ---------------------------------------------------------------------------
@@ -433,11 +637,107 @@ def test_validate_every_shipped_scenario(path):
 
 def test_validate_bad_scenario(tmp_path, capsys):
     scenario = write_scenario(tmp_path, _bad_scenario("typo"))
-    assert cli.main(["validate", str(scenario)]) == 2
+    assert main(["validate", str(scenario)]) == 2
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith(
         f"error: {scenario}: pursuers.sensing.lamda: unknown key"
     )
+
+
+# ---------------------------------------------------------------------------
+# simulate
+
+
+def test_cli_simulate_writes_metrics_csv_and_plots(tmp_path: Path) -> None:
+    path = tmp_path / "small.yaml"
+    path.write_text(yaml.safe_dump(small_dict(steps=4, grid={"cells": [12, 12]})))
+    out = tmp_path / "out"
+    code = main(["simulate", str(path), "--runs", "2", "--mode", "both", "-o", str(out), "--quiet"])
+    assert code == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["mode"] == "both" and metrics["runs"] == 2
+    assert metrics["open"]["mode"] == "open" and metrics["closed"]["runs"] == 2
+    assert len(metrics["detected_fraction_ci95"]) == 2
+    assert "detected_fraction_difference_ci95" in metrics
+    assert sorted(p.name for p in (out / "episodes").iterdir()) == [
+        "closed_0000.csv",
+        "closed_0001.csv",
+        "open_0000.csv",
+        "open_0001.csv",
+    ]
+    for name in ("detected_fraction.png", "tracking_error.png", "first_detection.png"):
+        assert (out / name).stat().st_size > 0
+    header = (out / "episodes" / "closed_0000.csv").read_text().splitlines()[0]
+    assert header.startswith("step,target,true_x,true_y,belief_x,belief_y")
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_cli_simulate_bad_input_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "bad.yaml"
+    path.write_text(
+        yaml.safe_dump(small_dict(tracking={"measurement_cov": [[1.0, 2.0], [2.0, 1.0]]}))
+    )
+    out = tmp_path / "out"
+    assert main(["simulate", str(path), "--runs", "2", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tracking.measurement_cov: not positive semidefinite" in err[0]
+    assert not out.exists()
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", str(path), "--runs", "0"])
+    assert exc.value.code == 2
+
+
+def test_simulate_creates_its_folder_like_solve(tmp_path: Path) -> None:
+    """Output folders get 0777 less the umask, for simulate as for solve."""
+    scenario = write_scenario(tmp_path, small_dict(steps=3, grid={"cells": [8, 8]}))
+    umask = os.umask(0o027)
+    try:
+        for argv in (
+            ["simulate", str(scenario), "--runs", "1", "-o", str(tmp_path / "sim"), "--quiet"],
+            ["solve", str(scenario), "-o", str(tmp_path / "sol"), "--quiet", "--no-plots"],
+        ):
+            assert main(argv) == 0
+    finally:
+        os.umask(umask)
+    for name in ("sim", "sol"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o750, name
+
+
+# ---------------------------------------------------------------------------
+# the shipped scenarios by name
+
+
+def test_examples_lists_and_copies_the_shipped_scenarios(tmp_path: Path) -> None:
+    proc = run("examples")
+    assert proc.returncode == 0, proc.stderr
+    names = sorted(p.stem for p in SCENARIOS.glob("*.yaml"))
+    assert [line.split()[0] for line in proc.stdout.splitlines()] == names
+    folder = tmp_path / "mine"
+    proc = run("examples", folder)
+    assert proc.returncode == 0, proc.stderr
+    assert files_in(folder) == sorted(f"{n}.yaml" for n in names)
+    for n in names:
+        assert (folder / f"{n}.yaml").read_bytes() == (SCENARIOS / f"{n}.yaml").read_bytes()
+    (folder / "paper_fig4.yaml").write_text("mine")
+    proc = run("examples", folder)
+    assert proc.returncode == 2 and proc.stderr.startswith("error: ")
+    assert "nothing was copied" in proc.stderr
+    assert (folder / "paper_fig4.yaml").read_text() == "mine"
+
+
+def test_a_shipped_scenario_is_found_by_name(tmp_path: Path) -> None:
+    """Where no file of that name is, ``paper_fig4`` means the shipped one; a file of that
+    name where the command runs comes first."""
+    proc = run("validate", "paper_fig4", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "paper-fig4: 2-D, 30 steps, 3 pursuers, 6 targets" in proc.stdout
+    write_scenario(tmp_path, tiny(), name="paper_fig4")
+    proc = run("validate", "paper_fig4", cwd=tmp_path)
+    assert proc.returncode == 0 and "small: 2-D, 4 steps" in proc.stdout
+    proc = run("validate", "no_such_example", cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.strip() == "error: no_such_example: no such file"
 
 
 # ---------------------------------------------------------------------------
@@ -449,7 +749,7 @@ def test_validate_bad_scenario(tmp_path, capsys):
 )
 def test_help(argv, capsys):
     with pytest.raises(SystemExit) as exc:
-        cli.main(argv)
+        main(argv)
     assert exc.value.code == 0
     text = capsys.readouterr().out
     assert "usage: pursuit-nlp" in text
@@ -469,10 +769,14 @@ def test_help(argv, capsys):
 
 
 def test_version(capsys):
+    """The version, and those of what computes the answers (they are in every result)."""
     with pytest.raises(SystemExit) as exc:
-        cli.main(["--version"])
+        main(["--version"])
     assert exc.value.code == 0
-    assert capsys.readouterr().out.strip() == f"pursuit-nlp {pn.__version__}"
+    text = capsys.readouterr().out.strip()
+    assert text.startswith(f"pursuit-nlp {pn.__version__} (")
+    for name in ("CasADi", "IPOPT", "OSQP", "NumPy", "Python"):
+        assert f"{name} " in text, name
 
 
 def test_console_script_is_the_same_command():
@@ -482,7 +786,7 @@ def test_console_script_is_the_same_command():
     proc = subprocess.run(
         [exe, "--version"], check=False, capture_output=True, text=True, timeout=60
     )
-    assert proc.returncode == 0 and proc.stdout.strip() == f"pursuit-nlp {pn.__version__}"
+    assert proc.returncode == 0 and proc.stdout.startswith(f"pursuit-nlp {pn.__version__} (")
 
 
 # ---------------------------------------------------------------------------

@@ -1,12 +1,16 @@
-"""The coverage objective (eq. 13): accuracy, derivatives (eq. 17) and graph size."""
+"""The coverage objective of eq. 13 (objective.py): accuracy against a fine reference, the
+derivatives against eq. 17, CasADi's AD and finite differences, and the sensing constants
+as inputs (one compiled function for every sensor)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import casadi as ca
 import numpy as np
 import pytest
 from factories import small_dict
-from scipy.stats import multivariate_normal
+from references import central_differences, coverage_at_nodes, fine_coverage
 
 import pursuit_nlp as pn
 from pursuit_nlp.objective import (
@@ -15,32 +19,17 @@ from pursuit_nlp.objective import (
     coverage_function,
     coverage_gradient_eq17,
     coverage_value,
+    coverage_values,
 )
-from pursuit_nlp.sensing import joint_detection_at
-
-REF_CELLS = 1200
-
-
-def _fine_reference(sc: pn.Scenario, t: int, position_sets: list[np.ndarray]) -> list[float]:
-    """Independent reference: the midpoint rule on 1200 x 1200 cells (h = 1/300, at least
-    9 points per standard deviation at t = 1) of the scipy Gaussian densities summed over
-    targets, times eq. 8 -- no code shared with the package's quadrature."""
-    lo, hi = sc.region.lower, sc.region.upper
-    axes = [np.linspace(lo[a], hi[a], REF_CELLS + 1) for a in range(2)]
-    centres = [0.5 * (x[1:] + x[:-1]) for x in axes]
-    X, Y = np.meshgrid(*centres, indexing="ij")
-    pts = np.stack([X.ravel(), Y.ravel()], axis=-1)
-    cell = np.prod((hi - lo) / REF_CELLS)
-    mu, cov = pn.target_moments(sc, t)
-    dens = sum(multivariate_normal(mu[i], cov[i]).pdf(pts) for i in range(sc.n_targets))
-    return [float(dens @ joint_detection_at(pts, P, sc.lambdas, sc.f0s) * cell) for P in position_sets]
+from pursuit_nlp.quadrature import integration_grid
+from pursuit_nlp.scenario import Grid, Pursuer, Region, Sensing
 
 
 @pytest.mark.parametrize("t", [1, 2, 3, 10, 30])
 def test_expected_coverage_matches_fine_reference(fig4: pn.Scenario, t: int) -> None:
     rng = np.random.default_rng(100 + t)
     sets = [fig4.initial_positions] + [rng.uniform(-2, 2, (3, 2)) for _ in range(3)]
-    ref = _fine_reference(fig4, t, sets)
+    ref = fine_coverage(fig4, t, sets)
     for P, r in zip(sets, ref, strict=True):
         assert pn.expected_coverage(fig4, t, P) == pytest.approx(r, rel=1e-3)
 
@@ -51,16 +40,17 @@ def test_casadi_value_equals_numpy(fig4: pn.Scenario) -> None:
     rng = np.random.default_rng(0)
     for t in (1, 15, 30):
         P = rng.uniform(-2, 2, (3, 2))
-        symbolic = float(obj.function(P.T, W[t]))
+        symbolic = float(obj.function(P.T, W[t], obj.lams, obj.f0s))
         assert symbolic == pytest.approx(obj.value(W[t], P), rel=1e-12)
         assert symbolic == pytest.approx(pn.expected_coverage(fig4, t, P), rel=1e-12)
 
 
 def _derivatives(obj: CoverageObjective) -> tuple[ca.Function, ca.Function]:
+    """CasADi's AD of the reference form: gradient and Hessian w.r.t. ``vec(P)``."""
     P = ca.MX.sym("P", obj.scenario.dim, obj.scenario.n_pursuers)
     W = ca.MX.sym("W", obj.quad.size)
     x = ca.vec(P)
-    H = obj.function(P, W)
+    H = obj.function(P, W, obj.lams, obj.f0s)
     grad = ca.Function("g", [P, W], [ca.gradient(H, x)])
     hess = ca.Function("h", [P, W], [ca.hessian(H, x)[0]])
     return grad, hess
@@ -73,16 +63,10 @@ def test_gradient_eq17_and_finite_differences(fig4: pn.Scenario) -> None:
     rng = np.random.default_rng(1)
     for _ in range(3):
         P = rng.uniform(-2, 2, (3, 2))
-        g_ad = np.asarray(grad(P.T, W)).reshape(3, 2)           # vec is column-major: (m, n)
+        g_ad = np.asarray(grad(P.T, W)).reshape(3, 2)  # vec is column-major: (m, n)
         g_17 = coverage_gradient_eq17(obj.nodes, W, P, obj.lams, obj.f0s)
         np.testing.assert_allclose(g_ad, g_17, rtol=1e-10, atol=1e-12)
-        eps = 1e-6
-        g_fd = np.zeros_like(P)
-        for i in range(3):
-            for a in range(2):
-                E = np.zeros_like(P)
-                E[i, a] = eps
-                g_fd[i, a] = (obj.value(W, P + E) - obj.value(W, P - E)) / (2 * eps)
+        g_fd = central_differences(lambda Q: obj.value(W, Q), P, 1e-6)
         np.testing.assert_allclose(g_17, g_fd, rtol=1e-6, atol=1e-8)
 
 
@@ -93,15 +77,10 @@ def test_hessian_matches_finite_differences_of_gradient(fig4: pn.Scenario) -> No
     P = np.array([[0.1, 1.7], [-0.9, 0.8], [1.2, -0.3]])
     H = np.asarray(hess(P.T, W))
     np.testing.assert_allclose(H, H.T, atol=1e-12)
-    eps = 1e-6
     x0 = P.T.ravel(order="F")  # the same order as ca.vec of the (m, n) matrix
-    H_fd = np.zeros((6, 6))
-    for j in range(6):
-        e = np.zeros(6)
-        e[j] = eps
-        gp = np.asarray(grad((x0 + e).reshape(2, 3, order="F"), W)).ravel()
-        gm = np.asarray(grad((x0 - e).reshape(2, 3, order="F"), W)).ravel()
-        H_fd[:, j] = (gp - gm) / (2 * eps)
+    H_fd = central_differences(
+        lambda x: np.asarray(grad(x.reshape(2, 3, order="F"), W)).ravel(), x0, 1e-6
+    )
     np.testing.assert_allclose(H, H_fd, rtol=1e-5, atol=1e-7)
 
 
@@ -109,35 +88,68 @@ def test_hessian_matches_finite_differences_of_gradient(fig4: pn.Scenario) -> No
 def test_separable_derivatives_equal_casadi_ad(shape: tuple[int, ...]) -> None:
     """The planner's value, gradient and Hessian (per-axis factors, nested loops, hand-written
     derivatives) against CasADi's AD of the plain per-node function, on uneven grids in 1-3
-    dimensions with pursuers of different sensors."""
+    dimensions with pursuers of different sensors; the sensors are inputs, so the same
+    functions serve two fleets of other sensors."""
     rng = np.random.default_rng(len(shape))
     axes = [np.sort(rng.uniform(-1.0, 1.0, k)) for k in shape]
     nodes = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=-1)
     m, n = len(shape), 3
-    lams, f0s = np.array([0.7, 2.0, 1.3]), np.array([1.0, 0.6, 0.9])
-    H = coverage_function(nodes, lams, f0s)
+    H = coverage_function(nodes, n)
     P, W = ca.MX.sym("P", m, n), ca.MX.sym("W", nodes.shape[0])
-    h, g = ca.hessian(H(P, W), ca.vec(P))
-    reference = ca.Function("ref", [P, W], [H(P, W), g, h])
-    value, gradient, hessian = coverage_derivatives(axes, lams, f0s)
-    for _ in range(3):
-        Pv, Wv = rng.uniform(-1.2, 1.2, (m, n)), rng.uniform(0.0, 1.0, nodes.shape[0])
-        r_val, r_grad, r_hess = (np.asarray(x) for x in reference(Pv, Wv))
-        v2, g2 = gradient(Pv, Wv)
-        np.testing.assert_allclose(float(value(Pv, Wv)), r_val.item(), rtol=1e-13)
-        np.testing.assert_allclose(float(v2), r_val.item(), rtol=1e-13)
-        np.testing.assert_allclose(np.asarray(g2).ravel(), r_grad.ravel(), rtol=1e-11, atol=1e-13)
-        np.testing.assert_allclose(np.asarray(hessian(Pv, Wv)), r_hess, rtol=1e-11, atol=1e-13)
+    lam, f0 = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
+    h, g = ca.hessian(H(P, W, lam, f0), ca.vec(P))
+    reference = ca.Function("ref", [P, W, lam, f0], [H(P, W, lam, f0), g, h])
+    value, gradient, hessian = coverage_derivatives(axes, n)
+    sensors = [
+        (np.array([0.7, 2.0, 1.3]), np.array([1.0, 0.6, 0.9])),
+        (np.array([0.25, 0.25, 4.0]), np.array([0.5, 1.0, 1.0])),
+    ]
+    for lams, f0s in sensors:
+        for _ in range(3):
+            Pv, Wv = rng.uniform(-1.2, 1.2, (m, n)), rng.uniform(0.0, 1.0, nodes.shape[0])
+            r_val, r_grad, r_hess = (np.asarray(x) for x in reference(Pv, Wv, lams, f0s))
+            v2, g2 = gradient(Pv, Wv, lams, f0s)
+            np.testing.assert_allclose(float(value(Pv, Wv, lams, f0s)), r_val.item(), rtol=1e-13)
+            np.testing.assert_allclose(float(v2), r_val.item(), rtol=1e-13)
+            np.testing.assert_allclose(
+                np.asarray(g2).ravel(), r_grad.ravel(), rtol=1e-11, atol=1e-13
+            )
+            np.testing.assert_allclose(
+                np.asarray(hessian(Pv, Wv, lams, f0s)), r_hess, rtol=1e-11, atol=1e-13
+            )
+            # and the value is eq. 13 by NumPy, eq. 8 at every node
+            assert float(value(Pv, Wv, lams, f0s)) == pytest.approx(
+                coverage_value(nodes, Wv, Pv.T, lams, f0s), rel=1e-12
+            )
+
+
+def test_objectives_of_other_sensors_share_their_compiled_functions(small: pn.Scenario) -> None:
+    """The derivatives depend on the grid and the fleet's size only: a fleet of other
+    sensors gets the same (compiled) functions, and its own values through their inputs."""
+    sharp = tuple(Pursuer(p.s0, Sensing(2.0, 0.7)) for p in small.pursuers)
+    other = dataclasses.replace(small, pursuers=sharp)
+    a, b = CoverageObjective(small), CoverageObjective(other)
+    assert a.derivatives()[0] is b.derivatives()[0]
+    value = a.derivatives()[0][0]
+    W = a.weights()[3]
+    P = np.array([[0.3, -0.2], [-1.0, 0.5]])
+    for obj in (a, b):
+        assert float(value(P.T, W, obj.lams, obj.f0s)) == pytest.approx(obj.value(W, P), rel=1e-12)
+    assert b.value(W, P) != pytest.approx(a.value(W, P), rel=1e-3)
 
 
 def test_graph_does_not_grow_with_targets_or_cells() -> None:
     one = small_dict()
     one["targets"]["list"] = one["targets"]["list"][:1]
     ten = small_dict()
-    ten["targets"]["list"] = [dict(ten["targets"]["list"][i % 2], x0=[0.1 * i, 0.0]) for i in range(10)]
+    ten["targets"]["list"] = [
+        dict(ten["targets"]["list"][i % 2], x0=[0.1 * i, 0.0]) for i in range(10)
+    ]
     fine = small_dict(grid={"cells": [64, 64]})
-    sizes = {k: CoverageObjective(pn.load_scenario(d)).function.n_nodes() for k, d in
-             {"one": one, "ten": ten, "fine": fine}.items()}
+    sizes = {
+        k: CoverageObjective(pn.load_scenario(d)).function.n_nodes()
+        for k, d in {"one": one, "ten": ten, "fine": fine}.items()
+    }
     assert sizes["one"] == sizes["ten"] == sizes["fine"]
     # and the value does depend on the targets (the weights), through the parameter only
     sc1, sc10 = pn.load_scenario(one), pn.load_scenario(ten)
@@ -160,18 +172,18 @@ def test_coverage_value_limits() -> None:
 
 @pytest.mark.parametrize("cells", [(30,), (17, 23), (6, 7, 5)])
 def test_values_on_the_grid_equal_eq8_at_every_node(cells: tuple[int, ...]) -> None:
-    """The factorised sensor of ``coverage_values_on_grid`` (one exp per pursuer and axis
-    value) against eq. 8 at every node (``coverage_values``), with pursuers of their own
-    lambda and f0, some outside Q, over several steps: equal to 1e-12."""
-    from pursuit_nlp.objective import coverage_values, coverage_values_on_grid
-    from pursuit_nlp.quadrature import integration_grid
-    from pursuit_nlp.scenario import Grid, Region
-
+    """The factorised sensor of ``coverage_values`` (one exp per pursuer and axis value)
+    against eq. 8 at every node, with pursuers of their own lambda and f0, some outside Q,
+    over several steps: equal to 1e-12."""
     rng = np.random.default_rng(len(cells))
     m = len(cells)
     quad = integration_grid(Region(np.full(m, -2.0), np.full(m, 2.0)), Grid(cells, "midpoint"))
     W = rng.uniform(0.0, 1.0, (7, quad.size))
     P = rng.uniform(-2.5, 2.5, (7, 4, m))
     lams, f0s = np.array([0.25, 1.0, 2.0, 0.5]), np.array([1.0, 0.8, 0.95, 0.6])
-    np.testing.assert_allclose(coverage_values_on_grid(quad.axes, W, P, lams, f0s),
-                               coverage_values(quad.nodes, W, P, lams, f0s), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(
+        coverage_values(quad.axes, W, P, lams, f0s),
+        coverage_at_nodes(quad.nodes, W, P, lams, f0s),
+        rtol=1e-12,
+        atol=0,
+    )

@@ -1,56 +1,62 @@
-"""P1 and P2 on the paper's scenario and on small ones, checked independently."""
+"""P1 over a run (planner.py): every strategy and solver on the paper's scenario and on
+awkward but valid small ones, each result re-checked independently (``verify`` and the
+constraints recomputed), failures reported and never infeasible, runs that repeat exactly.
+
+The small scenarios have few steps and coarse grids, so that the module stays quick.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
+import os
+import re
+import subprocess
+import sys
 import warnings
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-from factories import small_dict
+import yaml
+from factories import (
+    box_region,
+    double_integrator,
+    hard,
+    line_region,
+    one_target,
+    small_dict,
+    write_text,
+)
+from references import (
+    EVERY_PLANNER,
+    SOLVERS,
+    assert_feasible,
+    assert_sound,
+    solve_strict,
+    standing_still,
+)
 
 import pursuit_nlp as pn
 from benchmarks.baseline import slsqp_step
 from pursuit_nlp import status as st
-from pursuit_nlp.constraints import TOL, trajectory_violations
+from pursuit_nlp.loading import with_planner, with_pursuers
+from pursuit_nlp.nlp import WindowProblem
 from pursuit_nlp.objective import CoverageObjective
+from pursuit_nlp.planner import greedy_guess, plan, window_problem
+from pursuit_nlp.scenario import Planner, Pursuer, Sensing
+from pursuit_nlp.stepping import coast
+from pursuit_nlp.weights import coverage_weights
 
-STRATEGIES = [("greedy", 1), ("receding", 5), ("full", None)]
-
-
-@pytest.fixture(scope="module")
-def fig4_runs(fig4: pn.Scenario) -> dict[tuple[str, str], pn.RunResult]:
-    """Every strategy x solver on paper_fig4.yaml, solved once for the module."""
-    runs = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", pn.SolverWarning)
-        for strategy, horizon in STRATEGIES:
-            for solver in ("ipopt", "sqpmethod"):
-                runs[strategy, solver] = pn.solve(fig4, strategy=strategy, horizon=horizon, solver=solver)
-    return runs
-
-
-def _assert_feasible(sc: pn.Scenario, res: pn.RunResult) -> None:
-    """Dynamics, input bounds, region and collision distance, recomputed from scratch."""
-    dyn = sc.dynamics
-    S, U, P = res.states, res.plan_controls, res.positions
-    np.testing.assert_allclose(S[0], sc.initial_states)
-    np.testing.assert_allclose(S[1:], S[:-1] @ dyn.A.T + U @ dyn.B.T, atol=TOL)
-    np.testing.assert_allclose(P, S @ dyn.C.T, atol=1e-12)
-    assert np.all(U >= dyn.u_lower - TOL) and np.all(U <= dyn.u_upper + TOL)
-    assert np.all(P >= sc.region.lower - TOL) and np.all(P <= sc.region.upper + TOL)
-    n = sc.n_pursuers
-    for i in range(n):
-        for j in range(i + 1, n):
-            assert np.all(np.linalg.norm(P[:, i] - P[:, j], axis=1) >= sc.collision_radius - TOL)
-    # P2's controls reproduce the trajectory as well
-    np.testing.assert_allclose(S[1:], S[:-1] @ dyn.A.T + res.controls @ dyn.B.T, atol=TOL)
-    assert max(trajectory_violations(sc, S, res.controls).values()) <= TOL
+# ---------------------------------------------------------------------------
+# The paper's scenario (fig4_runs: every strategy x solver, solved once per session)
 
 
 def test_every_run_is_feasible_and_converged(fig4: pn.Scenario, fig4_runs: dict) -> None:
     for res in fig4_runs.values():
-        _assert_feasible(fig4, res)
+        assert_feasible(fig4, res)
         assert res.success, (res.strategy, res.solver, res.solver_status)
         assert res.positions.shape == (31, 3, 2) and res.controls.shape == (30, 3, 2)
         assert res.objective.shape == (30,)
@@ -74,7 +80,7 @@ def test_strategies_are_ordered_and_solvers_agree(fig4_runs: dict) -> None:
         r = fig4_runs["receding", solver].objective_total
         f = fig4_runs["full", solver].objective_total
         assert f >= r * (1 - 1e-6) and r >= g * (1 - 1e-6), (solver, g, r, f)
-    for strategy, _ in STRATEGIES:
+    for strategy in ("greedy", "receding", "full"):
         a = fig4_runs[strategy, "ipopt"].objective_total
         b = fig4_runs[strategy, "sqpmethod"].objective_total
         assert b == pytest.approx(a, rel=1e-4), strategy
@@ -83,108 +89,374 @@ def test_strategies_are_ordered_and_solvers_agree(fig4_runs: dict) -> None:
 def test_objective_reported_is_eq13_on_the_grid(fig4: pn.Scenario, fig4_runs: dict) -> None:
     res = fig4_runs["greedy", "ipopt"]
     for t in (1, 17, 30):
-        assert res.objective[t - 1] == pytest.approx(pn.expected_coverage(fig4, t, res.positions[t]), rel=1e-12)
+        assert res.objective[t - 1] == pytest.approx(
+            pn.expected_coverage(fig4, t, res.positions[t]), rel=1e-12
+        )
 
 
-def test_p2_agrees_with_the_planner_inputs(fig4_runs: dict) -> None:
-    for res in fig4_runs.values():
-        assert res.control_found
-        assert res.control_residual < 1e-8
-        np.testing.assert_allclose(res.controls, res.plan_controls, atol=1e-7)
-
-
-def test_p2_pinned_inputs_equal_the_qp_solution(fig4: pn.Scenario, fig4_runs: dict) -> None:
-    """B has full column rank (fig4; a double integrator too), so P2's constraints pin the
-    inputs: taken directly they equal OSQP's solution of the QP to 1e-8, with a residual
-    that OSQP's tolerances cannot reach."""
-    from pursuit_nlp.control import synthesize_controls
-
-    for sc, states in ((fig4, fig4_runs["greedy", "ipopt"].states),
-                       (pn.load_scenario(_double_integrator()), None)):
-        if states is None:
-            states = pn.solve(sc).states
-        pinned = synthesize_controls(sc, states)
-        solved = synthesize_controls(sc, states, qp=True)
-        assert pinned.osqp_status == "unique" and solved.osqp_status != "unique"
-        assert pinned.found and solved.found
-        np.testing.assert_allclose(pinned.controls, solved.controls, rtol=0, atol=1e-8)
-        assert pinned.residual <= 1e-12
-
-
-def test_p2_with_redundant_inputs_solves_the_qp_for_least_effort() -> None:
-    """Three inputs acting on a 2-D position (B 2 x 3, rank 2): many inputs fly the plan,
-    so OSQP's QP picks the least-effort one; it reproduces the plan and costs no more
-    effort than the planner's own inputs, by a margin (the planner does not minimise it)."""
-    d = small_dict(steps=6)
-    d["pursuers"]["dynamics"] = {"A": [[1.0, 0.0], [0.0, 1.0]], "B": [[0.1, 0.0, 0.05], [0.0, 0.1, 0.05]],
-                                 "u_lower": [-1.0, -1.0, -1.0], "u_upper": [1.0, 1.0, 1.0]}
-    sc = pn.load_scenario(d)
-    res = pn.solve(sc)
-    assert res.success and res.control_found and res.control_residual < 1e-8
-    plan_effort = np.linalg.norm(res.plan_controls.transpose(1, 0, 2).reshape(sc.n_pursuers, -1), axis=1)
-    effort = np.linalg.norm(res.controls.transpose(1, 0, 2).reshape(sc.n_pursuers, -1), axis=1)
-    assert np.all(effort <= plan_effort + 1e-9) and np.any(effort < plan_effort - 1e-3)
-
-
-def _double_integrator(**planner: object) -> dict:
-    dt = 0.2
-    d = small_dict(steps=8)
-    A = [[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]]
-    B = [[0.5 * dt**2, 0], [0, 0.5 * dt**2], [dt, 0], [0, dt]]
-    d["pursuers"]["dynamics"] = {
-        "A": A, "B": B, "u_lower": [-2.0, -2.0], "u_upper": [2.0, 2.0],
-        "position": [[1, 0, 0, 0], [0, 1, 0, 0]],
-    }
-    d["pursuers"]["list"] = [{"s0": [0.0, 1.0, 0.0, 0.0]}, {"s0": [0.0, -1.0, 0.3, 0.0]}]
-    if planner:
-        d["planner"] = dict(planner)
-    return d
-
-
-@pytest.mark.parametrize("strategy", ["greedy", "receding"])
-def test_double_integrator_plans_and_covers_more_than_standing_still(strategy: str) -> None:
-    sc = pn.load_scenario(_double_integrator(strategy=strategy, horizon=3))
-    res = pn.solve(sc)
-    assert res.success
-    assert res.states.shape == (9, 2, 4) and res.controls.shape == (8, 2, 2)
-    _assert_feasible(sc, res)
-    # velocity is part of the state: positions follow the double integrator
-    v = res.states[:, :, 2:]
-    np.testing.assert_allclose(res.positions[1:], res.positions[:-1] + 0.2 * v[:-1] + 0.02 * res.controls, atol=1e-9)
-    still = sum(pn.expected_coverage(sc, t, sc.initial_positions) for t in range(1, sc.steps + 1))
-    assert res.objective_total > still * 1.01
-
-
-@pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
-def test_forced_failure_stays_feasible_and_says_where(solver: str) -> None:
-    sc = pn.load_scenario(small_dict(planner={"solver": solver, "max_iter": 1}))
-    with pytest.warns(pn.SolverWarning, match="did not converge"):
-        res = pn.solve(sc)
-    assert not res.success
-    assert res.failed_steps and all(1 <= t <= sc.steps for t in res.failed_steps)
-    assert all(s == st.MAX_ITER for s in (res.status[t - 1] for t in res.failed_steps))
-    _assert_feasible(sc, res)
-
-
-def test_full_window_that_ends_below_its_greedy_start_keeps_the_greedy_plan(fig4: pn.Scenario) -> None:
+def test_full_window_that_ends_below_its_greedy_start_keeps_the_greedy_plan(
+    fig4: pn.Scenario,
+) -> None:
     """IPOPT stopped after one iteration of fig4's 30-step window ends below the greedy plan
     it started from (123.907 against 123.924): the run keeps that plan, which is feasible,
     says so in ``fallback``, and still reports the window as not converged."""
-    from pursuit_nlp.planner import plan
-
-    sc = fig4.with_planner(strategy="full", horizon=fig4.steps, solver="ipopt", max_iter=1)
+    sc = with_planner(fig4, strategy="full", solver="ipopt", max_iter=1)
     obj = CoverageObjective(sc)
     W = obj.weights()
-    with warnings.catch_warnings():  # the start, with max_iter 1 too, has failed steps of its own
-        warnings.simplefilter("ignore", pn.SolverWarning)
-        start = plan(sc.with_planner(strategy="greedy", horizon=1, solver="sqpmethod", options={}), obj, W)
+    # the start: the greedy plan over the window, with max_iter 1 too
+    start = greedy_guess(sc, obj, sc.initial_states, W, sc.steps, 1)
+    assert start.failed_steps  # (its own trouble is not reported)
     with pytest.warns(pn.SolverWarning, match="did not converge"):
         res = pn.solve(sc)
     assert not res.success and set(res.status) == {st.MAX_ITER}
     assert res.fallback == ["warm_start"] * sc.steps
     np.testing.assert_array_equal(res.states, start.states)
-    assert res.objective_total == pytest.approx(obj.values(W[1:], start.states[1:] @ sc.dynamics.C.T).sum(), rel=1e-12)
-    _assert_feasible(sc, res)
+    total = obj.values(W[1:], start.states[1:] @ sc.dynamics.C.T).sum()
+    assert res.objective_total == pytest.approx(total, rel=1e-12)
+    assert_feasible(sc, res)
+
+
+def test_lambda_sweep_spreads_pursuers_more_for_small_lambda(fig4: pn.Scenario) -> None:
+    """Paper Figs. 7-8: the same scenario with lambda = 0.25, 1, 2."""
+    spread = {}
+    for lam in (0.25, 1.0, 2.0):
+        pursuers = tuple(Pursuer(p.s0, Sensing(lam, 1.0)) for p in fig4.pursuers)
+        res = pn.solve(with_pursuers(fig4, pursuers))
+        assert res.success
+        P = res.positions[-1]
+        spread[lam] = np.mean(
+            [np.linalg.norm(P[i] - P[j]) for i in range(3) for j in range(i + 1, 3)]
+        )
+    assert spread[0.25] > spread[2.0]
+
+
+def test_long_receding_windows_start_from_the_greedy_plan(
+    fig4: pn.Scenario, fig4_runs: dict
+) -> None:
+    """sqpmethod's first receding window of 20 steps starts, like ``full``'s, from the
+    greedy plan over its steps: it converges to full's optimum (from coasting it stopped
+    at 124.007, below the 10-step windows' 124.2456)."""
+    res = pn.solve(fig4, strategy="receding", horizon=20, solver="sqpmethod")
+    assert res.success
+    assert res.objective_total == pytest.approx(
+        fig4_runs["full", "sqpmethod"].objective_total, rel=1e-7
+    )
+
+
+def test_plan_takes_its_planner_and_its_steps(small: pn.Scenario) -> None:
+    """``plan`` plans the scenario's run by default; ``steps`` cuts it short (greedy moves
+    step by step: the same first steps), ``planner`` replaces the scenario's."""
+    obj = CoverageObjective(small)
+    W = obj.weights()
+    whole = plan(small, obj, W)
+    assert whole.states.shape == (small.steps + 1, 2, 2) and len(whole.records) == small.steps
+    part = plan(small, obj, W, steps=3)
+    assert part.states.shape == (4, 2, 2) and part.inputs.shape == (3, 2, 2)
+    np.testing.assert_allclose(part.states, whole.states[:4], rtol=0, atol=1e-12)
+    receding = plan(small, obj, W, planner=Planner("receding", 3, "sqpmethod"))
+    assert receding.failed_steps == [] and len(receding.records) == small.steps
+    with pytest.warns(pn.SolverWarning, match="did not converge"):
+        limited = plan(small, obj, W, planner=Planner(max_iter=1))
+    assert limited.failed_steps and whole.failed_steps == []
+    assert small.planner == Planner()  # the scenario is not changed
+
+
+# ---------------------------------------------------------------------------
+# Window problems are built once per shape
+
+
+def test_window_problems_are_reused_only_for_the_same_shape(small: pn.Scenario) -> None:
+    """A second run of the same problem shape reuses the built NLP, and gets the same answer
+    as a freshly built one; anything the NLP depends on gives a new one.  The targets and
+    the sensors are parameters of each solve: other ones reuse the NLP."""
+    obj = CoverageObjective(small)
+    first = window_problem(small, small.planner, obj, 1)
+    assert window_problem(small, small.planner, CoverageObjective(small), 1) is first
+    assert window_problem(small, small.planner, obj, 2) is not first
+    for changes in ({"solver": "sqpmethod"}, {"options": {"ipopt.tol": 1e-7}}, {"max_iter": 50}):
+        sc = with_planner(small, **changes)
+        assert window_problem(sc, sc.planner, CoverageObjective(sc), 1) is not first
+    wider = dataclasses.replace(small, collision_radius=0.3)
+    assert window_problem(wider, wider.planner, CoverageObjective(wider), 1) is not first
+    sharp = dataclasses.replace(
+        small,
+        pursuers=tuple(Pursuer(p.s0, Sensing(2.0, 0.8)) for p in small.pursuers),
+        targets=small.targets[:1],
+    )
+    assert window_problem(sharp, sharp.planner, CoverageObjective(sharp), 1) is first
+    W = obj.weights()
+    sensing = (small.lambdas, small.f0s)
+    x0 = first.pack(*coast(small.dynamics, small.initial_states, 1))
+    fresh = WindowProblem(small, small.planner, obj, 1).solve(
+        small.initial_states, W[1:2], 1, x0, sensing
+    )
+    for _ in range(2):  # reused twice: no state carried over from one solve to the next
+        again = window_problem(small, small.planner, obj, 1).solve(
+            small.initial_states, W[1:2], 1, x0, sensing
+        )
+        np.testing.assert_array_equal(again.inputs, fresh.inputs)
+
+
+# ---------------------------------------------------------------------------
+# Singular, degenerate and departing targets
+
+
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_targets_far_outside_the_region_give_zero_objective(
+    strategy: str, horizon: int | None, solver: str
+) -> None:
+    """Every target far outside Q (a Gaussian, a point, a line): all weights vanish, the
+    objective is zero and the pursuers, with nothing to gain, barely move."""
+    d = small_dict(steps=3)
+    d["targets"]["list"] = [
+        {"x0": [50.0, 50.0], "w_mean": [0.0, 0.0], "w_cov": [[1.0, 0.0], [0.0, 1.0]]},
+        {"x0": [-40.0, 10.0], "w_mean": [1.0, 0.0], "w_cov": [[0.0, 0.0], [0.0, 0.0]]},
+        {"x0": [0.0, -30.0], "w_mean": [0.0, 0.0], "w_cov": [[1.0, 1.0], [1.0, 1.0]]},
+    ]
+    sc = pn.load_scenario(d)
+    assert np.all(coverage_weights(sc) == 0.0)
+    res = solve_strict(sc, strategy, horizon, solver)
+    assert_sound(sc, res)
+    assert np.all(res.objective == 0.0)
+    # no gradient anywhere: they stay put (IPOPT's barrier nudges them apart, ~4e-3 a step)
+    assert np.max(np.abs(res.positions - sc.initial_positions)) < 0.02
+    ev = pn.evaluate(res, sc, runs=10)
+    assert np.all(ev.expected_detected_in_region == 0.0)
+
+
+def test_a_point_target_is_covered_until_it_leaves_the_region() -> None:
+    """A deterministic target crossing the face x = 2 between steps 2 and 3: nothing is
+    covered once it has left."""
+    sc = pn.load_scenario(
+        one_target(x0=[1.75, 0.0], w_mean=[1.0, 0.0], w_cov=[[0.0, 0.0], [0.0, 0.0]])
+    )
+    res = solve_strict(sc)
+    assert_sound(sc, res)
+    assert np.all(res.objective[2:] == 0.0) and np.all(res.objective[:2] > 0)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize(
+    "target",
+    [
+        pytest.param(
+            {"x0": [-1.0, -1.0], "w_mean": [3.0], "w_cov": [[2.0]], "B": [[0.1], [0.05]]},
+            id="one-column-B",
+        ),
+        pytest.param(
+            {"x0": [-1.0, 0.5], "w_mean": [1.0, -1.0], "w_cov": [[4.0, 4.0], [4.0, 4.0]]},
+            id="rank-1-w_cov",
+        ),
+    ],
+)
+def test_targets_of_rank_deficient_noise_are_planned_soundly(
+    target: dict[str, Any], solver: str
+) -> None:
+    sc = pn.load_scenario(one_target(**target))
+    assert_sound(sc, solve_strict(sc, solver=solver))
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_line_target_leaving_the_region_is_planned_soundly(solver: str) -> None:
+    """One-column B, the target runs out through the corner during the run."""
+    sc = pn.load_scenario(one_target(x0=[1.0, 1.2], w_mean=[3.0], w_cov=[[4.0]], B=[[0.1], [0.1]]))
+    assert_sound(sc, solve_strict(sc, "receding", 3, solver))
+
+
+# ---------------------------------------------------------------------------
+# Awkward fleets, sensors and regions
+
+
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_sharp_sensors_on_a_coarse_grid(strategy: str, horizon: int | None, solver: str) -> None:
+    """lambda = 400 (a footprint of 0.035) on 8 x 8 cells of 0.5: finite and feasible.
+    One pursuer starts on a node beside a target, so the objective is not flat everywhere."""
+    d = small_dict(steps=4, grid={"cells": [8, 8]})
+    d["pursuers"]["sensing"] = {"lambda": 400.0, "f0": 1.0}
+    d["pursuers"]["list"] = [{"s0": [-0.75, -0.75]}, {"s0": [0.0, 1.0]}]
+    sc = pn.load_scenario(d)
+    res = solve_strict(sc, strategy, horizon, solver)
+    assert_sound(sc, res)
+    assert np.all(res.objective >= 0.0) and res.objective[0] > 0.0
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_sharp_sensors_between_the_nodes_see_nothing_and_stay(solver: str) -> None:
+    """A limitation, pinned: sensors far narrower than a cell, started between nodes, see
+    no weight at all (exp(-400 * 0.125) ~ 2e-22), so the objective is flat and the
+    pursuers stay where they are.  Nothing breaks."""
+    d = small_dict(steps=4, grid={"cells": [8, 8]})
+    d["pursuers"]["sensing"] = {"lambda": 400.0, "f0": 1.0}
+    sc = pn.load_scenario(d)
+    res = solve_strict(sc, solver=solver)
+    assert_sound(sc, res)
+    assert np.all(np.abs(res.objective) < 1e-12)
+    assert np.max(np.abs(res.positions - sc.initial_positions)) < 0.02
+
+
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_single_pursuer(strategy: str, horizon: int | None, solver: str) -> None:
+    d = small_dict(steps=4)
+    d["pursuers"]["list"] = [{"s0": [0.0, 0.0]}]
+    sc = pn.load_scenario(d)
+    res = solve_strict(sc, strategy, horizon, solver)
+    violations = assert_sound(sc, res)
+    assert violations["collision"] == 0.0
+    # nothing else to share the sensing with: it heads for the aggregate's mass
+    assert res.objective_total > standing_still(sc)
+
+
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_zero_collision_radius_lets_pursuers_share_a_point(
+    strategy: str, horizon: int | None, solver: str
+) -> None:
+    d = small_dict(steps=4)
+    d["pursuers"]["collision_radius"] = 0.0
+    d["pursuers"]["list"] = [{"s0": [0.0, 0.0]}, {"s0": [0.0, 0.0]}, {"s0": [0.5, 0.0]}]
+    sc = pn.load_scenario(d)
+    assert_sound(sc, solve_strict(sc, strategy, horizon, solver))
+
+
+@pytest.mark.parametrize("make", [line_region, box_region], ids=["1-D", "3-D"])
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_one_and_three_dimensional_regions_are_planned(
+    make: Any, strategy: str, horizon: int | None, solver: str
+) -> None:
+    sc = pn.load_scenario(make())
+    res = solve_strict(sc, strategy, horizon, solver)
+    assert_sound(sc, res)
+    assert res.positions.shape[-1] == sc.dim and res.objective_total > 0
+
+
+_QRQP_STALLS = pytest.mark.xfail(
+    strict=True,
+    raises=pn.SolverWarning,
+    reason="sqpmethod with qrqp stalls on the double integrator's multi-step windows: the steps "
+    "vanish but the dual infeasibility stays at ~2e-3 (inaccurate QP multipliers), so it "
+    "ends with Search_Direction_Becomes_Too_Small at IPOPT's optimum",
+)
+
+
+@pytest.mark.parametrize(
+    "strategy, horizon, solver",
+    [
+        pytest.param("greedy", None, "ipopt", id="greedy-ipopt"),
+        pytest.param("greedy", None, "sqpmethod", id="greedy-sqpmethod"),
+        pytest.param("receding", 3, "ipopt", id="receding-ipopt"),
+        pytest.param("full", None, "ipopt", id="full-ipopt"),
+        pytest.param("full", None, "sqpmethod", id="full-sqpmethod", marks=_QRQP_STALLS),
+    ],
+)
+def test_double_integrator_fleet_of_three(strategy: str, horizon: int | None, solver: str) -> None:
+    """State [x, y, vx, vy], acceleration input, position = C s.  (Greedy sqpmethod needs
+    ``max_iter_eig`` above CasADi's default 50 for the convexification of this Hessian.)
+    Receding sqpmethod stalls or converges with changes of ~1e-6 in the weights: what must
+    hold either way is below."""
+    sc = pn.load_scenario(double_integrator(n=3, steps=5))
+    res = solve_strict(sc, strategy, horizon, solver)
+    assert_sound(sc, res)
+    v = res.states[:, :, 2:]
+    np.testing.assert_allclose(
+        res.positions[1:], res.positions[:-1] + 0.2 * v[:-1] + 0.02 * res.plan_controls, atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("strategy, horizon", [("receding", 3), ("full", None)])
+def test_double_integrator_sqpmethod_is_feasible_and_reports_its_stalls(
+    strategy: str, horizon: int | None
+) -> None:
+    """Whether sqpmethod's multi-step windows stall on the double integrator or not, the
+    result is feasible and finite, and says exactly which steps did not converge: in its
+    statuses, in ``success`` and in the one warning."""
+    sc = pn.load_scenario(double_integrator(n=3, steps=5, solver="sqpmethod"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", pn.SolverWarning)
+        res = pn.solve(sc, strategy=strategy, horizon=horizon)
+    assert_sound(sc, res, converged=False)
+    failed = [t for t, s in enumerate(res.status, 1) if s not in st.CONVERGED]
+    assert res.failed_steps == failed and res.success == (not failed)
+    messages = [str(w.message) for w in caught if issubclass(w.category, pn.SolverWarning)]
+    if failed:
+        assert len(messages) == 1 and f"{len(failed)} of {sc.steps} steps" in messages[0]
+        assert all(res.fallback[t - 1] for t in failed)
+    else:
+        assert messages == []
+
+
+@pytest.mark.parametrize(("strategy", "horizon"), [("greedy", None), ("receding", 3)])
+def test_double_integrator_plans_and_covers_more_than_standing_still(
+    strategy: str, horizon: int | None
+) -> None:
+    sc = pn.load_scenario(double_integrator(steps=8, strategy=strategy, horizon=horizon))
+    res = pn.solve(sc)
+    assert res.success
+    assert res.states.shape == (9, 2, 4) and res.controls.shape == (8, 2, 2)
+    assert_feasible(sc, res)
+    # velocity is part of the state: positions follow the double integrator
+    v = res.states[:, :, 2:]
+    np.testing.assert_allclose(
+        res.positions[1:], res.positions[:-1] + 0.2 * v[:-1] + 0.02 * res.controls, atol=1e-9
+    )
+    assert res.objective_total > standing_still(sc) * 1.01
+
+
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_pursuers_starting_in_the_corners(strategy: str, horizon: int | None, solver: str) -> None:
+    """Pursuers in opposite corners of Q.  (full + sqpmethod used to stop after one ~1e-16
+    step from its already optimal greedy warm start: it needs ``min_iter`` 2.)"""
+    d = small_dict(steps=3)
+    d["pursuers"]["list"] = [{"s0": [2.0, 2.0]}, {"s0": [-2.0, -2.0]}]
+    sc = pn.load_scenario(d)
+    assert_sound(sc, solve_strict(sc, strategy, horizon, solver))
+
+
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_a_single_step(strategy: str, horizon: int | None, solver: str) -> None:
+    sc = pn.load_scenario(small_dict(steps=1))
+    assert_sound(sc, solve_strict(sc, strategy, horizon, solver))
+
+
+@pytest.mark.parametrize(
+    "starts",
+    [
+        pytest.param([[0.0, 0.1], [0.0, -0.1]], id="vertical"),
+        pytest.param(
+            [[0.3, 0.1], [0.3 + 0.2 / math.sqrt(2), 0.1 + 0.2 / math.sqrt(2)]], id="diagonal"
+        ),
+    ],
+)
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_starts_exactly_the_collision_radius_apart(
+    starts: list[list[float]], strategy: str, horizon: int | None, solver: str
+) -> None:
+    d = small_dict(steps=4)
+    d["pursuers"]["list"] = [{"s0": s} for s in starts]
+    sc = pn.load_scenario(d)
+    assert np.linalg.norm(sc.initial_positions[0] - sc.initial_positions[1]) == pytest.approx(
+        0.2, abs=1e-15
+    )
+    assert_sound(sc, solve_strict(sc, strategy, horizon, solver))
+
+
+@pytest.mark.parametrize("rule", ["midpoint", "gauss-legendre"])
+@pytest.mark.parametrize("aggregate", ["sum", "union"])
+@pytest.mark.parametrize(
+    "strategy, horizon, solver",
+    [("greedy", None, "ipopt"), ("receding", 3, "sqpmethod"), ("full", None, "ipopt")],
+)
+def test_union_aggregate_and_gauss_legendre_rule_end_to_end(
+    rule: str, aggregate: str, strategy: str, horizon: int | None, solver: str
+) -> None:
+    sc = pn.load_scenario(
+        small_dict(steps=4, grid={"cells": [8, 8], "rule": rule}, aggregate=aggregate)
+    )
+    res = solve_strict(sc, strategy, horizon, solver)
+    assert_sound(sc, res)
+    assert sc.aggregate == aggregate and sc.grid.rule == rule
+    for t in (1, sc.steps):
+        assert res.objective[t - 1] == pytest.approx(
+            pn.expected_coverage(sc, t, res.positions[t]), rel=1e-12
+        )
 
 
 def test_impossible_warm_start_is_recovered(small: pn.Scenario) -> None:
@@ -196,111 +468,144 @@ def test_impossible_warm_start_is_recovered(small: pn.Scenario) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pn.SolverWarning)
         res = pn.solve(sc)
-    _assert_feasible(sc, res)
+    assert_feasible(sc, res)
 
 
-def test_result_round_trips_through_npz_and_json(tmp_path, small: pn.Scenario) -> None:
-    res = pn.solve(small)
-    res.to_npz(tmp_path / "r.npz")
-    res.to_json(tmp_path / "r.json")
-    for back in (pn.RunResult.from_npz(tmp_path / "r.npz"), pn.RunResult.from_json(tmp_path / "r.json")):
-        np.testing.assert_array_equal(back.positions, res.positions)
-        np.testing.assert_array_equal(back.controls, res.controls)
-        np.testing.assert_array_equal(back.objective, res.objective)
-        assert back.solver_status == res.solver_status and back.success == res.success
-    assert not list(tmp_path.glob("*.part"))
+# ---------------------------------------------------------------------------
+# Forced non-convergence: reported, and the result stays feasible
 
 
-def test_lambda_sweep_spreads_pursuers_more_for_small_lambda(fig4: pn.Scenario) -> None:
-    """Paper Figs. 7-8: the same scenario with lambda = 0.25, 1, 2."""
-    spread = {}
-    for lam in (0.25, 1.0, 2.0):
-        pursuers = tuple(pn.scenario.Pursuer(p.s0, pn.scenario.Sensing(lam, 1.0)) for p in fig4.pursuers)
-        res = pn.solve(fig4.with_pursuers(pursuers))
-        assert res.success
-        P = res.positions[-1]
-        spread[lam] = np.mean([np.linalg.norm(P[i] - P[j]) for i in range(3) for j in range(i + 1, 3)])
-    assert spread[0.25] > spread[2.0]
+@pytest.mark.parametrize("max_iter", [1, 2])
+@pytest.mark.parametrize("strategy, horizon, solver", EVERY_PLANNER)
+def test_non_convergence_is_reported_and_the_result_stays_feasible(
+    max_iter: int, strategy: str, horizon: int | None, solver: str
+) -> None:
+    sc = pn.load_scenario(hard(max_iter=max_iter))
+    with pytest.warns(pn.SolverWarning, match="did not converge") as record:
+        res = pn.solve(sc, strategy=strategy, horizon=horizon, solver=solver)
+    assert_sound(sc, res, converged=False)
+    assert not res.success and res.failed_steps
+    assert all(1 <= t <= sc.steps for t in res.failed_steps)
+    for t in range(1, sc.steps + 1):
+        failed = t in res.failed_steps
+        assert (res.status[t - 1] not in st.CONVERGED) == failed
+        if failed:
+            # a status of the vocabulary, the solver's own code, and the fallback applied
+            assert res.status[t - 1] in {st.MAX_ITER, st.INFEASIBLE, st.FAILED}
+            assert res.solver_status[t - 1]
+            assert res.fallback[t - 1] in {
+                "iterate_feasible",
+                "previous_plan",
+                "hold",
+                "repair",
+                "warm_start",
+            }
+    # the warning names the failed steps
+    messages = [str(w.message) for w in record if issubclass(w.category, pn.SolverWarning)]
+    named = re.search(r"(\d+) of (\d+) steps did not converge \(steps ([\d, ]+)\)", messages[-1])
+    assert named is not None, messages
+    assert int(named.group(1)) == len(res.failed_steps) and int(named.group(2)) == sc.steps
+    assert [int(s) for s in named.group(3).split(", ")] == res.failed_steps
+    # and the result says the same once written
+    back = json.loads(json.dumps(res.to_dict()))
+    assert back["success"] is False and back["failed_steps"] == res.failed_steps
 
 
-def test_window_problems_are_reused_only_for_the_same_shape(small: pn.Scenario) -> None:
-    """A second run of the same problem shape reuses the built NLP, and gets the same answer
-    as a freshly built one; anything the NLP depends on gives a new one."""
-    from pursuit_nlp.planner import WindowProblem, window_problem
-
-    obj = CoverageObjective(small)
-    first = window_problem(small, obj, 1)
-    assert window_problem(small, CoverageObjective(small), 1) is first
-    assert window_problem(small, obj, 2) is not first
-    changed = [small.with_planner(solver="sqpmethod"), small.with_planner(options={"ipopt.tol": 1e-7}),
-               small.with_planner(max_iter=50)]
-    for sc in changed:
-        assert window_problem(sc, CoverageObjective(sc), 1) is not first
-    wider = dataclasses.replace(small, collision_radius=0.3)
-    assert window_problem(wider, CoverageObjective(wider), 1) is not first
-    W = obj.weights()
-    x0 = first.pack(*pn.planner._coast(small, small.initial_states, 1))
-    fresh = WindowProblem(small, obj, 1).solve(small.initial_states, W[1:2], 1, x0)
-    for _ in range(2):  # reused twice: no state carried over from one solve to the next
-        again = window_problem(small, obj, 1).solve(small.initial_states, W[1:2], 1, x0)
-        np.testing.assert_array_equal(again.inputs, fresh.inputs)
-
-
-def test_ipopt_warm_start_from_multipliers_saves_iterations(fig4: pn.Scenario, fig4_runs: dict) -> None:
-    """Each greedy step solved cold and warm (from the previous step's multipliers): the same
-    coverage (the optimum can be flat: inputs may differ by ~1e-5 at equal value), and fewer
-    IPOPT iterations in total warm."""
-    from pursuit_nlp.planner import WindowProblem, _coast
-
-    obj = CoverageObjective(fig4)
-    W = obj.weights()
-    problem = WindowProblem(fig4, obj, 1)
-    states = fig4_runs["greedy", "ipopt"].states
-    cold_its = warm_its = 0
-    problem.solve(states[0], W[1:2], 1, problem.pack(*_coast(fig4, states[0], 1)))
-    for t in range(1, fig4.steps):
-        lam = problem.multipliers()
-        x0 = problem.pack(*_coast(fig4, states[t], 1))
-        warm = problem.solve(states[t], W[t + 1 : t + 2], 1, x0, warm=lam)
-        cold = problem.solve(states[t], W[t + 1 : t + 2], 1, x0)
-        assert warm.record.status in st.CONVERGED and cold.record.status in st.CONVERGED
-        assert obj.value(W[t + 1], warm.states[0]) == pytest.approx(obj.value(W[t + 1], cold.states[0]), rel=1e-9)
-        cold_its += cold.record.iterations
-        warm_its += warm.record.iterations
-    assert warm_its < 0.9 * cold_its
+@pytest.mark.parametrize(
+    "solver, options, status, raw",
+    [
+        ("ipopt", {"ipopt.max_wall_time": 1e-9}, st.MAX_ITER, "Maximum_WallTime_Exceeded"),
+        ("sqpmethod", {"max_iter_eig": 1}, st.FAILED, "no_status"),
+    ],
+)
+@pytest.mark.parametrize("strategy, horizon", [("greedy", None), ("full", None)])
+def test_solves_stopped_before_their_first_iteration_stay_feasible(
+    solver: str,
+    options: dict[str, Any],
+    status: str,
+    raw: str,
+    strategy: str,
+    horizon: int | None,
+) -> None:
+    """planner.options reach CasADi as they are: a time limit hit at once (or a Hessian
+    that cannot be convexified in one try) stops every solve before it moves, and what is
+    applied is feasible."""
+    sc = pn.load_scenario(small_dict(steps=3, planner={"solver": solver, "options": options}))
+    with pytest.warns(pn.SolverWarning, match="3 of 3 steps did not converge"):
+        res = pn.solve(sc, strategy=strategy, horizon=horizon)
+    assert_sound(sc, res, converged=False)
+    assert res.status == [status] * 3 and res.solver_status == [raw] * 3
 
 
-def test_sqpmethod_answer_does_not_depend_on_the_units_of_the_weights(fig4: pn.Scenario) -> None:
-    """sqpmethod's tolerances are absolute, so its windows are solved on weights scaled down
-    to one expected target per step (fig4 expects 2.8 to 5.2): weights 1000 times larger (as from 1000 times as many
-    identical targets) give the same iterates, step for step; with the scaling switched
-    off they would take other iterations."""
-    from pursuit_nlp.planner import WindowProblem, _coast
-
-    sc = fig4.with_planner(solver="sqpmethod")
-    obj = CoverageObjective(sc)
-    W = obj.weights()
-    problem = WindowProblem(sc, obj, 1)
-    states = sc.initial_states
-    its: dict[bool, list[tuple[int, int]]] = {True: [], False: []}
-    for normalise in (True, False):
-        problem.normalise = normalise
-        for t in range(0, sc.steps, 6):
-            x0 = problem.pack(*_coast(sc, states, 1))
-            one = problem.solve(states, W[t + 1 : t + 2], 1, x0)
-            many = problem.solve(states, 1000.0 * W[t + 1 : t + 2], 1, x0)
-            assert one.record.status in st.CONVERGED and many.record.status in st.CONVERGED
-            if normalise:
-                np.testing.assert_allclose(many.inputs, one.inputs, rtol=0, atol=1e-9)
-            its[normalise].append((one.record.iterations, many.record.iterations))
-    assert all(a == b for a, b in its[True])
-    assert any(a != b for a, b in its[False])
+def test_a_solve_without_a_status_is_failed_and_stays_sound() -> None:
+    """CasADi's own max_iter_eig (5 here; its default is 50) makes sqpmethod stop on the
+    double integrator's Hessian with no status: every such step is 'failed', and the
+    trajectory stays feasible."""
+    sc = pn.load_scenario(
+        double_integrator(n=2, steps=5, solver="sqpmethod", options={"max_iter_eig": 5})
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+    assert_sound(sc, res, converged=False)
+    assert set(res.solver_status) == {"no_status"} and set(res.status) == {st.FAILED}
 
 
-def test_long_receding_windows_start_from_the_greedy_plan(fig4: pn.Scenario, fig4_runs: dict) -> None:
-    """sqpmethod's first receding window of 20 steps starts, like ``full``'s, from the
-    greedy plan over its steps: it converges to full's optimum (from coasting it stopped
-    at 124.007, below the 10-step windows' 124.2456)."""
-    res = pn.solve(fig4, strategy="receding", horizon=20, solver="sqpmethod")
-    assert res.success
-    assert res.objective_total == pytest.approx(fig4_runs["full", "sqpmethod"].objective_total, rel=1e-7)
+@pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
+def test_forced_failure_stays_feasible_and_says_where(solver: str) -> None:
+    sc = pn.load_scenario(small_dict(planner={"solver": solver, "max_iter": 1}))
+    with pytest.warns(pn.SolverWarning, match="did not converge"):
+        res = pn.solve(sc)
+    assert not res.success
+    assert res.failed_steps and all(1 <= t <= sc.steps for t in res.failed_steps)
+    assert all(s == st.MAX_ITER for s in (res.status[t - 1] for t in res.failed_steps))
+    assert_feasible(sc, res)
+
+
+# ---------------------------------------------------------------------------
+# Determinism
+
+
+def _json_lists(res: pn.RunResult, path: Path) -> dict[str, Any]:
+    res.to_json(path)
+    data = json.loads(path.read_text())
+    data.pop("timings")
+    return data
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_the_same_scenario_solved_twice_gives_identical_results(
+    tmp_path: Path, solver: str
+) -> None:
+    sc = pn.load_scenario(small_dict(planner={"solver": solver}))
+    a = _json_lists(solve_strict(sc), tmp_path / "a.json")
+    b = _json_lists(solve_strict(sc), tmp_path / "b.json")
+    for key in ("positions", "controls", "objective"):
+        assert json.dumps(a[key]) == json.dumps(b[key]), key
+    assert a == b
+
+
+_CHILD = """
+import json, sys
+import pursuit_nlp as pn
+res = pn.solve(pn.load_scenario(sys.argv[1]))
+print(json.dumps({k: res.to_dict()[k] for k in ("positions", "controls", "objective")}))
+"""
+
+
+def test_a_run_in_another_process_gives_identical_results(tmp_path: Path) -> None:
+    """Another interpreter with another hash seed: the same bytes."""
+    here = solve_strict(pn.load_scenario(small_dict())).to_dict()
+    path = write_text(tmp_path, yaml.safe_dump(small_dict()))
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}
+    out = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(path)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=120,
+    )
+    there = json.loads(out.stdout.strip().splitlines()[-1])
+    for key in ("positions", "controls", "objective"):
+        assert json.dumps(there[key]) == json.dumps(here[key]), key

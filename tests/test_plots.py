@@ -1,13 +1,15 @@
-"""Tests of the figures: pure functions that return what they drew, one artist per thing."""
+"""The figures (plots.py, sweep_plots.py, animation.py, campaign_plots.py): pure functions
+that return what they drew, one artist per thing, drawing what the result holds."""
 
 from __future__ import annotations
 
-import math
+import dataclasses
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
-from factories import one_dimensional, small_dict
+from factories import TINY_STEPS, one_dimensional, small_dict, tiny
 from matplotlib.axes import Axes
 from matplotlib.collections import QuadMesh
 from matplotlib.figure import Figure
@@ -15,31 +17,31 @@ from matplotlib.patches import Circle, Ellipse, Rectangle
 from PIL import Image
 
 import pursuit_nlp as pn
-from pursuit_nlp import plots
-from pursuit_nlp.quadrature import integration_grid, step_weights
-from pursuit_nlp.run import solve
-
-STEPS = 4
-
-
-@pytest.fixture(scope="module")
-def tiny() -> pn.Scenario:
-    return pn.load_scenario(small_dict(steps=STEPS, grid={"cells": [10, 10]}))
+from pursuit_nlp import campaign_plots, plots, sweep_plots
+from pursuit_nlp.animation import animate
+from pursuit_nlp.campaign import run_campaign
+from pursuit_nlp.metrics import per_step_band
+from pursuit_nlp.quadrature import integration_grid
+from pursuit_nlp.sensing import footprint_radius
+from pursuit_nlp.weights import step_weights
 
 
 @pytest.fixture(scope="module")
-def result(tiny):
-    return solve(tiny)
+def tiny_sc() -> pn.Scenario:
+    return pn.load_scenario(tiny())
 
 
 @pytest.fixture(scope="module")
-def unconverged():
-    sc = pn.load_scenario(
-        small_dict(steps=STEPS, grid={"cells": [10, 10]}, planner={"max_iter": 1})
-    )
+def result(tiny_sc: pn.Scenario) -> pn.RunResult:
+    return pn.solve(tiny_sc)
+
+
+@pytest.fixture(scope="module")
+def unconverged() -> tuple[pn.Scenario, pn.RunResult]:
+    sc = pn.load_scenario(tiny(planner={"max_iter": 1}))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pn.SolverWarning)
-        return sc, solve(sc)
+        return sc, pn.solve(sc)
 
 
 def pursuer_lines(ax: Axes) -> list:
@@ -53,27 +55,20 @@ def test_snapshot_times_scale_the_papers_times():
     assert plots.snapshot_times(1) == (1,)
 
 
-def test_footprint_radius_is_where_f_is_one_half():
-    r = plots.footprint_radius(0.25)
-    assert r == pytest.approx(math.sqrt(math.log(2) / 0.25))
-    assert pn.sensing.sensing_function(r**2, 0.25) == pytest.approx(0.5)
-    assert math.isnan(plots.footprint_radius(1.0, f0=0.5))
-
-
-def test_snapshot_draws_one_path_two_ellipses_per_target_and_footprints(tiny, result):
-    ax = plots.plot_snapshot(result, tiny, 2)
+def test_snapshot_draws_one_path_two_ellipses_per_target_and_footprints(tiny_sc, result):
+    ax = plots.plot_snapshot(result, tiny_sc, 2)
     assert isinstance(ax, Axes)
     paths = pursuer_lines(ax)
-    assert len(paths) == tiny.n_pursuers
+    assert len(paths) == tiny_sc.n_pursuers
     for i, line in enumerate(paths):  # the path up to t = 2, start included
         np.testing.assert_allclose(line.get_xydata(), result.positions[:3, i])
-    assert sum(type(p) is Ellipse for p in ax.patches) == 2 * tiny.n_targets
+    assert sum(type(p) is Ellipse for p in ax.patches) == 2 * tiny_sc.n_targets
     circles = [p for p in ax.patches if isinstance(p, Circle)]
-    assert len(circles) == tiny.n_pursuers
-    assert circles[0].radius == pytest.approx(plots.footprint_radius(0.25))
+    assert len(circles) == tiny_sc.n_pursuers
+    assert circles[0].radius == pytest.approx(footprint_radius(0.25))
     assert sum(isinstance(p, Rectangle) for p in ax.patches) == 1
     (stars,) = [ln for ln in ax.lines if ln.get_marker() == "*"]
-    means, _ = pn.target_moments(tiny, 2)
+    means, _ = pn.target_moments(tiny_sc, 2)
     np.testing.assert_allclose(stars.get_xydata(), means)
     assert (
         ax.get_aspect() == 1.0 and ax.get_xlabel() and ax.get_ylabel() and ax.get_title() == "t = 2"
@@ -81,77 +76,76 @@ def test_snapshot_draws_one_path_two_ellipses_per_target_and_footprints(tiny, re
     assert ax.get_legend() is not None
 
 
-def test_snapshot_draws_on_the_given_axes(tiny, result):
+def test_snapshot_draws_on_the_given_axes(tiny_sc, result):
     ax = Figure().add_subplot()
-    assert plots.plot_snapshot(result, tiny, 1, ax=ax, legend=False) is ax
+    assert plots.plot_snapshot(result, tiny_sc, 1, ax=ax, legend=False) is ax
     assert ax.get_legend() is None
 
 
-def test_snapshot_at_t0_has_no_ellipses(tiny, result):
-    ax = plots.plot_snapshot(result, tiny, 0)
+def test_snapshot_at_t0_has_no_ellipses(tiny_sc, result):
+    ax = plots.plot_snapshot(result, tiny_sc, 0)
     assert not any(type(p) is Ellipse for p in ax.patches)  # zero covariance at t = 0
 
 
 def test_no_footprint_when_f0_is_below_one_half(result):
     sc = pn.load_scenario(
-        small_dict(
-            steps=STEPS,
-            grid={"cells": [10, 10]},
-            pursuers={**small_dict()["pursuers"], "sensing": {"lambda": 1.0, "f0": 0.4}},
-        )
+        tiny(pursuers={**small_dict()["pursuers"], "sensing": {"lambda": 1.0, "f0": 0.4}})
     )
     ax = plots.plot_snapshot(result, sc, 1)
     assert not [p for p in ax.patches if type(p) is Circle]
 
 
-@pytest.mark.parametrize("t", [-1, STEPS + 1, 1.5])
-def test_bad_step_is_a_value_error(tiny, result, t):
+@pytest.mark.parametrize("t", [-1, TINY_STEPS + 1, 1.5])
+def test_bad_step_is_a_value_error(tiny_sc, result, t):
     with pytest.raises(ValueError, match="t: must be an integer step"):
-        plots.plot_snapshot(result, tiny, t)
+        plots.plot_snapshot(result, tiny_sc, t)
 
 
-def test_snapshots_figure_has_one_panel_per_time_and_a_legend_row(tiny, result):
-    fig = plots.plot_snapshots(result, tiny)
+def test_snapshots_figure_has_one_panel_per_time_and_a_legend_row(tiny_sc, result):
+    fig = plots.plot_snapshots(result, tiny_sc)
     assert isinstance(fig, Figure)
     panels = [ax for ax in fig.axes if ax.get_title()]
     assert [ax.get_title() for ax in panels] == ["t = 1", "t = 2", "t = 3", "t = 4"]
-    assert all(len(pursuer_lines(ax)) == tiny.n_pursuers for ax in panels)
+    assert all(len(pursuer_lines(ax)) == tiny_sc.n_pursuers for ax in panels)
     (key,) = [ax for ax in fig.axes if not ax.get_title()]
     assert key.get_legend() is not None
 
 
-def test_aggregate_density_is_the_coverage_weights_per_area(tiny):
-    ax = plots.plot_aggregate_density(tiny, 3)
+def test_aggregate_density_is_the_coverage_weights_per_area(tiny_sc):
+    quad = integration_grid(tiny_sc.region, tiny_sc.grid)
+    W = step_weights(tiny_sc, quad, 3)
+    ax = plots.plot_aggregate_density(tiny_sc, 3, W)
     (mesh,) = [c for c in ax.collections if isinstance(c, QuadMesh)]
     Z = np.asarray(mesh.get_array()).reshape(10, 10)
-    quad = integration_grid(tiny.region, tiny.grid)
-    W = step_weights(tiny, quad, 3)
     np.testing.assert_allclose(Z, np.clip(W / quad.weights, 0, None).reshape(10, 10).T)
-    assert len(ax.figure.axes) == 2  # the axes and its colour bar
+    assert mesh.colorbar is not None  # with its colour bar
+    bare = plots.plot_aggregate_density(tiny_sc, 3, W, colorbar=False)
+    (bare_mesh,) = [c for c in bare.collections if isinstance(c, QuadMesh)]
+    assert bare_mesh.colorbar is None
     assert not pursuer_lines(ax)
 
 
-def test_density_shows_the_fleet_at_t(tiny, result):
-    ax = plots.plot_density(result, tiny)
+def test_density_shows_the_fleet_at_t(tiny_sc, result):
+    ax = plots.plot_density(result, tiny_sc)
     lines = pursuer_lines(ax)
-    assert len(lines) == tiny.n_pursuers
-    np.testing.assert_allclose([ln.get_xydata()[0] for ln in lines], result.positions[STEPS])
-    assert f"t = {STEPS}" in ax.get_title()
+    assert len(lines) == tiny_sc.n_pursuers
+    np.testing.assert_allclose([ln.get_xydata()[0] for ln in lines], result.positions[TINY_STEPS])
+    assert f"t = {TINY_STEPS}" in ax.get_title()
 
 
-def test_control_effort_bars_are_the_2_norms(tiny, result):
+def test_control_effort_bars_are_the_2_norms(tiny_sc, result):
     fig = plots.plot_control_effort(result)
     ax_bar, ax_line = fig.axes
     heights = [b.get_height() for b in ax_bar.patches]
-    expected = [np.linalg.norm(result.controls[:, i]) for i in range(tiny.n_pursuers)]
+    expected = [np.linalg.norm(result.controls[:, i]) for i in range(tiny_sc.n_pursuers)]
     np.testing.assert_allclose(heights, expected)
     lines = pursuer_lines(ax_line)
-    assert len(lines) == tiny.n_pursuers
+    assert len(lines) == tiny_sc.n_pursuers
     np.testing.assert_allclose(lines[0].get_ydata(), np.linalg.norm(result.controls[:, 0], axis=1))
 
 
-def test_objective_plot_marks_unconverged_steps(tiny, result, unconverged):
-    ax = plots.plot_objective(result, tiny)
+def test_objective_plot_marks_unconverged_steps(tiny_sc, result, unconverged):
+    ax = plots.plot_objective(result)
     np.testing.assert_allclose(ax.lines[0].get_ydata(), result.objective)
     assert len(ax.lines) == 2  # H_t and the bound
     assert np.all(ax.lines[1].get_ydata() >= ax.lines[0].get_ydata() - 1e-9)
@@ -161,45 +155,8 @@ def test_objective_plot_marks_unconverged_steps(tiny, result, unconverged):
     np.testing.assert_array_equal(marks.get_xdata(), bad.failed_steps)
 
 
-def test_sensing_plot_has_one_line_per_lambda():
-    ax = plots.plot_sensing((0.25, 1.0, 2.0))
-    lines = [ln for ln in ax.lines if ln.get_label().startswith("$\\lambda")]
-    assert len(lines) == 3
-    for ln, lam in zip(lines, (0.25, 1.0, 2.0), strict=True):
-        d, f = ln.get_xdata(), ln.get_ydata()
-        np.testing.assert_allclose(f, np.exp(-lam * d**2))
-
-
-def test_final_configurations_overlay_runs_with_markers(tiny, result, unconverged):
-    _, other = unconverged
-    ax = plots.plot_final_configurations([result, other], [tiny, tiny], ["a", "b"])
-    n = tiny.n_pursuers
-    paths = [ln for ln in ax.lines if len(ln.get_xdata()) == STEPS + 1]
-    assert len(paths) == 2 * n
-    assert {ln.get_marker() for ln in paths} == {"s", "o"}
-    texts = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert texts[:n] == [f"pursuer {i + 1}" for i in range(n)] and "a" in texts and "b" in texts
-    with pytest.raises(ValueError, match="one length"):
-        plots.plot_final_configurations([result], [tiny, tiny], ["a"])
-
-
-def test_effort_comparison_has_one_panel_per_run(tiny, result, unconverged):
-    _, other = unconverged
-    fig = plots.plot_effort_comparison([result, other], ["a", "b"])
-    assert [ax.get_title() for ax in fig.axes] == ["a", "b"]
-    assert all(len(ax.patches) == tiny.n_pursuers for ax in fig.axes)
-    assert fig.axes[0].get_ylim() == fig.axes[1].get_ylim()
-
-
-def test_animation_is_a_gif_with_a_frame_per_step(tiny, result, tmp_path):
-    path = plots.animate(result, tiny, tmp_path / "a.gif")
-    with Image.open(path) as img:
-        assert img.n_frames == STEPS + 1
-    assert [p.name for p in tmp_path.iterdir()] == ["a.gif"]
-
-
-def test_save_figures_writes_the_pngs(tiny, result, tmp_path):
-    written = plots.save_figures(result, tiny, tmp_path)
+def test_save_figures_writes_the_pngs(tiny_sc, result, tmp_path):
+    written = plots.save_figures(result, tiny_sc, tmp_path)
     assert sorted(p.name for p in written) == sorted(
         ["trajectories.png", "density.png", "control_effort.png", "objective.png"]
     )
@@ -208,17 +165,138 @@ def test_save_figures_writes_the_pngs(tiny, result, tmp_path):
 
 def test_one_dimensional_runs_get_the_figures_that_make_sense(tmp_path):
     sc = pn.load_scenario(one_dimensional(steps=3, cells=20, starts=(-1.0,)))
-    res = solve(sc)
+    res = pn.solve(sc)
     written = plots.save_figures(res, sc, tmp_path, animation=True)
     assert sorted(p.name for p in written) == ["control_effort.png", "objective.png"]
     with pytest.raises(ValueError, match="2-D region"):
         plots.plot_snapshot(res, sc, 1)
 
 
-def test_nothing_goes_through_pyplot(tiny, result):
+def test_nothing_goes_through_pyplot(tiny_sc, result):
     import matplotlib.pyplot as plt
 
     before = plt.get_fignums()
-    plots.plot_snapshots(result, tiny)
-    plots.plot_density(result, tiny)
+    plots.plot_snapshots(result, tiny_sc)
+    plots.plot_density(result, tiny_sc)
     assert plt.get_fignums() == before
+
+
+# ---------------------------------------------------------------------------
+# Sweeps (sweep_plots.py) and the animation (animation.py)
+
+
+def test_sensing_plot_has_one_line_per_lambda():
+    ax = sweep_plots.plot_sensing((0.25, 1.0, 2.0))
+    lines = [ln for ln in ax.lines if ln.get_label().startswith("$\\lambda")]
+    assert len(lines) == 3
+    for ln, lam in zip(lines, (0.25, 1.0, 2.0), strict=True):
+        d, f = ln.get_xdata(), ln.get_ydata()
+        np.testing.assert_allclose(f, np.exp(-lam * d**2))
+
+
+def test_final_configurations_overlay_runs_with_markers(tiny_sc, result, unconverged):
+    _, other = unconverged
+    ax = sweep_plots.plot_final_configurations([result, other], [tiny_sc, tiny_sc], ["a", "b"])
+    n = tiny_sc.n_pursuers
+    paths = [ln for ln in ax.lines if len(ln.get_xdata()) == TINY_STEPS + 1]
+    assert len(paths) == 2 * n
+    assert {ln.get_marker() for ln in paths} == {"s", "o"}
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert texts[:n] == [f"pursuer {i + 1}" for i in range(n)] and "a" in texts and "b" in texts
+    with pytest.raises(ValueError, match="one length"):
+        sweep_plots.plot_final_configurations([result], [tiny_sc, tiny_sc], ["a"])
+
+
+def test_effort_comparison_has_one_panel_per_run(tiny_sc, result, unconverged):
+    _, other = unconverged
+    fig = sweep_plots.plot_effort_comparison([result, other], ["a", "b"])
+    assert [ax.get_title() for ax in fig.axes] == ["a", "b"]
+    assert all(len(ax.patches) == tiny_sc.n_pursuers for ax in fig.axes)
+    assert fig.axes[0].get_ylim() == fig.axes[1].get_ylim()
+
+
+def test_animation_is_a_gif_with_a_frame_per_step(tiny_sc, result, tmp_path):
+    path = animate(result, tiny_sc, tmp_path / "a.gif")
+    with Image.open(path) as img:
+        assert img.n_frames == TINY_STEPS + 1
+    assert [p.name for p in tmp_path.iterdir()] == ["a.gif"]
+
+
+# ---------------------------------------------------------------------------
+# What the figures read from the result
+
+
+def test_the_figures_draw_the_moments_and_weights_the_result_holds(
+    tiny_sc: pn.Scenario, result: pn.RunResult
+) -> None:
+    """Moved targets in the result move the stars of the snapshot; other weights in the
+    result are the density drawn and the objective's bound: nothing is computed again."""
+    moved = dataclasses.replace(
+        result,
+        target_means=result.target_means + 0.5,
+        weights=2.0 * result.weights,
+    )
+    ax = plots.plot_snapshot(moved, tiny_sc, 2)
+    (stars,) = [ln for ln in ax.lines if ln.get_marker() == "*"]
+    np.testing.assert_allclose(stars.get_xydata(), result.target_means[2] + 0.5)
+    quad = integration_grid(tiny_sc.region, tiny_sc.grid)
+    ax = plots.plot_density(moved, tiny_sc, 3)
+    (mesh,) = [c for c in ax.collections if isinstance(c, QuadMesh)]
+    expected = np.clip(2.0 * result.weights[3] / quad.weights, 0, None).reshape(10, 10).T
+    np.testing.assert_allclose(np.asarray(mesh.get_array()).reshape(10, 10), expected)
+    ax = plots.plot_objective(moved)
+    np.testing.assert_allclose(ax.lines[1].get_ydata(), 2.0 * result.weights.sum(axis=1)[1:])
+
+
+def test_a_result_read_from_json_has_no_weights_to_draw(
+    tiny_sc: pn.Scenario, result: pn.RunResult, tmp_path: Path
+) -> None:
+    """result.json holds no coverage weights: the figures that need them say so (read
+    result.npz instead); those that do not are drawn as ever."""
+    result.to_json(tmp_path / "result.json")
+    back = pn.RunResult.from_json(tmp_path / "result.json")
+    assert back.weights is None
+    for draw in (
+        lambda: plots.plot_density(back, tiny_sc),
+        lambda: animate(back, tiny_sc, tmp_path / "a.gif"),
+    ):
+        with pytest.raises(ValueError, match=r"no coverage weights .*result\.npz"):
+            draw()
+    ax = plots.plot_objective(back)
+    assert len(ax.lines) == 1  # H_t, without the bound
+    assert plots.plot_snapshots(back, tiny_sc) is not None
+    no_moments = dataclasses.replace(back, target_means=None, target_covs=None)
+    with pytest.raises(ValueError, match="no target moments"):
+        plots.plot_snapshot(no_moments, tiny_sc, 1)
+    assert not (tmp_path / "a.gif").exists()
+
+
+def test_campaign_figures_draw_each_campaign_s_band(tmp_path: Path) -> None:
+    sc = pn.load_scenario(tiny(grid={"cells": [8, 8]}))
+    campaigns = [run_campaign(sc, 3, mode, seed=1) for mode in ("open", "closed")]
+    ax = campaign_plots.plot_detected_fraction(campaigns)
+    assert isinstance(ax, Axes)
+    labels = [ln.get_label() for ln in ax.lines]
+    assert labels == ["open loop (3 runs)", "closed loop (3 runs)"]
+    det = np.stack([e.detected.mean(axis=1) for e in campaigns[1].episodes])
+    np.testing.assert_allclose(ax.lines[1].get_ydata(), per_step_band(det)["mean"])
+    ax = campaign_plots.plot_tracking_error(campaigns)
+    err = np.stack([e.tracking_error.mean(axis=1) for e in campaigns[0].episodes])
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), per_step_band(err)["mean"])
+    ax = campaign_plots.plot_first_detection(campaigns)
+    # per campaign, its bars count every target of every episode once ("never" the last)
+    bars = len(ax.patches) // 2
+    for k, c in enumerate(campaigns):
+        heights = [p.get_height() for p in ax.patches[k * bars : (k + 1) * bars]]
+        assert sum(heights) == c.runs * sc.n_targets
+        never = sum(int(np.isnan(e.first_detection).sum()) for e in c.episodes)
+        assert heights[-1] == never
+    written = campaign_plots.save_campaign_figures(campaigns, tmp_path)
+    assert sorted(p.name for p in written) == [
+        "detected_fraction.png",
+        "first_detection.png",
+        "tracking_error.png",
+    ]
+    for path in written:
+        with Image.open(path) as img:
+            assert img.format == "PNG"

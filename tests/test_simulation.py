@@ -1,17 +1,19 @@
-"""Monte Carlo evaluation: detection rates against the objective they estimate."""
+"""Monte Carlo evaluation (simulation.py): detection rates against the objective they
+estimate (eq. 13 with Boole's sum is the expected number of targets detected in Q)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from factories import one_target, small_dict
+from references import assert_sound, solve_strict
 
 import pursuit_nlp as pn
+from pursuit_nlp.sensing import joint_detection_at
 
 
 @pytest.fixture(scope="module")
 def small_run() -> tuple[pn.Scenario, pn.RunResult]:
-    from factories import small_dict
-
     sc = pn.load_scenario(small_dict(grid={"cells": [40, 40]}))
     return sc, pn.solve(sc)
 
@@ -42,3 +44,40 @@ def test_evaluate_rejects_bad_runs(small_run) -> None:
     sc, res = small_run
     with pytest.raises(ValueError, match="runs: must be an integer >= 2"):
         pn.evaluate(res, sc, runs=1)
+
+
+def test_evaluate_rejects_a_result_of_another_scenario(small_run) -> None:
+    _, res = small_run
+    with pytest.raises(ValueError, match="result: its positions do not match"):
+        pn.evaluate(res, pn.load_scenario(small_dict(steps=3)), runs=10)
+
+
+def test_monte_carlo_evaluation_repeats_with_its_seed() -> None:
+    """The scenario's seed by default: the same estimate twice, another with another seed."""
+    sc = pn.load_scenario(small_dict(steps=3))
+    res = solve_strict(sc)
+    a, b = pn.evaluate(res, sc, runs=50), pn.evaluate(res, sc, runs=50)
+    np.testing.assert_array_equal(a.detection_probability, b.detection_probability)
+    assert a.seed == sc.seed and a.runs == 50
+    c = pn.evaluate(res, sc, runs=50, seed=1)
+    assert not np.array_equal(a.detection_probability, c.detection_probability)
+
+
+@pytest.mark.parametrize("rule", ["midpoint", "gauss-legendre"])
+def test_a_point_target_is_detected_with_the_objective_s_probability(rule: str) -> None:
+    """w_cov = 0: the coverage is the fleet's detection probability (eq. 8) at the point
+    x0 + t B mu_w, and Monte Carlo, whose target is then deterministic, agrees exactly."""
+    x0, w_mean = np.array([-1.3, 0.4]), np.array([1.0, -0.5])
+    d = one_target(x0=x0.tolist(), w_mean=w_mean.tolist(), w_cov=[[0.0, 0.0], [0.0, 0.0]])
+    d["grid"] = {"cells": [16, 16], "rule": rule}
+    sc = pn.load_scenario(d)
+    res = solve_strict(sc)
+    assert_sound(sc, res)
+    means = [x0 + 0.1 * t * w_mean for t in range(1, sc.steps + 1)]  # B = 0.1 I
+    detect = np.array(
+        [joint_detection_at(m, p, sc.lambdas, sc.f0s) for m, p in zip(means, res.positions[1:])]
+    )
+    np.testing.assert_allclose(res.objective, detect, rtol=1e-3)
+    ev = pn.evaluate(res, sc, runs=5)
+    np.testing.assert_allclose(ev.detection_probability[:, 0], detect, rtol=1e-12)
+    assert np.all(ev.detection_stderr <= 1e-15)

@@ -1,31 +1,19 @@
-"""Lemma 2: reach moments against the closed form and against Monte Carlo."""
+"""Target motion (targets.py): Lemma 2's moments by recursion against the closed form of
+eqs. 14-16 and against Monte Carlo, and the simulated trajectories of eq. 1."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from factories import small_dict
+from factories import skewed_target, small_dict
 
 import pursuit_nlp as pn
-from pursuit_nlp.targets import lemma2_moments, reach_moments
+from pursuit_nlp.targets import all_target_moments, lemma2_moments, psd_sqrt, reach_moments
 
 
 def _skewed_scenario() -> pn.Scenario:
-    """Non-symmetric, non-identity A; non-square (2 x 3) B; a singular-ish noise."""
-    d = small_dict()
-    d["targets"] = {
-        "list": [
-            {
-                "x0": [0.3, -0.2],
-                "A": [[0.95, 0.2], [-0.1, 0.9]],
-                "B": [[0.1, 0.0, 0.05], [0.0, 0.1, -0.02]],
-                "w_mean": [1.0, -0.5, 0.2],
-                "w_cov": [[1.0, 0.2, 0.0], [0.2, 0.5, 0.1], [0.0, 0.1, 0.3]],
-            }
-        ]
-    }
-    d["steps"] = 12
-    return pn.load_scenario(d)
+    """Non-symmetric, non-identity A; non-square (2 x 3) B; a full noise covariance."""
+    return pn.load_scenario(skewed_target())
 
 
 def test_recursion_equals_lemma2_closed_form() -> None:
@@ -55,7 +43,9 @@ def test_moments_agree_with_monte_carlo() -> None:
 
 def test_rank_deficient_noise_gives_singular_covariance() -> None:
     d = small_dict()
-    d["targets"]["list"] = [{"x0": [0.0, 0.0], "B": [[0.1], [0.1]], "w_mean": [1.0], "w_cov": [[4.0]]}]
+    d["targets"]["list"] = [
+        {"x0": [0.0, 0.0], "B": [[0.1], [0.1]], "w_mean": [1.0], "w_cov": [[4.0]]}
+    ]
     sc = pn.load_scenario(d)
     _, cov = pn.target_moments(sc, 3)
     assert np.linalg.matrix_rank(cov[0], tol=1e-12) == 1
@@ -79,10 +69,16 @@ def test_other_dimensions(dim: int) -> None:
     d["region"] = {"lower": [-2.0] * dim, "upper": [2.0] * dim}
     d["grid"] = {"cells": [8] * dim}
     eye = np.eye(dim).tolist()
-    d["targets"] = {"dynamics": {"A": eye, "B": (0.1 * np.eye(dim)).tolist()},
-                    "list": [{"x0": [0.0] * dim, "w_mean": [1.0] * dim, "w_cov": eye}]}
-    d["pursuers"]["dynamics"] = {"A": eye, "B": (0.1 * np.eye(dim)).tolist(),
-                                 "u_lower": [-1.0] * dim, "u_upper": [1.0] * dim}
+    d["targets"] = {
+        "dynamics": {"A": eye, "B": (0.1 * np.eye(dim)).tolist()},
+        "list": [{"x0": [0.0] * dim, "w_mean": [1.0] * dim, "w_cov": eye}],
+    }
+    d["pursuers"]["dynamics"] = {
+        "A": eye,
+        "B": (0.1 * np.eye(dim)).tolist(),
+        "u_lower": [-1.0] * dim,
+        "u_upper": [1.0] * dim,
+    }
     d["pursuers"]["list"] = [{"s0": [0.5] * dim}]
     sc = pn.load_scenario(d)
     mu, cov = pn.target_moments(sc, 4)
@@ -93,3 +89,31 @@ def test_other_dimensions(dim: int) -> None:
 def test_target_moments_rejects_bad_step(small: pn.Scenario) -> None:
     with pytest.raises(ValueError, match="t: must be an integer >= 0"):
         pn.target_moments(small, -1)
+
+
+def test_all_target_moments_stack_every_target_and_step(small: pn.Scenario) -> None:
+    means, covs = all_target_moments(small)
+    assert means.shape == (small.steps + 1, 2, 2) and covs.shape == (small.steps + 1, 2, 2, 2)
+    for t in (0, 3, small.steps):
+        mu, cov = pn.target_moments(small, t)
+        np.testing.assert_allclose(means[t], mu, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(covs[t], cov, rtol=1e-14, atol=1e-15)
+    np.testing.assert_array_equal(covs[0], 0.0)
+
+
+def test_psd_sqrt_of_a_singular_covariance() -> None:
+    cov = np.array([[1.0, 2.0], [2.0, 4.0]])
+    L = psd_sqrt(cov)
+    np.testing.assert_allclose(L @ L.T, cov, atol=1e-14)
+    assert np.all(np.isfinite(psd_sqrt(np.zeros((2, 2)))))
+
+
+def test_trajectories_are_seeded(small: pn.Scenario) -> None:
+    a = pn.sample_target_trajectories(small, 5)  # the scenario's seed by default
+    b = pn.sample_target_trajectories(small, 5, rng=small.seed)
+    c = pn.sample_target_trajectories(small, 5, rng=np.random.default_rng(1))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    np.testing.assert_array_equal(
+        a[:, 0], np.broadcast_to([tg.x0 for tg in small.targets], (5, 2, 2))
+    )

@@ -1,0 +1,294 @@
+"""Assertion helpers and independent references shared by the tests.
+
+The references share no code with the package's numerics unless they say so: closed
+forms of normal probabilities, a fine midpoint grid of scipy's densities, central finite
+differences.  Eq. 8 itself is taken from :mod:`pursuit_nlp.sensing` (it is checked there
+against inclusion-exclusion), and eq. 17 from
+:func:`pursuit_nlp.objective.coverage_gradient_eq17` (checked against finite differences).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import stat
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+import pursuit_nlp as pn
+from pursuit_nlp.constraints import TOL, trajectory_violations
+from pursuit_nlp.masses import gaussian_masses
+from pursuit_nlp.quadrature import Quadrature
+from pursuit_nlp.scenario import Region
+from pursuit_nlp.sensing import joint_detection_at
+from pursuit_nlp.targets import all_target_moments
+from pursuit_nlp.weights import aggregate_weights
+
+#: The strategies with the horizon each is solved with (None: the strategy's own window).
+STRATEGIES = [("greedy", None), ("receding", 3), ("full", None)]
+SOLVERS = ["ipopt", "sqpmethod"]
+EVERY_PLANNER = [
+    pytest.param(strategy, horizon, solver, id=f"{strategy}-{solver}")
+    for strategy, horizon in STRATEGIES
+    for solver in SOLVERS
+]
+#: The arrays of a result that must be finite and survive its files.
+ARRAYS = ("states", "positions", "controls", "plan_controls", "objective")
+#: What ``verify`` checks of the plan (P1), as opposed to P2's controls.
+PLAN_CHECKS = ("initial", "dynamics", "input", "region", "collision", "positions")
+#: Mass and first-moment tolerance of the lattice regime of the node masses: it integrates
+#: each axis to 5 standard deviations (about 6e-7 of the mass lies beyond).
+LATTICE_TOL = 2e-6
+#: The region of most grid tests, [-2, 2]^2.
+REGION = Region(np.array([-2.0, -2.0]), np.array([2.0, 2.0]))
+
+
+# ---------------------------------------------------------------------------
+# Scenarios and runs
+
+
+def fails(source: Any, message: str) -> pn.ScenarioError:
+    """Loading ``source`` raises a ScenarioError whose whole message is ``message``."""
+    with pytest.raises(pn.ScenarioError, match="^" + re.escape(message) + "$") as info:
+        pn.load_scenario(source)
+    assert "\n" not in str(info.value)
+    return info.value
+
+
+def scenario_arrays(sc: pn.Scenario) -> list[np.ndarray]:
+    """Every array a scenario holds."""
+    out = [sc.region.lower, sc.region.upper, sc.control_weight]
+    d = sc.dynamics
+    out += [d.A, d.B, d.u_lower, d.u_upper, d.C]
+    for t in sc.targets:
+        out += [t.x0, t.w_mean, t.w_cov, t.A, t.B]
+    out += [p.s0 for p in sc.pursuers]
+    return out
+
+
+def solve_strict(
+    sc: pn.Scenario,
+    strategy: str | None = None,
+    horizon: int | None = None,
+    solver: str | None = None,
+) -> pn.RunResult:
+    """``pn.solve`` where a :class:`SolverWarning` is an error (these runs must converge);
+    a receding horizon is cut to the scenario's steps."""
+    if horizon is not None:
+        horizon = min(horizon, sc.steps)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", pn.SolverWarning)
+        return pn.solve(sc, strategy=strategy, horizon=horizon, solver=solver)
+
+
+def assert_sound(sc: pn.Scenario, res: pn.RunResult, converged: bool = True) -> dict[str, float]:
+    """Feasible by ``verify``, finite everywhere, of the right shapes (and converged)."""
+    T, n = sc.steps, sc.n_pursuers
+    d, r = sc.dynamics.state_dim, sc.dynamics.input_dim
+    assert res.states.shape == (T + 1, n, d)
+    assert res.positions.shape == (T + 1, n, sc.dim)
+    assert res.controls.shape == (T, n, r) and res.plan_controls.shape == (T, n, r)
+    assert res.objective.shape == (T,)
+    assert len(res.status) == len(res.solver_status) == len(res.fallback) == T
+    for name in ARRAYS:
+        assert np.all(np.isfinite(getattr(res, name))), name
+    assert math.isfinite(res.objective_total) and math.isfinite(res.control_residual)
+    violations = pn.verify(sc, res)
+    assert all(v <= TOL for v in violations.values()), violations
+    assert "none_feasible" not in res.fallback
+    if converged:
+        assert res.success, (res.solver_status, res.fallback)
+        assert res.failed_steps == []
+    return violations
+
+
+def assert_feasible(sc: pn.Scenario, res: pn.RunResult) -> None:
+    """Dynamics, input bounds, region and collision distance, recomputed from scratch."""
+    dyn = sc.dynamics
+    S, U, P = res.states, res.plan_controls, res.positions
+    np.testing.assert_allclose(S[0], sc.initial_states)
+    np.testing.assert_allclose(S[1:], S[:-1] @ dyn.A.T + U @ dyn.B.T, atol=TOL)
+    np.testing.assert_allclose(P, S @ dyn.C.T, atol=1e-12)
+    assert np.all(dyn.u_lower - TOL <= U) and np.all(dyn.u_upper + TOL >= U)
+    assert np.all(sc.region.lower - TOL <= P) and np.all(sc.region.upper + TOL >= P)
+    n = sc.n_pursuers
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert np.all(np.linalg.norm(P[:, i] - P[:, j], axis=1) >= sc.collision_radius - TOL)
+    # P2's controls reproduce the trajectory as well
+    np.testing.assert_allclose(S[1:], S[:-1] @ dyn.A.T + res.controls @ dyn.B.T, atol=TOL)
+    assert max(trajectory_violations(sc, S, res.controls).values()) <= TOL
+
+
+def standing_still(sc: pn.Scenario) -> float:
+    """The objective of a fleet that stays at its start for every step."""
+    return sum(pn.expected_coverage(sc, t, sc.initial_positions) for t in range(1, sc.steps + 1))
+
+
+# ---------------------------------------------------------------------------
+# Solvers that fail on purpose
+
+
+class FinishedSolver:
+    """A solver whose solve ends with ``x`` as its iterate and no statistics (as sqpmethod's
+    does when its convexification fails after some iterations), or raises ``error``."""
+
+    def __init__(self, x: np.ndarray, error: BaseException | None = None) -> None:
+        self.io = {"x": np.array(x, dtype=float)}
+        self.error = error
+        self.calls = 0
+
+    def evaluate(self) -> None:
+        self.calls += 1
+        if self.error is not None:
+            raise self.error
+
+    def stats(self) -> dict[str, Any]:
+        raise RuntimeError("no statistics for the last solve")
+
+
+# ---------------------------------------------------------------------------
+# Normal probabilities in closed form
+
+
+def normal_cdf(x: float) -> float:
+    """The standard normal CDF, from ``math.erfc``."""
+    return 0.5 * math.erfc(-x / math.sqrt(2))
+
+
+def box_probability(mean: np.ndarray, cov: np.ndarray, region: Region) -> float:
+    """Mass of ``N(mean, cov)`` inside the box (a diagonal ``cov``: a product of 1-D ones)."""
+    assert np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
+    sd = np.sqrt(np.diag(cov))
+    return float(
+        np.prod(
+            [
+                normal_cdf((region.upper[a] - mean[a]) / sd[a])
+                - normal_cdf((region.lower[a] - mean[a]) / sd[a])
+                for a in range(mean.size)
+            ]
+        )
+    )
+
+
+def line_moments(region: Region, mean: np.ndarray, cov: np.ndarray) -> tuple[float, np.ndarray]:
+    """Mass inside Q and first moment over Q of a Gaussian supported on a line (rank 1)."""
+    s, V = np.linalg.eigh(cov)
+    assert np.all(s[:-1] <= 1e-14 * s[-1])
+    v, sd = V[:, -1], math.sqrt(s[-1])
+    lo, hi = -np.inf, np.inf  # mean + sd z v inside Q for z in [lo, hi]
+    for a in range(region.dim):
+        if abs(v[a]) > 1e-15:
+            ends = sorted(
+                [
+                    (region.lower[a] - mean[a]) / (sd * v[a]),
+                    (region.upper[a] - mean[a]) / (sd * v[a]),
+                ]
+            )
+            lo, hi = max(lo, ends[0]), min(hi, ends[1])
+    mass = normal_cdf(hi) - normal_cdf(lo)
+    pdf = (math.exp(-0.5 * lo * lo) - math.exp(-0.5 * hi * hi)) / math.sqrt(2 * math.pi)
+    return mass, mean * mass + sd * v * pdf
+
+
+def rectangle_probability(mean: np.ndarray, cov: np.ndarray, region: Region) -> float:
+    """Mass of a correlated 2-D normal inside the box, from scipy's bivariate CDF."""
+    mv = multivariate_normal(mean, cov, maxpts=10**7, abseps=1e-12, releps=1e-12)
+    lo, hi = region.lower, region.upper
+    return float(mv.cdf(hi) - mv.cdf([lo[0], hi[1]]) - mv.cdf([hi[0], lo[1]]) + mv.cdf(lo))
+
+
+def gaussian_product_integral(
+    mean: np.ndarray, cov: np.ndarray, centre: np.ndarray, prec: np.ndarray
+) -> float:
+    """Closed form of the integral over R^m of N(q; mean, cov) exp(-(q - c)^T prec (q - c) / 2)."""
+    m = mean.size
+    S = cov + np.linalg.inv(prec)
+    d = mean - centre
+    return float(
+        np.exp(-0.5 * d @ np.linalg.solve(S, d)) / np.sqrt(np.linalg.det(np.eye(m) + cov @ prec))
+    )
+
+
+# ---------------------------------------------------------------------------
+# The coverage (eq. 13) by other means
+
+
+def fine_coverage(
+    sc: pn.Scenario, t: int, position_sets: list[np.ndarray], cells: int = 1200
+) -> list[float]:
+    """The midpoint rule on ``cells x cells`` cells (h = 1/300 for fig4: at least 9 points per
+    standard deviation at t = 1) of the scipy Gaussian densities summed over targets, times
+    eq. 8 -- no code shared with the package's quadrature (2-D only)."""
+    lo, hi = sc.region.lower, sc.region.upper
+    axes = [np.linspace(lo[a], hi[a], cells + 1) for a in range(2)]
+    centres = [0.5 * (x[1:] + x[:-1]) for x in axes]
+    X, Y = np.meshgrid(*centres, indexing="ij")
+    pts = np.stack([X.ravel(), Y.ravel()], axis=-1)
+    cell = np.prod((hi - lo) / cells)
+    mu, cov = pn.target_moments(sc, t)
+    dens = sum(multivariate_normal(mu[i], cov[i]).pdf(pts) for i in range(sc.n_targets))
+    return [
+        float(dens @ joint_detection_at(pts, P, sc.lambdas, sc.f0s) * cell) for P in position_sets
+    ]
+
+
+def coverage_at_nodes(
+    nodes: np.ndarray, weights: np.ndarray, positions: np.ndarray, lams: np.ndarray, f0s: np.ndarray
+) -> np.ndarray:
+    """``H`` of many steps, eq. 8 evaluated at every node of a node list: weights ``(T, K)``,
+    positions ``(T, n, m)`` -> ``(T,)``."""
+    return np.array(
+        [
+            w @ joint_detection_at(nodes, p, lams, f0s)
+            for w, p in zip(weights, positions, strict=True)
+        ]
+    )
+
+
+def central_differences(f: Callable[[np.ndarray], Any], x: np.ndarray, eps: float) -> np.ndarray:
+    """Central differences of ``f`` at ``x``: shape ``f(x).shape + x.shape``."""
+    x = np.asarray(x, dtype=float)
+    out = []
+    for k in range(x.size):
+        e = np.zeros(x.size)
+        e[k] = eps
+        hi = np.asarray(f(x + e.reshape(x.shape)), dtype=float)
+        lo = np.asarray(f(x - e.reshape(x.shape)), dtype=float)
+        out.append((hi - lo) / (2 * eps))
+    return np.moveaxis(np.array(out), 0, -1).reshape(np.shape(f(x)) + x.shape)
+
+
+def weights_with(sc: pn.Scenario, quad: Quadrature, **options: Any) -> np.ndarray:
+    """The coverage weights of every step, their node masses made with ``options`` of
+    :func:`~pursuit_nlp.masses.gaussian_masses`."""
+    means, covs = all_target_moments(sc)
+    T1, N, m = means.shape
+    masses = gaussian_masses(
+        quad, sc.region, means.reshape(T1 * N, m), covs.reshape(T1 * N, m, m), **options
+    )
+    return aggregate_weights(masses.reshape(T1, N, quad.size), sc.aggregate)
+
+
+# ---------------------------------------------------------------------------
+# Files
+
+
+def plain_mode(folder: Path) -> int:
+    """The permission bits of a file created normally in ``folder``."""
+    probe = folder / "probe"
+    probe.write_bytes(b"")
+    mode = stat.S_IMODE(probe.stat().st_mode)
+    probe.unlink()
+    return mode
+
+
+def files_in(folder: Path) -> list[str]:
+    """The names in ``folder`` (none when it does not exist), sorted."""
+    return sorted(p.name for p in folder.iterdir()) if folder.exists() else []

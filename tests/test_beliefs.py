@@ -1,0 +1,220 @@
+"""Beliefs of closed-loop tracking (beliefs.py): the point-mass Bayes filter on the grid
+against Lemma 2 (no detections), the Kalman filter (detections everywhere) and Bayes'
+factor of a missed detection; the measurement model."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from factories import lone_target, small_dict
+
+import pursuit_nlp as pn
+from pursuit_nlp.beliefs import (
+    BeliefFilter,
+    Measurements,
+    TransitionKernel,
+    missed_detection_factor,
+    simulate_measurements,
+)
+from pursuit_nlp.targets import lemma2_moments
+
+NO_DETECTION = Measurements(np.zeros((1, 1), dtype=bool), np.full((1, 1, 2), np.nan))
+
+
+@pytest.mark.parametrize(
+    "A, B, w_mean, w_cov",
+    [
+        (
+            [[1, 0], [0, 1]],
+            [[0.1, 0], [0, 0.1]],
+            [0.5, -0.3],
+            [[2.0, 0.5], [0.5, 1.0]],
+        ),  # narrow, convolution
+        ([[1, 0], [0, 1]], [[0.1], [0.05]], [0.5], [[1.5]]),  # singular noise
+        (
+            [[0.97, 0.1], [-0.1, 0.97]],
+            [[1, 0], [0, 1]],
+            [0.05, -0.03],
+            [[0.04, 0.0], [0.0, 0.06]],
+        ),  # matrix
+    ],
+    ids=["narrow", "singular", "rotating"],
+)
+def test_belief_moments_match_lemma2_without_pursuers_near(
+    A: Any, B: Any, w_mean: Any, w_cov: Any
+) -> None:
+    sc = pn.load_scenario(lone_target(A, B, w_mean, w_cov, cells=30 if A[0][0] != 1 else 60))
+    flt = BeliefFilter(sc)
+    belief = flt.initial()
+    pos = sc.initial_positions
+    for t in range(1, 9):
+        belief = flt.update(flt.predict(belief), pos, NO_DETECTION)
+        mean, cov = flt.moments(belief)
+        mu, sigma = lemma2_moments(sc.targets[0], t)
+        np.testing.assert_allclose(mean[0], mu, atol=5e-4)
+        # grid accuracy: narrow kernels are split into quarter-cell pieces, whose own
+        # spread ((h/4)^2 / 12 per axis and step) the point masses do not carry
+        np.testing.assert_allclose(cov[0], sigma, rtol=1e-2, atol=1e-6)
+        assert belief.masses[0].sum() + belief.outside[0] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_belief_matches_kalman_filter_with_detections() -> None:
+    R = 0.04 * np.eye(2)
+    # a sensor that sees everywhere (f ~ 1): a detection each step, so the update is Kalman's
+    sc = pn.load_scenario(
+        {
+            **lone_target(
+                [[1, 0], [0, 1]],
+                [[1, 0], [0, 1]],
+                [0.1, 0.0],
+                [[0.04, 0.0], [0.0, 0.04]],
+                measurement_cov=R.tolist(),
+            ),
+            "pursuers": {
+                **small_dict()["pursuers"],
+                "sensing": {"lambda": 1e-9},
+                "list": [{"s0": [0.0, 0.0]}],
+            },
+        }
+    )
+    tg = sc.targets[0]
+    Q = tg.B @ tg.w_cov @ tg.B.T
+    rng = np.random.default_rng(3)
+    flt = BeliefFilter(sc)
+    belief = flt.initial()
+    x = tg.x0.copy()
+    mu, P = tg.x0.copy(), np.zeros((2, 2))
+    for k in range(10):
+        x = x + tg.B @ (tg.w_mean + rng.multivariate_normal(np.zeros(2), tg.w_cov))
+        z = x + rng.multivariate_normal(np.zeros(2), R)
+        # Kalman
+        mu, P = mu + tg.B @ tg.w_mean, P + Q
+        G = P @ np.linalg.inv(P + R)
+        mu, P = mu + G @ (z - mu), (np.eye(2) - G) @ P
+        # the point-mass filter
+        meas = Measurements(np.ones((1, 1), dtype=bool), z[None, None, :])
+        belief = flt.update(flt.predict(belief), sc.initial_positions, meas)
+        mean, cov = flt.moments(belief)
+        # grid accuracy, O(h^4): x0 is not a node, so the first prior is a cubic deposit,
+        # not exactly the sampled density; the filter forgets it as measurements come in
+        tol = 1e-3 if k < 9 else 1e-6
+        np.testing.assert_allclose(mean[0], mu, atol=tol)
+        np.testing.assert_allclose(cov[0], P, atol=tol)
+
+
+def test_missed_detection_lowers_belief_by_the_bayes_factor() -> None:
+    sc = pn.load_scenario(
+        {
+            **lone_target(
+                [[1, 0], [0, 1]], [[1, 0], [0, 1]], [0.0, 0.0], [[0.09, 0.0], [0.0, 0.09]], cells=40
+            ),
+            "pursuers": {
+                **small_dict()["pursuers"],
+                "sensing": {"lambda": 4.0, "f0": 0.9},
+                "list": [{"s0": [-0.2, 0.3]}],
+            },
+        }
+    )
+    flt = BeliefFilter(sc)
+    prior = flt.predict(flt.predict(flt.initial()))
+    pos = sc.initial_positions
+    post = flt.update(prior, pos, NO_DETECTION)
+    miss = missed_detection_factor(flt.quad.nodes, pos, sc.lambdas, sc.f0s)
+    evidence = float(prior.masses[0] @ miss + prior.outside[0])  # P(no detection)
+    ok = np.abs(prior.masses[0]) > 1e-12
+    np.testing.assert_allclose(
+        post.masses[0][ok] / prior.masses[0][ok], miss[ok] / evidence, rtol=1e-10
+    )
+    near = int(np.argmin(np.sum((flt.quad.nodes - pos[0]) ** 2, axis=1)))
+    assert (
+        post.masses[0][near] < 0.2 * prior.masses[0][near]
+    )  # 1 - 0.9 e^(-small) over the evidence
+    far = int(np.argmax(np.sum((flt.quad.nodes - pos[0]) ** 2, axis=1) * ok))
+    if prior.masses[0][far] > 1e-12:
+        assert post.masses[0][far] > prior.masses[0][far]  # the belief moves elsewhere
+    assert post.masses[0].sum() + post.outside[0] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_prediction_by_convolution_equals_the_transition_matrix() -> None:
+    """With A = I on the midpoint grid the kernel is one stencil (an FFT convolution); with
+    A a hair from I it is a sparse K x K matrix: while the belief is far from the faces of
+    Q (where the matrix's rows are cut exactly and the stencil is cropped), the two
+    predictions of the same belief agree to round-off, and mass is conserved."""
+    B, w_mean, w_cov = [[1, 0], [0, 1]], [0.3, -0.2], [[0.04, 0.01], [0.01, 0.02]]
+    near = 1.0 - 1e-13
+    conv = pn.load_scenario(lone_target([[1, 0], [0, 1]], B, w_mean, w_cov, cells=30))
+    mat = pn.load_scenario(lone_target([[near, 0], [0, near]], B, w_mean, w_cov, cells=30))
+    f_conv, f_mat = BeliefFilter(conv), BeliefFilter(mat)
+    assert f_conv.kernels[0].stencil is not None and f_mat.kernels[0].matrix is not None
+    a, b = f_conv.initial(), f_mat.initial()
+    np.testing.assert_array_equal(a.masses, b.masses)
+    for _ in range(2):
+        a, b = f_conv.predict(a), f_mat.predict(b)
+        np.testing.assert_allclose(a.masses, b.masses, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.outside, b.outside, rtol=0, atol=1e-12)
+        assert a.masses.sum() + a.outside[0] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_mass_that_leaves_the_region_stays_outside() -> None:
+    """A target drifting out through x = 3: its mass moves to the outside bin (mass in Q
+    and outside always add up to one), until nearly all of it is outside; a detection
+    (the measurement is explained by the mass in Q) sets the bin to zero."""
+    d = lone_target([[1, 0], [0, 1]], [[1, 0], [0, 1]], [0.5, 0.0], [[0.01, 0.0], [0.0, 0.01]])
+    d["targets"]["list"][0]["x0"] = [2.0, 0.0]
+    sc = pn.load_scenario({**d, "grid": {"cells": [30, 30]}})
+    flt = BeliefFilter(sc)
+    belief = flt.initial()
+    assert belief.outside[0] == pytest.approx(0.0, abs=1e-12)
+    for _ in range(4):
+        belief = flt.update(flt.predict(belief), sc.initial_positions, NO_DETECTION)
+        assert belief.masses[0].sum() + belief.outside[0] == pytest.approx(1.0, abs=1e-12)
+    assert belief.outside[0] > 0.98
+    seen = Measurements(np.ones((1, 1), dtype=bool), np.array([[[2.8, 0.0]]]))
+    after = flt.update(flt.predict(flt.initial()), sc.initial_positions, seen)
+    assert after.outside[0] == 0.0 and after.masses[0].sum() == pytest.approx(1.0)
+
+
+def test_measurements_follow_the_draws() -> None:
+    """Pursuer j detects target i when its uniform draw lies below f_j(||x_i - p_j||); a
+    detection measures x_i + L z (L L^T = R), a miss measures nothing (NaN)."""
+    R = [[0.04, 0.0], [0.0, 0.01]]
+    sc = pn.load_scenario(small_dict(tracking={"measurement_cov": R}))
+    truth = np.array([[0.0, 1.0], [1.5, -1.5]])
+    positions = sc.initial_positions  # (0, 1) and (0, -1)
+    f = np.exp(-0.25 * np.sum((truth[:, None] - positions[None]) ** 2, axis=-1))
+    uniform = np.array([[0.99, 0.5], [0.0, 1.0]])
+    normal = np.ones((2, 2, 2))
+    meas = simulate_measurements(sc, truth, positions, uniform, normal)
+    np.testing.assert_array_equal(meas.detected, uniform < f)
+    assert meas.detected.tolist() == [[True, False], [True, False]]
+    np.testing.assert_allclose(meas.z[0, 0], truth[0] + [0.2, 0.1])
+    assert np.all(np.isnan(meas.z[~meas.detected]))
+
+
+def test_missed_detection_factor_and_weights_of_a_belief(small: pn.Scenario) -> None:
+    flt = BeliefFilter(small)
+    nodes = flt.quad.nodes
+    pos = small.initial_positions
+    both = missed_detection_factor(nodes, pos, small.lambdas, small.f0s)
+    first = missed_detection_factor(nodes, pos, small.lambdas, small.f0s, np.array([True, False]))
+    f = [np.exp(-0.25 * np.sum((nodes - p) ** 2, axis=1)) for p in pos]
+    np.testing.assert_allclose(both, (1 - f[0]) * (1 - f[1]), rtol=1e-14)
+    np.testing.assert_allclose(first, 1 - f[0], rtol=1e-14)
+    belief = flt.predict(flt.initial())
+    np.testing.assert_allclose(flt.weights(belief), belief.masses.sum(axis=0), rtol=1e-15)
+    mean, cov = flt.moments(belief)
+    assert mean.shape == (2, 2) and cov.shape == (2, 2, 2)
+
+
+def test_one_kernel_per_distinct_target_dynamics(small: pn.Scenario) -> None:
+    """Targets that differ only in where they start share their transition kernel."""
+    d = small_dict()
+    d["targets"]["list"][1]["w_cov"] = d["targets"]["list"][0]["w_cov"]
+    d["targets"]["list"][1]["w_mean"] = d["targets"]["list"][0]["w_mean"]
+    same = BeliefFilter(pn.load_scenario(d))
+    assert same.kernels[0] is same.kernels[1]
+    assert isinstance(same.kernels[0], TransitionKernel)
+    other = BeliefFilter(small)
+    assert other.kernels[0] is not other.kernels[1]

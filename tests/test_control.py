@@ -1,0 +1,110 @@
+"""P2 (control.py): the least-effort inputs that fly a plan, pinned by a full-rank B or
+solved by OSQP, and what a P2 that fails reports."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from factories import double_integrator, redundant_inputs
+from references import PLAN_CHECKS, assert_sound
+
+import pursuit_nlp as pn
+from pursuit_nlp.constraints import TOL
+from pursuit_nlp.control import RESIDUAL_TOL, synthesize_controls
+
+
+def test_p2_agrees_with_the_planner_inputs(fig4_runs: dict) -> None:
+    for res in fig4_runs.values():
+        assert res.control_found
+        assert res.control_residual < 1e-8
+        np.testing.assert_allclose(res.controls, res.plan_controls, atol=1e-7)
+
+
+def test_p2_pinned_inputs_equal_the_qp_solution(fig4: pn.Scenario, fig4_runs: dict) -> None:
+    """B has full column rank (fig4; a double integrator too), so P2's constraints pin the
+    inputs: taken directly they equal OSQP's solution of the QP to 1e-8, with a residual
+    that OSQP's tolerances cannot reach."""
+    for sc, states in (
+        (fig4, fig4_runs["greedy", "ipopt"].states),
+        (pn.load_scenario(double_integrator(steps=8)), None),
+    ):
+        if states is None:
+            states = pn.solve(sc).states
+        pinned = synthesize_controls(sc, states)
+        solved = synthesize_controls(sc, states, qp=True)
+        assert pinned.osqp_status == "unique" and solved.osqp_status != "unique"
+        assert pinned.found and solved.found
+        np.testing.assert_allclose(pinned.controls, solved.controls, rtol=0, atol=1e-8)
+        assert pinned.residual <= 1e-12
+
+
+def test_p2_with_redundant_inputs_solves_the_qp_for_least_effort() -> None:
+    """Three inputs acting on a 2-D position (B 2 x 3, rank 2): many inputs fly the plan,
+    so OSQP's QP picks the least-effort one; it reproduces the plan and costs no more
+    effort than the planner's own inputs, by a margin (the planner does not minimise it)."""
+    sc = pn.load_scenario(redundant_inputs(steps=6))
+    res = pn.solve(sc)
+    assert res.success and res.control_found and res.control_residual < 1e-8
+    n = sc.n_pursuers
+    plan_effort = np.linalg.norm(res.plan_controls.transpose(1, 0, 2).reshape(n, -1), axis=1)
+    effort = np.linalg.norm(res.controls.transpose(1, 0, 2).reshape(n, -1), axis=1)
+    assert np.all(effort <= plan_effort + 1e-9) and np.any(effort < plan_effort - 1e-3)
+    p2 = synthesize_controls(sc, res.states, guess=res.plan_controls)
+    np.testing.assert_allclose(p2.effort, effort, rtol=1e-9)
+    assert p2.osqp_status == "solved" and p2.residual <= RESIDUAL_TOL
+
+
+@pytest.fixture(scope="module")
+def redundant() -> tuple[pn.Scenario, pn.RunResult]:
+    sc = pn.load_scenario(redundant_inputs(steps=3))
+    return sc, pn.solve(sc)
+
+
+def test_p2_stopped_by_its_iteration_limit_is_reported_and_the_plan_is_kept(
+    redundant: tuple[pn.Scenario, pn.RunResult],
+) -> None:
+    """OSQP stopped after one iteration: P2 is not solved (``found`` False, the residual
+    says by how much), and a result that holds those controls is not a success, yet its
+    planned trajectory and inputs (``plan_controls``) stay feasible; ``verify`` flags the
+    controls only."""
+    sc, res = redundant
+    p2 = synthesize_controls(sc, res.states, max_iter=1)
+    assert not p2.found and p2.residual > RESIDUAL_TOL
+    assert "max" in p2.osqp_status.lower() and "iter" in p2.osqp_status.lower()
+    failed = dataclasses.replace(
+        res, controls=p2.controls, control_found=p2.found, control_residual=p2.residual
+    )
+    assert not failed.success and failed.failed_steps == []
+    v = pn.verify(sc, failed)
+    assert all(v[k] <= TOL for k in PLAN_CHECKS), v
+    assert v["control_dynamics"] > TOL and max(v.values()) > TOL
+    assert_sound(sc, res)  # the run itself is sound
+
+
+def test_p2_of_states_that_no_input_can_fly_is_infeasible(
+    redundant: tuple[pn.Scenario, pn.RunResult],
+) -> None:
+    """A state moved 1 away from where any input in U can take it: OSQP finds the QP
+    primal infeasible; the residual is what the clipped inputs leave (at least the part of
+    the jump that no input reaches)."""
+    sc, res = redundant
+    states = res.states.copy()
+    states[2, 0, 0] += 1.0  # B u moves at most 0.15 a step
+    p2 = synthesize_controls(sc, states)
+    assert not p2.found and p2.osqp_status == "primal infeasible"
+    assert p2.residual >= 1.0 - 0.15 - 1e-9
+    assert p2.controls.shape == (3, 2, 3)
+    ok = synthesize_controls(sc, res.states)
+    assert ok.found and ok.residual <= RESIDUAL_TOL
+
+
+def test_pinned_inputs_outside_the_bounds_go_to_the_qp() -> None:
+    """A full-rank B whose pinned inputs leave U (the plan is not flyable): not 'unique',
+    OSQP is asked, and P2 is not found."""
+    sc = pn.load_scenario(double_integrator(n=2, steps=3))
+    states = pn.solve(sc).states.copy()
+    states[1, 0, 2] += 5.0  # a velocity jump of 5 in one step needs an input of 25
+    p2 = synthesize_controls(sc, states)
+    assert p2.osqp_status != "unique" and not p2.found
