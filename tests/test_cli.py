@@ -823,3 +823,144 @@ def test_experiments_write_their_figures(tmp_path):
         "fig7_lambda_sweep.png",
         "fig8_control_effort.png",
     ]
+
+
+# ---------------------------------------------------------------------------
+# flags that cannot work together, paths that would lose data
+
+
+def _one_error(done: subprocess.CompletedProcess[str], needle: str) -> None:
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2, done.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["solve", "SC", "--animate", "--no-plots"], "--animate: makes a figure"),
+        (
+            ["solve", "SC", "--strategy", "receding"],
+            "--horizon: is required with --strategy receding",
+        ),
+        (
+            ["solve", "SC", "--strategy", "greedy", "--horizon", "3"],
+            "--horizon: is used by the receding",
+        ),
+        (
+            ["simulate", "SC", "--dask", "notanaddress"],
+            "--dask: 'notanaddress' is not a scheduler address",
+        ),
+        (
+            ["simulate", "SC", "--dask", "tcp://localhost:8786", "--workers", "2"],
+            "--workers: not used with --dask",
+        ),
+        (["simulate", "SC", "--workers", "4096"], "--workers: at most"),
+        (["simulate", "SC", "--runs", "100000000"], "--runs: at most"),
+        (["simulate", "SC", "--seed", "-1"], "--seed: must be at least 0"),
+    ],
+)
+def test_flags_that_cannot_work_are_one_line_and_write_nothing(
+    tmp_path: Path, argv: list[str], needle: str
+) -> None:
+    scenario = write_scenario(tmp_path, tiny())
+    out = tmp_path / "out"
+    done = run(*[str(scenario) if a == "SC" else a for a in argv], "-o", out)
+    _one_error(done, needle)
+    assert files_in(tmp_path) == ["tiny.yaml"]
+
+
+def test_solve_refuses_to_overwrite_its_own_scenario(tmp_path: Path) -> None:
+    scenario = write_scenario(tmp_path, tiny(), name="result.json")
+    before = scenario.read_bytes()
+    _one_error(
+        run("solve", scenario, "-o", tmp_path), "result.json there is the scenario file itself"
+    )
+    assert scenario.read_bytes() == before
+
+
+def test_simulate_keeps_an_episodes_folder_it_did_not_write(tmp_path: Path) -> None:
+    scenario = write_scenario(tmp_path, tiny())
+    mine = tmp_path / "out" / "episodes" / "notes.txt"
+    mine.parent.mkdir(parents=True)
+    mine.write_text("keep me")
+    _one_error(
+        run("simulate", scenario, "--runs", "1", "-o", tmp_path / "out"), "simulate did not write"
+    )
+    assert mine.read_text() == "keep me"
+
+
+def test_an_output_folder_without_permission_is_one_line(tmp_path: Path) -> None:
+    if os.geteuid() == 0:
+        pytest.skip("root may write anywhere")
+    scenario = write_scenario(tmp_path, tiny())
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    try:
+        _one_error(run("solve", scenario, "-o", locked / "out"), "permission denied")
+    finally:
+        locked.chmod(0o700)
+
+
+def test_an_output_name_too_long_for_the_file_system_is_one_line(tmp_path: Path) -> None:
+    scenario = write_scenario(tmp_path, tiny())
+    done = run("solve", scenario, "--no-plots", "-o", tmp_path / ("x" * 250))
+    _one_error(done, "cannot write the outputs")
+    assert files_in(tmp_path) == ["tiny.yaml"]
+
+
+def test_a_scenario_name_too_long_is_refused_by_validate(tmp_path: Path) -> None:
+    scenario = write_scenario(tmp_path, tiny(name="n" * 250))
+    _one_error(run("validate", scenario), "name: has 250 characters; at most 100")
+
+
+def test_a_file_name_that_is_not_utf8_is_printed_escaped(tmp_path: Path) -> None:
+    name = os.fsdecode(b"sc\xff.yaml")
+    (tmp_path / name).write_text(yaml.safe_dump(tiny(name="odd")))
+    done = subprocess.run(
+        [sys.executable, "-m", "pursuit_nlp", "validate", name],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        errors="backslashreplace",
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("ok: sc") and "odd" in done.stdout
+
+
+def test_a_reader_that_stops_early_ends_the_command_quietly(tmp_path: Path) -> None:
+    scenario = write_scenario(tmp_path, tiny())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pursuit_nlp", "examples"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stdout is not None
+    proc.stdout.close()  # `| head -0`
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 141 and b"Traceback" not in err, err
+    done = subprocess.run(
+        f"{sys.executable} -m pursuit_nlp validate {scenario} | head -c 0",
+        shell=True,
+        capture_output=True,
+        text=True,
+    )
+    assert "Traceback" not in done.stderr and "BrokenPipe" not in done.stderr
+
+
+def test_version_names_the_solvers(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for word in ("pursuit-nlp", "CasADi", "IPOPT", "OSQP", "NumPy", "Python"):
+        assert word in out
+
+
+def test_verbose_shows_the_solvers_own_log(tmp_path: Path) -> None:
+    scenario = write_scenario(tmp_path, tiny(planner={"solver": "ipopt"}))
+    done = run("solve", scenario, "--no-plots", "-q", "--verbose", "-o", tmp_path / "out")
+    assert done.returncode == 0, done.stderr
+    assert "This is Ipopt version" in done.stdout and "iter    objective" in done.stdout
+    quiet = run("solve", scenario, "--no-plots", "-q", "-o", tmp_path / "out2")
+    assert "Ipopt" not in quiet.stdout
