@@ -36,7 +36,13 @@ Mass outside Q: mass the kernel carries out of Q goes to the outside bin and sta
 there (absorbing: a target that leaves Q is not followed back in).  The outside bin is
 not observed: a missed detection leaves it unchanged (likelihood 1) and a detection
 gives it likelihood 0 (the measurement is explained by the mass in Q).  The belief's
-mean and covariance are those of the mass in Q, renormalised.
+mean and covariance are those of the mass in Q, renormalised; a belief with no mass left
+in Q has neither (NaN), and its tracking error is not counted.
+
+Beliefs are distributions at every step (:meth:`BeliefFilter.check`): masses >= 0 (the
+node masses are nonnegative by construction, and products, sums and normalisations keep
+them so), the mass in Q plus the outside bin equal to 1, and the mean of the mass in Q
+inside Q (a convex combination of nodes).
 """
 
 from __future__ import annotations
@@ -46,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
+from .exceptions import InvariantError
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
 from .scenario import Grid, Region, Scenario, Target
@@ -223,7 +230,7 @@ class BeliefFilter:
         sc = self.scenario
         x0 = np.array([tg.x0 for tg in sc.targets], dtype=float)
         masses = gaussian_masses(self.quad, sc.region, x0, np.zeros((sc.n_targets, sc.dim, sc.dim)))
-        return Belief(masses, 1.0 - masses.sum(axis=1))
+        return Belief(masses, np.maximum(1.0 - masses.sum(axis=1), 0.0))
 
     def _batch(self) -> None:
         """Spectra of the stencils, padded to one common size, for a batched FFT convolution."""
@@ -246,8 +253,11 @@ class BeliefFilter:
         for i, (k, b) in enumerate(zip(self.kernels, belief.masses, strict=True)):
             if k.stencil is None:
                 new[i] = k.predict(b)
+        # the FFT's round-off (1e-17) is the only way a convolution of nonnegative masses
+        # with a nonnegative stencil dips below zero
+        np.maximum(new, 0.0, out=new)
         lost = belief.masses.sum(axis=1) - new.sum(axis=1)
-        return Belief(new, belief.outside + lost)
+        return Belief(new, np.maximum(belief.outside + lost, 0.0))
 
     def update(self, belief: Belief, positions: np.ndarray, meas: Measurements) -> Belief:
         """Bayes' rule with the detections *and* the missed detections of one step.
@@ -280,23 +290,42 @@ class BeliefFilter:
             Z = b.sum()
             if Z > 1e-300:
                 out.masses[i], out.outside[i] = b / Z, 0.0
-            else:  # the belief had no mass where the target was seen: restart from the measurements
+            else:  # no mass where the target was seen: restart from the measurements
                 zs = meas.z[i, det]
                 init = gaussian_masses(
                     self.quad, sc.region, zs.mean(axis=0)[None], (self.R / det.sum())[None]
                 )[0]
-                out.masses[i], out.outside[i] = init / max(init.sum(), 1e-300), 0.0
+                # N(mean z, R / detections), its mass beyond Q (z may lie outside) booked there
+                out.masses[i], out.outside[i] = init, max(1.0 - init.sum(), 0.0)
         return out
 
     def moments(self, belief: Belief) -> tuple[np.ndarray, np.ndarray]:
-        """Means ``(N, m)`` and covariances ``(N, m, m)`` of the mass in Q (renormalised)."""
+        """Means ``(N, m)`` and covariances ``(N, m, m)`` of the mass in Q (renormalised;
+        NaN for a belief with no mass in Q)."""
         nodes = self.quad.nodes
         tot = belief.masses.sum(axis=1)
-        safe = np.where(np.abs(tot) > 1e-300, tot, 1.0)
+        safe = np.where(tot > 0.0, tot, np.nan)
         mean = belief.masses @ nodes / safe[:, None]
-        diff = nodes[None] - mean[:, None]  # (N, K, m)
+        diff = nodes[None] - np.nan_to_num(mean)[:, None]  # (N, K, m)
         cov = np.einsum("nk,nka,nkb->nab", belief.masses, diff, diff) / safe[:, None, None]
         return mean, cov
+
+    def check(self, belief: Belief, mean: np.ndarray, tol: float = 1e-12) -> None:
+        """Raise :class:`~pursuit_nlp.exceptions.InvariantError` unless every belief is a
+        distribution: masses >= 0, mass in Q plus outside equal to 1 (to ``tol``), and the
+        ``mean`` of the mass in Q (from :meth:`moments`) inside Q, or NaN when there is none."""
+        region = self.scenario.region
+        for i, (b, out, mu) in enumerate(zip(belief.masses, belief.outside, mean, strict=True)):
+            total = b.sum() + out
+            if not (np.all(b >= 0.0) and out >= 0.0):
+                raise InvariantError(
+                    f"target {i}: a negative belief mass ({min(b.min(), out):.3g})"
+                )
+            if not abs(total - 1.0) <= tol:
+                raise InvariantError(f"target {i}: the belief sums to {total!r}, not 1")
+            inside = np.all((mu >= region.lower) & (mu <= region.upper))
+            if not (inside if b.sum() > 0.0 else np.all(np.isnan(mu))):
+                raise InvariantError(f"target {i}: the belief mean {mu} is not inside Q")
 
     def weights(self, belief: Belief) -> np.ndarray:
         """Coverage weights ``(K,)`` of one step from the beliefs (the scenario's ``aggregate``)."""

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .episodes import Episode, EpisodeRunner
-from .scenario import Scenario
+from .scenario import Region, Scenario
 
 __all__ = ["MAX_CAMPAIGN_BYTES", "MODES", "Campaign", "max_runs", "run_campaign"]
 
@@ -48,7 +48,8 @@ def max_runs(scenario: Scenario) -> int:
 
 @dataclass
 class Campaign:
-    """The episodes of one campaign, in episode order, and how long they took."""
+    """The episodes of one campaign, in episode order, and how long they took; ``region``
+    is the scenario's Q (the writer checks every belief mean against it)."""
 
     scenario: str
     mode: str
@@ -57,6 +58,7 @@ class Campaign:
     wall_s: float
     workers: int
     backend: str
+    region: Region | None = None
 
     @property
     def runs(self) -> int:
@@ -212,7 +214,8 @@ def run_campaign(
         backend, used = "pool", workers
         _run_pool(scenario, key, [(e, mode, seed) for e in range(runs)], workers, done)
     episodes = [results[e] for e in range(runs)]
-    return Campaign(scenario.name, mode, seed, episodes, time.perf_counter() - t0, used, backend)
+    wall = time.perf_counter() - t0
+    return Campaign(scenario.name, mode, seed, episodes, wall, used, backend, scenario.region)
 
 
 def _run_dask(

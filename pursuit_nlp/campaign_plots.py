@@ -16,7 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .campaign import Campaign
-from .metrics import per_step_band
+from .metrics import per_step_band, tracking_errors
 from .plotting import new_axes, save_figure
 
 __all__ = [
@@ -31,8 +31,9 @@ __all__ = [
 def _band(ax: Axes, label: str, values: np.ndarray, positive: bool = False) -> None:
     band = per_step_band(values, positive=positive)
     steps = np.arange(1, values.shape[1] + 1)
-    (line,) = ax.plot(steps, band["mean"], label=label)
-    ax.fill_between(steps, band["low"], band["high"], color=line.get_color(), alpha=0.25, lw=0)
+    mean, low, high = (np.array(band[k], dtype=float) for k in ("mean", "low", "high"))
+    (line,) = ax.plot(steps, mean, label=label)
+    ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.25, lw=0)
 
 
 def _detected(c: Campaign) -> np.ndarray:
@@ -75,8 +76,7 @@ def plot_tracking_error(campaigns: Sequence[Campaign], ax: Axes | None = None) -
     with a 95 % band that stays positive (the error's own support)."""
     ax = new_axes(ax, (6.4, 4.0))
     for c in campaigns:
-        errors = np.stack([e.tracking_error.mean(axis=1) for e in c.episodes])
-        _band(ax, f"{c.mode} loop ({c.runs} runs)", errors, positive=True)
+        _band(ax, f"{c.mode} loop ({c.runs} runs)", tracking_errors(c), positive=True)
     ax.set(xlabel="step", ylabel="||belief mean - target||", title="Tracking error (95 % band)")
     ax.set_ylim(bottom=0)
     ax.legend()

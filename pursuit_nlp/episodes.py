@@ -61,9 +61,9 @@ class Episode:
     truth : (T+1, N, m) true target positions
     detected : (T, N) bool, at least one pursuer detected target ``i`` at step ``t``
     detections : (T, N) number of pursuers that detected it
-    belief_mean : (T, N, m) posterior mean of each belief (mass in Q)
+    belief_mean : (T, N, m) posterior mean of each belief (mass in Q; NaN when it has none)
     belief_inside : (T, N) posterior mass in Q
-    tracking_error : (T, N) ``||belief mean - true position||``
+    tracking_error : (T, N) ``||belief mean - true position||`` (NaN with the mean)
     """
 
     mode: str
@@ -181,6 +181,7 @@ class EpisodeRunner:
             detected[t] = meas.detected.any(axis=1)
             count[t] = meas.detected.sum(axis=1)
             means[t], _ = flt.moments(belief)
+            flt.check(belief, means[t])  # a broken belief is a bug, never an episode to keep
             inside[t] = belief.masses.sum(axis=1)
         if open_states is None:
             solve_s += self.stepper.solve_s

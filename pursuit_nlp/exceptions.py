@@ -9,13 +9,17 @@ that a caller can catch the package's errors without catching everybody else's.
     ``targets.list[4].w_cov: not positive semidefinite (eigenvalues -2.52, 9.52)``.
     ``ResultError`` -- a result file does not match what it claims to be.
 
+``InvariantError`` (a :class:`RuntimeError`, not a ``PursuitError``) -- one of the package's
+own promises failed (a belief that is not a distribution, say): a bug, never the user's
+input; the command line reports it as an internal error and writes nothing.
+
 A solver that does not converge is *not* an exception: it is a status on the
 result (see :mod:`pursuit_nlp.status`) and a :class:`SolverWarning`.
 """
 
 from __future__ import annotations
 
-__all__ = ["PursuitError", "ResultError", "ScenarioError", "SolverWarning"]
+__all__ = ["InvariantError", "PursuitError", "ResultError", "ScenarioError", "SolverWarning"]
 
 
 class PursuitError(Exception):
@@ -42,6 +46,10 @@ class ScenarioError(PursuitError, ValueError):
 
 class ResultError(PursuitError, ValueError):
     """A result file that cannot be read back, or that contradicts its scenario."""
+
+
+class InvariantError(RuntimeError):
+    """A promise of the package does not hold for what it computed; the message says which."""
 
 
 class SolverWarning(UserWarning):

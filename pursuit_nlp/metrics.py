@@ -17,7 +17,7 @@ import numpy as np
 from . import status as st
 from .campaign import Campaign
 
-__all__ = ["campaign_metrics", "paired_difference", "per_step_band"]
+__all__ = ["campaign_metrics", "paired_difference", "per_step_band", "tracking_errors"]
 
 _Z95 = 1.959963984540054
 
@@ -36,23 +36,48 @@ def _mean_ci(x: np.ndarray) -> tuple[float, list[float]]:
 _BOOTSTRAP = 1000
 
 
+def _nanmean(x: np.ndarray, axis: int) -> np.ndarray:
+    """The mean of what is known (NaN where nothing is), without numpy's empty-slice warning."""
+    known = ~np.isnan(x)
+    count = known.sum(axis=axis)
+    total = np.where(known, x, 0.0).sum(axis=axis)
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def _listed(x: np.ndarray) -> list[float | None]:
+    """For JSON: NaN (nothing known) as null."""
+    return [None if math.isnan(v) else float(v) for v in x]
+
+
+def tracking_errors(c: Campaign) -> np.ndarray:
+    """``(runs, T)``: each episode's tracking error per step, the mean over the targets whose
+    belief has mass in Q (NaN at a step where none has)."""
+    return np.stack([_nanmean(e.tracking_error, axis=1) for e in c.episodes])
+
+
 def per_step_band(values: np.ndarray, positive: bool = False) -> dict[str, list[float]]:
     """Mean and 95 % band per step of ``values`` ``(runs, T)``.
 
     The band is the normal interval of the mean; for a nonnegative quantity
     (``positive``, such as a distance) it is the bootstrap percentile interval of the mean
     over episodes, which stays within the quantity's support where the normal one can
-    reach below zero on skewed values.
+    reach below zero on skewed values.  A nonnegative quantity may be unknown (NaN) in some
+    episodes: its means are over the episodes where it is known.
     """
-    mean = values.mean(axis=0)
     runs = values.shape[0]
+    if positive:
+        mean = _nanmean(values, axis=0)
+        if runs < 2:
+            return {"mean": mean.tolist(), "low": mean.tolist(), "high": mean.tolist()}
+        picks = np.random.default_rng(0).integers(0, runs, size=(_BOOTSTRAP, runs))
+        means = _nanmean(values[picks], axis=1)  # (resamples, T)
+        known = ~np.isnan(mean)
+        low, high = np.full_like(mean, np.nan), np.full_like(mean, np.nan)
+        low[known], high[known] = np.nanpercentile(means[:, known], [2.5, 97.5], axis=0)
+        return {"mean": _listed(mean), "low": _listed(low), "high": _listed(high)}
+    mean = values.mean(axis=0)
     if runs < 2:
         return {"mean": mean.tolist(), "low": mean.tolist(), "high": mean.tolist()}
-    if positive:
-        picks = np.random.default_rng(0).integers(0, runs, size=(_BOOTSTRAP, runs))
-        means = values[picks].mean(axis=1)  # (resamples, T)
-        low, high = np.percentile(means, [2.5, 97.5], axis=0)
-        return {"mean": mean.tolist(), "low": low.tolist(), "high": high.tolist()}
     half = _Z95 * values.std(axis=0, ddof=1) / math.sqrt(runs)
     return {"mean": mean.tolist(), "low": (mean - half).tolist(), "high": (mean + half).tolist()}
 
@@ -62,9 +87,11 @@ def campaign_metrics(c: Campaign) -> dict[str, Any]:
     frac = c.detected_fractions
     mean, ci = _mean_ci(frac)
     det = np.stack([e.detected.mean(axis=1) for e in c.episodes])  # (runs, T)
-    err = np.stack([e.tracking_error.mean(axis=1) for e in c.episodes])  # (runs, T)
+    err = tracking_errors(c)  # (runs, T)
     first = np.concatenate([e.first_detection for e in c.episodes])
-    err_mean, err_ci = _mean_ci(err.mean(axis=1))
+    per_run = _nanmean(err, axis=1)
+    known = per_run[~np.isnan(per_run)]
+    err_mean, err_ci = _mean_ci(known) if known.size else (None, None)
     seen = first[~np.isnan(first)]
     statuses = [s for e in c.episodes for s in e.status]
     return {

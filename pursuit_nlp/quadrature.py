@@ -15,6 +15,7 @@ outermost nodes of each axis), which cancel its ``O(h^2)`` error at the faces of
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -23,7 +24,7 @@ import numpy as np
 from .scenario import Grid, Region
 from .values import Value
 
-__all__ = ["Quadrature", "integration_grid"]
+__all__ = ["Quadrature", "integration_grid", "rule_cell"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,3 +103,12 @@ def integration_grid(region: Region, grid: Grid) -> Quadrature:
         weights.append(w)
         widths.append(h)
     return Quadrature(tuple(axes), tuple(weights), np.array(widths))
+
+
+@functools.lru_cache(maxsize=8)
+def rule_cell(per_cell: int) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (in cells) and weights (summing to 1) of the rule's nodes within a cell."""
+    if per_cell == 1:
+        return np.array([0.5]), np.array([1.0])
+    x, w = np.polynomial.legendre.leggauss(per_cell)
+    return 0.5 * (x + 1.0), 0.5 * w

@@ -83,10 +83,11 @@ def simulate_summary(
     lines = []
     for m in metrics:
         lo, hi = m["detected_fraction_ci95"]
+        err = m["tracking_error_mean"]  # None when no belief kept any mass in Q
         lines.append(
             f"{m['mode']:>6} loop: {m['runs']} runs, detected {m['detected_fraction_mean']:.3f} "
             f"[{lo:.3f}, {hi:.3f}] of target-steps, tracking error "
-            f"{m['tracking_error_mean']:.3f}, {m['episodes_per_second']:.2f} episodes/s"
+            f"{'n/a' if err is None else f'{err:.3f}'}, {m['episodes_per_second']:.2f} episodes/s"
         )
     if paired is not None:
         lo, hi = paired["detected_fraction_difference_ci95"]

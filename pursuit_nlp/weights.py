@@ -22,11 +22,12 @@ def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
     """Combine per-target node masses ``(..., N, K)`` into the coverage weights ``(..., K)``.
 
     ``sum`` is Boole's bound (eqs. 11-12); ``union`` is the probability that at
-    least one target lies in the node's cell, ``1 - prod_i (1 - m_i)``.
+    least one target lies in the node's cell, ``1 - prod_i (1 - m_i)``, which the node
+    masses make a probability: each lies in [0, 1] (:mod:`pursuit_nlp.masses`).
     """
     if aggregate == "sum":
         return masses.sum(axis=-2)
-    return 1.0 - np.prod(1.0 - np.minimum(masses, 1.0), axis=-2)
+    return 1.0 - np.prod(1.0 - masses, axis=-2)
 
 
 def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:

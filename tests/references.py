@@ -9,6 +9,7 @@ against inclusion-exclusion), and eq. 17 from
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import stat
@@ -19,7 +20,8 @@ from typing import Any
 
 import numpy as np
 import pytest
-from scipy.stats import multivariate_normal
+from scipy import integrate
+from scipy.stats import multivariate_normal, norm
 
 import pursuit_nlp as pn
 from pursuit_nlp.constraints import TOL, trajectory_violations
@@ -292,3 +294,81 @@ def plain_mode(folder: Path) -> int:
 def files_in(folder: Path) -> list[str]:
     """The names in ``folder`` (none when it does not exist), sorted."""
     return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
+
+
+# ---------------------------------------------------------------------------
+# exact probabilities of a Gaussian in a box, for any PSD covariance in 1-3 D
+
+
+def _factor(cov: np.ndarray, tol: float = 1e-13) -> np.ndarray:
+    s, V = np.linalg.eigh(cov)
+    keep = s > tol * max(float(s.max(initial=0.0)), 1e-300)
+    return V[:, keep] * np.sqrt(s[keep])
+
+
+def _z_interval(
+    c0: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[float, float]:
+    """``{z : lo <= c0 + a z <= hi}`` for a scalar ``z``."""
+    zl, zh = -np.inf, np.inf
+    for c, s, low, high in zip(c0, a, lo, hi, strict=True):
+        if abs(s) < 1e-300:
+            if c < low or c > high:
+                return 1.0, 0.0
+            continue
+        e1, e2 = (low - c) / s, (high - c) / s
+        zl, zh = max(zl, min(e1, e2)), min(zh, max(e1, e2))
+    return zl, zh
+
+
+def _standard_mass(zl: float, zh: float) -> float:
+    if zh <= zl:
+        return 0.0
+    return float(norm.cdf(zh) - norm.cdf(zl)) if zl < 0 else float(norm.sf(zl) - norm.sf(zh))
+
+
+def exact_box_probability(
+    mean: np.ndarray, cov: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> float:
+    """``P(X in [lo, hi])`` for ``X ~ N(mean, cov)``, any PSD ``cov`` in 1-3 D, independently
+    of the package: the box as a polytope in the covariance's own coordinates ``mean + L z``;
+    rank 0 an indicator, rank 1 an interval of ``z`` (normal CDFs), rank 2 adaptive
+    quadrature over ``z_1`` of the interval of ``z_2`` (break points where its ends change
+    face), full rank 3 scipy's trivariate CDF by inclusion-exclusion over the corners."""
+    mean, lo, hi = (np.asarray(x, dtype=float) for x in (mean, lo, hi))
+    L = _factor(np.asarray(cov, dtype=float))
+    r = L.shape[1]
+    if r == 0:
+        return float(np.all((mean >= lo) & (mean <= hi)))
+    if r == 1:
+        return _standard_mass(*_z_interval(mean, L[:, 0], lo, hi))
+    if r == 3:
+        mv = multivariate_normal(mean, L @ L.T, maxpts=10**7, abseps=1e-13, releps=1e-12)
+        total = 0.0
+        for corner in itertools.product((0, 1), repeat=3):
+            point = np.where(np.array(corner) == 1, hi, lo)
+            total += (-1) ** (3 - sum(corner)) * float(mv.cdf(point))
+        return total
+    a, b = L[:, 0], L[:, 1]
+
+    def inner(u: float) -> float:
+        return float(norm.pdf(u)) * _standard_mass(*_z_interval(mean + a * u, b, lo, hi))
+
+    breaks = set()
+    for i in range(mean.size):  # u where the inner interval's end moves to another face
+        for fi in (lo[i], hi[i]):
+            if abs(b[i]) < 1e-300 and abs(a[i]) > 1e-300:
+                breaks.add((fi - mean[i]) / a[i])
+            for j in range(i + 1, mean.size):
+                for fj in (lo[j], hi[j]):
+                    if abs(b[i]) > 1e-300 and abs(b[j]) > 1e-300:
+                        den = a[i] / b[i] - a[j] / b[j]
+                        if abs(den) > 1e-300:
+                            breaks.add(((fi - mean[i]) / b[i] - (fj - mean[j]) / b[j]) / den)
+    edges = [-9.0, *sorted(u for u in breaks if -9.0 < u < 9.0), 9.0]
+    return float(
+        sum(
+            integrate.quad(inner, e0, e1, epsabs=1e-14, epsrel=1e-12, limit=400)[0]
+            for e0, e1 in itertools.pairwise(edges)
+        )
+    )

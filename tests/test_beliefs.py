@@ -48,16 +48,33 @@ def test_belief_moments_match_lemma2_without_pursuers_near(
     sc = pn.load_scenario(lone_target(A, B, w_mean, w_cov, cells=30 if A[0][0] != 1 else 60))
     flt = BeliefFilter(sc)
     belief = flt.initial()
+    # x0 is known, but a nonnegative deposit of a point between nodes cannot keep a zero
+    # variance: the linear deposit's, delta (1 - delta) h^2 per axis, with delta the
+    # point's offset in cells from the node below
+    h = flt.quad.cell_width
+    first = np.array([ax[0] for ax in flt.quad.axes])
+    offset = (np.asarray(sc.targets[0].x0) - first) / h % 1.0
+    _, cov0 = flt.moments(belief)
+    np.testing.assert_allclose(np.diag(cov0[0]), offset * (1 - offset) * h**2, atol=1e-12)
+    A_ = np.asarray(A, dtype=float)
     pos = sc.initial_positions
     for t in range(1, 9):
         belief = flt.update(flt.predict(belief), pos, NO_DETECTION)
         mean, cov = flt.moments(belief)
         mu, sigma = lemma2_moments(sc.targets[0], t)
         np.testing.assert_allclose(mean[0], mu, atol=5e-4)
-        # grid accuracy: narrow kernels are split into quarter-cell pieces, whose own
-        # spread ((h/4)^2 / 12 per axis and step) the point masses do not carry
-        np.testing.assert_allclose(cov[0], sigma, rtol=1e-2, atol=1e-6)
+        At = np.linalg.matrix_power(A_, t)
+        carried = sigma + At @ cov0[0] @ At.T  # Lemma 2 from the deposited start
+        excess = np.diag(cov[0] - carried)
+        if np.linalg.matrix_rank(np.asarray(B, dtype=float)) == sc.dim:
+            # resolved kernels keep their variance: the deposit's start is all there is
+            np.testing.assert_allclose(cov[0], carried, rtol=1e-3 * t, atol=1e-6)
+        else:
+            # a line density is a point on every cross line: each step adds at most the
+            # linear deposit's variance, h^2 / 4 per axis, and never takes any away
+            assert np.all(excess >= -1e-9) and np.all(excess <= t * h**2 / 4)
         assert belief.masses[0].sum() + belief.outside[0] == pytest.approx(1.0, abs=1e-12)
+        assert belief.masses.min() >= 0.0
 
 
 def test_belief_matches_kalman_filter_with_detections() -> None:
@@ -85,7 +102,9 @@ def test_belief_matches_kalman_filter_with_detections() -> None:
     flt = BeliefFilter(sc)
     belief = flt.initial()
     x = tg.x0.copy()
-    mu, P = tg.x0.copy(), np.zeros((2, 2))
+    # the Kalman filter starts where the grid's does: x0 deposited on the nodes around it
+    # has x0's mean and the linear deposit's variance
+    mu, P = (v[0] for v in flt.moments(belief))
     for k in range(10):
         x = x + tg.B @ (tg.w_mean + rng.multivariate_normal(np.zeros(2), tg.w_cov))
         z = x + rng.multivariate_normal(np.zeros(2), R)
@@ -97,8 +116,7 @@ def test_belief_matches_kalman_filter_with_detections() -> None:
         meas = Measurements(np.ones((1, 1), dtype=bool), z[None, None, :])
         belief = flt.update(flt.predict(belief), sc.initial_positions, meas)
         mean, cov = flt.moments(belief)
-        # grid accuracy, O(h^4): x0 is not a node, so the first prior is a cubic deposit,
-        # not exactly the sampled density; the filter forgets it as measurements come in
+        # grid accuracy: the deposited start is Gaussian in its moments only
         tol = 1e-3 if k < 9 else 1e-6
         np.testing.assert_allclose(mean[0], mu, atol=tol)
         np.testing.assert_allclose(cov[0], P, atol=tol)

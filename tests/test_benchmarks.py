@@ -126,17 +126,19 @@ def test_solver_floor_toy_is_solved_alike_by_both_solvers() -> None:
     assert its["ipopt"] > its["sqpmethod"] >= 1
 
 
-def test_accuracy_study_shows_the_face_error_that_the_pieces_remove() -> None:
-    """``benchmarks.accuracy``'s first table, on a coarser reference (1500^2): a density of
-    one cell standing on a face errs by more than 1e-3 with the node values and by less
-    than 1e-4 with the pieces; five standard deviations in, both are within 1e-4."""
-    from benchmarks.accuracy import face_errors
+@pytest.mark.parametrize("which", ["fig4", "table1"])
+def test_the_objective_is_close_to_a_fine_reference_at_every_step(which: str) -> None:
+    """``benchmarks.accuracy``'s first table at the scenarios' lambda, on a coarser reference
+    (3-point Gauss-Legendre on 150^2 cells, which agrees with 500^2 to 1e-10): the 40 x 40
+    grid's coverage of random fleets errs by less than 2e-4 at every step (1.2e-4 on fig4,
+    3.2e-5 on Table I; 1e-3 is the promise), and every target's masses sum to its exact
+    probability of Q to 1e-6."""
+    from benchmarks.accuracy import coverage_errors, mass_errors, reference
+    from benchmarks.studies import fig4, table1
 
-    rows = {
-        (label, depth): (nodes, pieces)
-        for label, depth, nodes, pieces in face_errors(ref_cells=1500)
-    }
-    nodes, pieces = rows["sd 1 cell", 0.0]
-    assert abs(nodes) > 1e-3 and abs(pieces) < 1e-4
-    for label in ("sd 1 cell", "sd 2 cells", "sd 4 cells"):
-        assert all(abs(e) < 1e-4 for e in rows[label, 5.0])
+    sc = fig4() if which == "fig4" else table1(n_targets=10)
+    steps = tuple(range(1, sc.steps + 1))
+    errors = coverage_errors(sc, reference(sc, steps, ref_cells=150, lambdas=(0.25,)))[0.25]
+    assert set(errors) == set(steps)
+    assert max(errors.values()) < 2e-4
+    assert np.all(mass_errors(sc) < 1e-6)

@@ -4,13 +4,22 @@ the same targets (common random numbers)."""
 
 from __future__ import annotations
 
+import copy
+from pathlib import Path
+
 import numpy as np
 import pytest
 from factories import small_dict
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import pursuit_nlp as pn
+from pursuit_nlp.beliefs import simulate_measurements
+from pursuit_nlp.campaign import run_campaign
+from pursuit_nlp.campaign_files import episode_problems, write_campaign
 from pursuit_nlp.constraints import TOL, step_violation
 from pursuit_nlp.episodes import Episode, EpisodeRunner, episode_rng
+from pursuit_nlp.exceptions import InvariantError
 
 
 @pytest.fixture(scope="module")
@@ -85,3 +94,83 @@ def test_episode_figures() -> None:
     ep = Episode("closed", 0, z, z, detected, detected.astype(int), z, z, z)
     assert ep.detected_fraction == pytest.approx(2 / 6)
     np.testing.assert_array_equal(ep.first_detection, [2.0, np.nan])
+
+
+def _random_tracking_scenario(seed: int) -> pn.Scenario:
+    """A small scenario drawn from ``seed``: sensors from blunt to sharp (lambda up to 25),
+    targets that start near a face or beyond it and drift out of Q, noise full, singular or
+    none, and matrix dynamics now and then."""
+    rng = np.random.default_rng(seed)
+    targets = []
+    for _ in range(int(rng.integers(1, 4))):
+        kind = rng.choice(["full", "line", "point"])
+        L = rng.normal(size=(2, 2)) * rng.uniform(0.2, 2.0)
+        cov = {"full": L @ L.T, "line": np.outer(L[0], L[0]), "point": np.zeros((2, 2))}[kind]
+        targets.append(
+            {
+                "x0": rng.uniform(-2.6, 2.6, 2).tolist(),
+                "w_mean": rng.uniform(-8.0, 8.0, 2).tolist(),  # up to 0.8 a step: out of Q
+                "w_cov": cov.tolist(),
+            }
+        )
+    if rng.random() < 0.3:
+        c, s = np.cos(0.2), np.sin(0.2)
+        targets[0]["A"], targets[0]["B"] = [[0.98 * c, -s], [s, 0.98 * c]], [[0.1, 0], [0, 0.1]]
+    d = small_dict(
+        steps=int(rng.integers(4, 8)),
+        grid={"cells": [12, 12], "rule": str(rng.choice(["midpoint", "gauss-legendre"]))},
+        tracking={"measurement_cov": (rng.uniform(0.001, 0.1) * np.eye(2)).tolist()},
+    )
+    d["targets"]["list"] = targets
+    d["pursuers"]["sensing"] = {
+        "lambda": float(rng.choice([0.25, 2.0, 25.0])),
+        "f0": float(rng.uniform(0.5, 1.0)),
+    }
+    return pn.load_scenario(d)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31 - 1))
+def test_beliefs_are_distributions_at_every_step_of_every_episode(seed: int) -> None:
+    """Closed-loop episodes of random scenarios: the runner checks its beliefs at every
+    step (it raises otherwise); every row it returns is re-checked here (mass in Q within
+    [0, 1], a mean inside Q exactly when there is mass), and the filter is replayed on the
+    flown positions with fresh detections, its masses checked directly."""
+    sc = _random_tracking_scenario(seed)
+    runner = EpisodeRunner(sc)
+    ep = runner.run(seed % 97, "closed")
+    mass, mean = ep.belief_inside, ep.belief_mean
+    assert np.all((mass >= 0.0) & (mass <= 1.0 + 1e-12))
+    has = mass > 0.0
+    assert np.array_equal(np.all(np.isfinite(mean), axis=-1), has)
+    assert np.all((mean[has] >= sc.region.lower) & (mean[has] <= sc.region.upper))
+    assert episode_problems(ep, sc.region) == []
+    flt, rng = runner.filter, np.random.default_rng(seed)
+    belief = flt.initial()
+    for t in range(sc.steps):
+        pos = ep.positions[t + 1]
+        draws = (
+            rng.random((sc.n_targets, sc.n_pursuers)),
+            rng.standard_normal((sc.n_targets, sc.n_pursuers, 2)),
+        )
+        truth = ep.truth[t + 1] + rng.normal(scale=0.3, size=ep.truth[t + 1].shape)
+        belief = flt.update(flt.predict(belief), pos, simulate_measurements(sc, truth, pos, *draws))
+        assert belief.masses.min() >= 0.0 and belief.outside.min() >= 0.0
+        np.testing.assert_allclose(belief.masses.sum(axis=1) + belief.outside, 1.0, atol=1e-12)
+        inside = belief.masses.sum(axis=1) > 0
+        centre = belief.masses[inside] @ flt.quad.nodes / belief.masses[inside].sum(axis=1)[:, None]
+        assert np.all((centre >= sc.region.lower) & (centre <= sc.region.upper))
+
+
+def test_the_campaign_refuses_to_write_a_broken_episode(tmp_path: Path) -> None:
+    """An episode whose belief mean lies outside Q (what negative masses once gave) or whose
+    mass in Q exceeds 1 is an internal error, and nothing is written."""
+    sc = pn.load_scenario(small_dict(steps=3, grid={"cells": [10, 10]}))
+    camp = run_campaign(sc, 2, "closed")
+    assert all(episode_problems(e, sc.region) == [] for e in camp.episodes)
+    for field, value in (("belief_mean", -20.56), ("belief_inside", 1.00095)):
+        bad = copy.deepcopy(camp)
+        getattr(bad.episodes[1], field)[1, 0] = value
+        with pytest.raises(InvariantError, match=r"closed episode 1: .*step 2, target 0"):
+            write_campaign(tmp_path / "out", [bad], plots=False)
+        assert list(tmp_path.iterdir()) == []

@@ -1,5 +1,7 @@
-"""Node masses of Gaussian densities (masses.py): exact mass and moments inside Q, for
-wide, narrow, singular and point densities, against closed forms and scipy."""
+"""Node masses of Gaussian densities (masses.py and its parts): nonnegative by construction,
+each density's masses summing to its exact probability of lying in Q, and integrating
+smooth functions as the module says; against closed forms, scipy and independent
+quadrature (references.exact_box_probability)."""
 
 from __future__ import annotations
 
@@ -8,281 +10,270 @@ import math
 import numpy as np
 import pytest
 from factories import SCENARIOS
-from references import (
-    LATTICE_TOL,
-    REGION,
-    box_probability,
-    gaussian_product_integral,
-    line_moments,
-    normal_cdf,
-    rectangle_probability,
-    weights_with,
-)
-from scipy import integrate
-from scipy.stats import norm
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from references import REGION, exact_box_probability, gaussian_product_integral, line_moments
+from scipy.interpolate import RegularGridInterpolator
+from scipy.stats import truncnorm
 
 import pursuit_nlp as pn
-from pursuit_nlp import masses
+from pursuit_nlp.deposit import moment_deposit
 from pursuit_nlp.masses import gaussian_masses, gaussian_node_masses
-from pursuit_nlp.quadrature import integration_grid
+from pursuit_nlp.quadrature import Quadrature, integration_grid
 from pursuit_nlp.scenario import Grid, Region
-from pursuit_nlp.sensing import joint_detection_at
 from pursuit_nlp.targets import all_target_moments
 
+#: The masses' total is the exact probability to this (what lies beyond 5.5 sd: 4e-8).
+MASS_TOL = 1e-6
+KINDS = ("point", "line", "plane", "near-singular", "narrow", "resolved", "wide")
 
-@pytest.mark.parametrize(
-    "mean, cov",
-    [
-        ([0.03, -0.51], [[0.04, 0.01], [0.01, 0.09]]),  # resolved: density at the nodes
-        ([0.33, 0.71], [[1e-4, 2e-5], [2e-5, 4e-4]]),  # much narrower than a cell
-        ([-1.93, 0.2], [[9e-4, 0.0], [0.0, 0.02]]),  # narrow, straddling the face x = -2
-    ],
-)
-def test_axis_aligned_masses_match_exact_box_probabilities(
-    mean: list[float], cov: list[list[float]]
+
+# ---------------------------------------------------------------------------
+# random grids and Gaussians of every kind the format accepts
+
+
+def random_grid(rng: np.random.Generator, m: int) -> tuple[Quadrature, Region]:
+    choices = [1, 2, 3, 4, 5, 7, 8, 11, 16, 25, 40] if m < 3 else [1, 2, 3, 4, 5, 7, 9]
+    cells = tuple(int(rng.choice(choices)) for _ in range(m))
+    lo = rng.uniform(-3.0, 0.0, m)
+    region = Region(lo, lo + rng.uniform(0.5, 6.0, m))
+    rule = str(rng.choice(["midpoint", "gauss-legendre"]))
+    return integration_grid(region, Grid(cells, rule)), region
+
+
+def random_gaussian(
+    rng: np.random.Generator, kind: str, quad: Quadrature, region: Region
+) -> tuple[np.ndarray, np.ndarray]:
+    """A mean inside, on a face, on a corner, outside or far outside, and a covariance of
+    ``kind``: a point, a line, a plane, nearly singular, narrower than a cell, resolved, wide."""
+    m, h = quad.dim, float(np.mean(quad.cell_width))
+    span = region.upper - region.lower
+    mean = rng.uniform(region.lower - 0.3 * span, region.upper + 0.3 * span)
+    u = rng.uniform()
+    if u < 0.3:
+        a = rng.integers(m)
+        mean[a] = rng.choice([region.lower[a], region.upper[a]])
+    elif u < 0.4:
+        mean = np.where(rng.uniform(size=m) < 0.5, region.lower, region.upper).astype(float)
+    elif u < 0.5:
+        mean = mean + rng.choice([-1, 1], m) * rng.uniform(2, 10, m) * span
+    rank = min({"point": 0, "line": 1, "plane": 2}.get(kind, m), m)
+    if rank == 0:
+        return mean, np.zeros((m, m))
+    scale = {
+        "narrow": rng.uniform(0.01, 0.8),
+        "resolved": rng.uniform(0.8, 20.0),
+        "wide": rng.uniform(20.0, 200.0),
+    }.get(kind, 10 ** rng.uniform(-2, 1.3)) * h
+    A = rng.normal(size=(m, rank))
+    if rng.uniform() < 0.3:  # along the axes
+        A = np.zeros((m, rank))
+        A[rng.choice(m, rank, replace=False), np.arange(rank)] = 1.0
+    A /= np.linalg.norm(A, axis=0, keepdims=True)
+    sds = scale * np.exp(rng.uniform(-1.0, 1.0, rank))
+    C = (A * sds) @ (A * sds).T
+    if kind == "near-singular":
+        v = rng.normal(size=m)
+        v /= np.linalg.norm(v)
+        C = C - (1.0 - 10.0 ** -rng.uniform(4, 10)) * np.outer(v, v) * (v @ C @ v)
+        w, V = np.linalg.eigh(0.5 * (C + C.T))
+        C = (V * np.clip(w, 0.0, None)) @ V.T
+    return mean, C
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**32 - 1), st.sampled_from([1, 2, 2, 3]), st.sampled_from(KINDS))
+def test_masses_are_nonnegative_and_sum_to_the_exact_probability(
+    seed: int, m: int, kind: str
 ) -> None:
-    """Total mass inside Q equals the product of 1-D normal probabilities (diagonal covariances),
-    and the first moments are exact, so a linear function is integrated exactly."""
-    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
-    mu, C = np.array(mean), np.array(cov)
-    w = gaussian_node_masses(quad, REGION, mu, C)
-    if C[0, 1] == 0:
-        assert w.sum() == pytest.approx(box_probability(mu, C, REGION), rel=1e-6)
-    else:
-        assert w.sum() == pytest.approx(1.0, abs=1e-6)
-        np.testing.assert_allclose(w @ quad.nodes, mu, atol=1e-6)
-
-
-def test_point_mass_lands_in_its_cell() -> None:
-    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
-    w = gaussian_node_masses(quad, REGION, np.array([0.55, -0.55]), np.zeros((2, 2)))
-    assert w.sum() == pytest.approx(1.0)
-    # a point at a node carries all its mass there
-    k = int(np.argmax(w))
-    np.testing.assert_allclose(quad.nodes[k], [0.55, -0.55])
-    assert w[k] == pytest.approx(1.0)
-    # off a node: still total mass one, centred on the point (first moment exact)
-    w = gaussian_node_masses(quad, REGION, np.array([0.5312, 1.2]), np.zeros((2, 2)))
-    assert w.sum() == pytest.approx(1.0)
-    np.testing.assert_allclose(w @ quad.nodes, [0.5312, 1.2], atol=1e-12)
-
-
-def test_line_mass_lands_on_the_line() -> None:
-    """A rank-1 covariance along x = y: the mass sits at nodes on or beside the diagonal."""
-    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
-    w = gaussian_node_masses(quad, REGION, np.zeros(2), 0.5 * np.ones((2, 2)))
-    sd = math.sqrt(0.5)
-    b = 2 / sd
-    exact = normal_cdf(b) - normal_cdf(-b)
-    assert w.sum() == pytest.approx(exact, rel=1e-6)
-    x, y = quad.nodes.T
-    far = np.abs(x - y) > 0.45  # beyond the cubic stencil (4 nodes a side)
-    assert np.abs(w[far]).sum() < 1e-12
-    # E[x y; |x| < 2] for x = y ~ N(0, sd^2) is sd^2 (P(|z| < b) - 2 b phi(b)).  Each
-    # quarter-cell piece keeps its exact mass and mean but not its spread (delta^2 / 12):
-    # an O(h^2) error of ~1e-4 here.
-    second = sd**2 * (exact - 2 * b * math.exp(-0.5 * b * b) / math.sqrt(2 * math.pi))
-    assert w @ (x * y) == pytest.approx(second, rel=5e-4)
-
-
-def test_line_mass_with_a_round_off_eigenvalue() -> None:
-    """A line whose covariance ``v v^T`` is exactly singular, yet whose smaller eigenvalue
-    comes out of ``eigh`` as +3.5e-18: it is narrow (not a lattice candidate to invert,
-    which raised LinAlgError) and keeps its mass on the line."""
-    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
-    a, b = 0.17129774360790878, 0.29518429995030965
-    cov = np.array([[a * a, a * b], [a * b, b * b]])
-    assert np.linalg.eigvalsh(cov)[0] > 0
-    mean = np.array([0.1, -0.2])
-    w = gaussian_node_masses(quad, REGION, mean, cov)
-    assert w.sum() == pytest.approx(1.0, abs=1e-9)
-    x, y = quad.nodes.T
-    # on the line b x - a y is constant; the cubic weights integrate a linear function exactly
-    assert w @ (b * x - a * y) == pytest.approx(b * mean[0] - a * mean[1], abs=1e-9)
-
-
-def test_mass_outside_the_region_is_zero() -> None:
-    quad = integration_grid(REGION, Grid((20, 20), "midpoint"))
-    for cov in (np.zeros((2, 2)), 0.01 * np.eye(2), np.eye(2)):
-        w = gaussian_node_masses(quad, REGION, np.array([9.0, 9.0]), cov)
-        assert np.abs(w).sum() < 1e-12
+    """For any grid (1-3 D, both rules, 1 to 40 cells, cells not square) and any Gaussian, in
+    a batch with Gaussians of every other kind (a batch must not leak between densities)."""
+    rng = np.random.default_rng(seed)
+    quad, region = random_grid(rng, m)
+    kind = "line" if kind == "plane" and m < 2 else kind
+    cases = [
+        random_gaussian(rng, k, quad, region)
+        for k in (kind, *KINDS)
+        if not (k == "plane" and m < 2)
+    ]
+    if m == 3:  # scipy's trivariate CDF is slow: the full-rank kinds only where they are tested
+        cases = cases[:1] + [c for c in cases[1:] if np.linalg.matrix_rank(c[1]) < 3][:3]
+    W = gaussian_masses(
+        quad, region, np.array([c[0] for c in cases]), np.array([c[1] for c in cases])
+    )
+    assert np.all(np.isfinite(W)) and W.min() >= 0.0
+    mean, cov = cases[0]
+    assert (
+        abs(W[0].sum() - exact_box_probability(mean, cov, region.lower, region.upper)) <= MASS_TOL
+    )
 
 
 @pytest.mark.parametrize("scenario_file", ["paper_fig4.yaml", "paper_table1.yaml"])
-def test_narrow_masses_match_exact_box_probabilities(scenario_file: str) -> None:
-    """Every narrow (correlated) density of the shipped scenarios: the mass it leaves in Q
-    against scipy's bivariate normal CDF, to 5e-6 (3e-6 measured); the same with pieces
-    along every axis (``gauss_hermite=False``) to 1e-5.  With one point per piece at its
-    mean, corners (both axes cut) were off by 2e-4."""
+def test_every_mass_of_the_shipped_scenarios_is_nonnegative_and_exact(scenario_file: str) -> None:
+    """The issue that started this: 707 (fig4) and 1202 (Table I) negative weights, down to
+    -1.23, and masses missing the exact probability by up to 7e-4."""
     sc = pn.load_scenario(SCENARIOS / scenario_file)
     quad = integration_grid(sc.region, sc.grid)
     means, covs = all_target_moments(sc)
-    M, C = means.reshape(-1, 2), covs.reshape(-1, 2, 2)
-    sd_min = np.sqrt(np.clip(np.linalg.eigvalsh(C)[:, 0], 0.0, None))
-    idx = np.flatnonzero((sd_min > 0) & (sd_min < 0.1))
-    assert idx.size >= 20
-    node_masses = gaussian_masses(quad, sc.region, M[idx], C[idx])
-    node_pieces = gaussian_masses(quad, sc.region, M[idx], C[idx], gauss_hermite=False)
-    total, pieces = node_masses.sum(axis=1), node_pieces.sum(axis=1)
-    # and the mass sits where the pieces put it (first and second moments of the mass in Q)
-    for power in (1, 2):
-        np.testing.assert_allclose(
-            (node_masses @ quad.nodes**power) / total[:, None],
-            (node_pieces @ quad.nodes**power) / pieces[:, None],
-            atol=5e-4,
+    T1, N, m = means.shape
+    W = gaussian_masses(quad, sc.region, means.reshape(-1, m), covs.reshape(-1, m, m))
+    assert W.min() >= 0.0
+    for g in range(0, T1 * N, 7):  # every seventh density of the run
+        exact = exact_box_probability(
+            means.reshape(-1, m)[g], covs.reshape(-1, m, m)[g], sc.region.lower, sc.region.upper
         )
-    for k, g in enumerate(idx):
-        exact = rectangle_probability(M[g], C[g], sc.region)
-        assert abs(total[k] - exact) <= 5e-6
-        assert abs(pieces[k] - exact) <= 1e-5  # the pieces alone (no Gauss-Hermite points)
+        assert abs(W[g].sum() - exact) <= MASS_TOL, g
 
 
-@pytest.mark.parametrize("sd", [1e-9, 1e-6, 1e-3, 0.05])
-def test_correlated_densities_at_a_face_keep_their_exact_mass(sd: float) -> None:
-    """Correlated densities whose narrow axis sits on, or 3-5.45 sd outside, the face x = -2:
-    finite node masses, and the mass inside Q is the exact 1-D tail probability."""
-    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
-    offsets = np.array([-5.45, -5.0, -3.0, 0.0])
-    means = np.column_stack([-2.0 + offsets * sd, np.full(offsets.size, 0.3)])
-    cov = np.array([[sd**2, 0.9 * sd * 0.05], [0.9 * sd * 0.05, 0.05**2]])
-    node_masses = gaussian_masses(
-        quad, REGION, means, np.broadcast_to(cov, (offsets.size, 2, 2)).copy()
-    )
-    assert np.all(np.isfinite(node_masses))
-    exact = [1.0 - normal_cdf(-o) for o in offsets]  # P(x > -2) for x ~ N(-2 + o sd, sd^2)
-    np.testing.assert_allclose(node_masses.sum(axis=1), exact, atol=1e-8)
+def test_a_batch_gives_what_each_density_gives_alone() -> None:
+    """Densities computed together, repeated ones once: the same masses as one by one."""
+    quad = integration_grid(REGION, Grid((17, 23), "midpoint"))
+    rng = np.random.default_rng(5)
+    cases = [random_gaussian(rng, k, quad, REGION) for k in KINDS for _ in range(2)]
+    cases += cases[:4]  # repeated densities
+    means, covs = np.array([c[0] for c in cases]), np.array([c[1] for c in cases])
+    together = gaussian_masses(quad, REGION, means, covs)
+    for g, (mean, cov) in enumerate(cases):
+        np.testing.assert_allclose(
+            together[g], gaussian_node_masses(quad, REGION, mean, cov), atol=1e-15
+        )
 
 
-def test_half_cell_pieces_agree_with_pieces_four_times_finer() -> None:
-    """fig4's weights with half-cell pieces against eighth-of-a-cell pieces (``piece=0.125``):
-    the coverage of random fleets differs by at most 1e-5 at any step (8.3e-7 measured with
-    each piece's 2-point Gauss rule, 2.8e-6 with its mean -/+ its standard deviation, 5e-5
-    with one point per quarter-cell piece)."""
-    sc = pn.load_scenario(SCENARIOS / "paper_fig4.yaml")
-    quad = integration_grid(sc.region, sc.grid)
-    weights = pn.coverage_weights(sc, quad)
-    np.testing.assert_array_equal(weights_with(sc, quad), weights)  # the defaults: half cells
-    fine = weights_with(sc, quad, piece=0.125)
-    rng = np.random.default_rng(7)
-    worst = 0.0
-    for t in range(1, sc.steps + 1):
-        for _ in range(5):
-            P = rng.uniform(sc.region.lower, sc.region.upper, (sc.n_pursuers, sc.dim))
-            detect = joint_detection_at(quad.nodes, P, sc.lambdas, sc.f0s)
-            worst = max(worst, abs((weights[t] - fine[t]) @ detect))
-    assert 0.0 < worst <= 1e-5
+# ---------------------------------------------------------------------------
+# the moment deposit
 
 
-@pytest.mark.parametrize("a", [1.2, 1.5, 2.5])
-def test_correlated_densities_resolved_on_the_lattice_are_evaluated_at_the_nodes(a: float) -> None:
-    """Table I's covariance shape a [[1, 1.5], [1.5, 3]] (cells): its narrow axis is below a
-    cell for a < 5.07, yet k^T S k >= a >= 1 for every integer k != 0, so by Poisson
-    summation the node values are accurate.  They go that way (not through the pieces),
-    and integrate a smooth function to 1e-8 of the closed form; the same density with
-    a = 0.8 (k = (1, 0) sees it narrow) is still pieced."""
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-0.5, 0.5), st.floats(0.0, 0.25), st.floats(0.01, 10.0))
+def test_the_moment_deposit_keeps_mass_and_mean_and_the_variance_when_it_can(
+    offset: float, var: float, mass: float
+) -> None:
+    """Three nodes 0, 1, 2 (spacing 1) around node 1: weights >= 0 always; mass and mean
+    kept always; the variance kept whenever it is at least the linear deposit's."""
+    var = min(var, 0.25 - offset**2)  # a cell's variance (Bhatia-Davis)
+    M, S1, S2 = np.array([mass]), np.array([mass * offset]), np.array([mass * (var + offset**2)])
+    W = moment_deposit(M, S1, S2, np.array([-1.0]), np.array([1.0]))[:, 0]
+    assert W.shape == (3,) and np.all(-1e-15 * mass <= W)
+    t = np.array([-1.0, 0.0, 1.0])
+    assert W.sum() == pytest.approx(mass, rel=1e-12)
+    assert (W * t).sum() == pytest.approx(mass * offset, rel=1e-9, abs=1e-12 * mass)
+    if var >= abs(offset) - offset**2 + 1e-12:
+        assert (W * t * t).sum() == pytest.approx(
+            mass * (var + offset**2), rel=1e-9, abs=1e-12 * mass
+        )
+    else:  # the linear deposit: the least variance any nonnegative deposit keeping the mean has
+        assert (W * t * t).sum() == pytest.approx(mass * abs(offset), rel=1e-9, abs=1e-12 * mass)
+
+
+# ---------------------------------------------------------------------------
+# what each kind of density becomes
+
+
+@pytest.mark.parametrize("rule", ["midpoint", "gauss-legendre"])
+def test_a_point_mass_integrates_the_multilinear_interpolant(rule: str) -> None:
+    """A point mass is a linear deposit along each axis: the masses integrate exactly the
+    multilinear interpolant of a function through the nodes (constant beyond the outermost
+    nodes), computed here by scipy."""
+    quad = integration_grid(REGION, Grid((12, 9), rule))
+
+    def g(q: np.ndarray) -> np.ndarray:
+        return np.cos(q[..., 0]) * np.exp(0.3 * q[..., 1]) + q[..., 0] * q[..., 1]
+
+    values = g(quad.nodes).reshape(quad.shape)
+    interp = RegularGridInterpolator(quad.axes, values, method="linear")
+    rng = np.random.default_rng(2)
+    for point in [*rng.uniform(-2.0, 2.0, (20, 2)), np.array([-1.99, 1.99]), np.array([0.0, -2.0])]:
+        w = gaussian_node_masses(quad, REGION, point, np.zeros((2, 2)))
+        inside = np.clip(point, [a[0] for a in quad.axes], [a[-1] for a in quad.axes])
+        assert w.sum() == pytest.approx(1.0, abs=1e-14)
+        assert w @ g(quad.nodes) == pytest.approx(float(interp(inside[None])[0]), abs=1e-12)
+        assert np.count_nonzero(w) <= 4
+
+
+def test_a_line_of_mass_keeps_its_exact_mass_and_lies_on_the_line() -> None:
     quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
     h = float(quad.cell_width[0])
-    shape = np.array([[1.0, 1.5], [1.5, 3.0]])
-    mean = np.array([0.13, -0.21])
-    centre, prec = np.array([0.4, -0.1]), np.array([[3.0, 0.5], [0.5, 2.0]])
-    g = np.exp(-0.5 * np.einsum("ki,ij,kj->k", quad.nodes - centre, prec, quad.nodes - centre))
-    for scale, resolved in ((a, True), (0.8, False)):
-        cov = scale * h * h * shape
-        eig = np.linalg.eigvalsh(cov)
-        assert np.sqrt(eig.min()) < h  # the old test: narrow
-        got = masses._resolved(quad, REGION, mean[None], cov[None], eig[None])
-        assert bool(got[0]) is resolved
-        if resolved:
-            node_masses = gaussian_node_masses(quad, REGION, mean, cov)
-            exact = gaussian_product_integral(mean, cov, centre, prec)
-            assert abs(node_masses @ g - exact) <= 1e-8 * exact
-    # a face within 5.5 sd, or the Gauss-Legendre rule (no lattice): pieced as before
-    cov = a * h * h * shape
-    eig = np.linalg.eigvalsh(cov)[None]
-    assert not masses._resolved(quad, REGION, np.array([[-1.95, 0.0]]), cov[None], eig)[0]
-    gl = integration_grid(REGION, Grid((40, 40), "gauss-legendre"))
-    assert not gl.lattice and not masses._resolved(gl, REGION, mean[None], cov[None], eig)[0]
+    for mean, direction, sd in (
+        ([0.3, -0.2], [1.0, 0.5], 0.7),
+        ([-1.9, 1.0], [0.0, 1.0], 2.0),
+        ([1.5, 1.5], [1.0, -1.0], 1.5),
+    ):
+        v = np.array(direction) / np.linalg.norm(direction)
+        cov = sd**2 * np.outer(v, v)
+        w = gaussian_node_masses(quad, REGION, np.array(mean), cov)
+        mass, _ = line_moments(REGION, np.array(mean), cov)
+        assert w.min() >= 0.0 and w.sum() == pytest.approx(mass, abs=MASS_TOL)
+        normal = np.array([-v[1], v[0]])
+        off = np.abs((quad.nodes - mean) @ normal) > 2.5 * h
+        assert np.all(w[off] == 0.0)
 
 
-@pytest.mark.parametrize(
-    ("cells", "seed"), [((50,), 0), ((40, 40), 1), ((30, 60), 2), ((12, 15, 10), 3)]
-)
-def test_running_products_equal_one_exp_per_node(cells: tuple[int, ...], seed: int) -> None:
-    """Resolved densities (random, correlated, some far outside Q so that lines start
-    underflowing) by running products along the last axis: the same node masses as one
-    exp per node (``running_products=False``), to 1e-12 of each mass."""
-    rng = np.random.default_rng(seed)
-    m = len(cells)
-    region = Region(np.full(m, -2.0), np.full(m, 2.0))
-    quad = integration_grid(region, Grid(cells, "midpoint"))
-    A = rng.normal(size=(120, m, m))
-    covs = A @ A.transpose(0, 2, 1) * rng.uniform(0.003, 0.5, (120, 1, 1)) + 0.005 * np.eye(m)
-    means = rng.uniform(-4.0, 4.0, (120, m))
-    s, V = np.linalg.eigh(covs)
-    fast = masses._node_masses(quad, means, s, V, running_products=True)
-    slow = masses._node_masses(quad, means, s, V, running_products=False)
-    assert np.all(fast >= 0.0)
-    big = slow > 1e-250
-    np.testing.assert_allclose(fast[big], slow[big], rtol=1e-12, atol=0)
-    assert np.all(np.abs(fast[~big] - slow[~big]) <= 1e-240)
-    # through gaussian_masses: the densities that are resolved (every sd at least a cell)
-    wide = np.sqrt(s.min(axis=1)) >= quad.cell_width.max()
-    assert wide.any()
-    by_products = gaussian_masses(quad, region, means[wide], covs[wide])
-    by_exp = gaussian_masses(quad, region, means[wide], covs[wide], running_products=False)
-    np.testing.assert_allclose(by_products, by_exp, rtol=1e-12, atol=1e-30)
-    np.testing.assert_allclose(by_exp, slow[wide], rtol=1e-12, atol=1e-30)
+@pytest.mark.parametrize("rule, tol", [("midpoint", 1e-9), ("gauss-legendre", 1e-9)])
+def test_a_resolved_density_inside_integrates_a_smooth_function_spectrally(
+    rule: str, tol: float
+) -> None:
+    quad = integration_grid(REGION, Grid((40, 40), rule))
+    mean, cov = np.array([0.2, -0.3]), np.array([[0.09, 0.02], [0.02, 0.05]])
+    centre, prec = np.array([0.5, 0.1]), np.array([[1.5, 0.3], [0.3, 0.8]])
+    w = gaussian_node_masses(quad, REGION, mean, cov)
+    d = quad.nodes - centre
+    g = np.exp(-0.5 * np.einsum("ki,ij,kj->k", d, prec, d))
+    assert w @ g == pytest.approx(gaussian_product_integral(mean, cov, centre, prec), rel=tol)
 
 
-@pytest.mark.parametrize("sd_cells", [0.05, 0.3])
-@pytest.mark.parametrize("depth", [0.0, 0.5, 2.0])
-def test_pieces_integrate_a_cubic_exactly_at_a_face(sd_cells: float, depth: float) -> None:
-    """1-D narrow densities on or near the face x = -2: the cubic interpolant of a cubic is
-    the cubic itself, and each half-cell piece's 2-point Gauss rule integrates it exactly,
-    so the node masses integrate it to 1e-9 of scipy's quad (what is left is the tail
-    beyond 5.5 sd); the piece's mean -/+ its standard deviation, as before, erred by up
-    to 5e-8."""
+@pytest.mark.parametrize("sd_cells", [1.0, 2.0, 4.0])
+@pytest.mark.parametrize("depth", [-1.0, 0.0, 0.5, 2.0])
+def test_a_density_cut_by_a_face_keeps_its_mass_mean_and_variance(
+    sd_cells: float, depth: float
+) -> None:
+    """1-D, resolved, its mean ``depth`` sd from the face: the truncated normal's mass, mean
+    and second moment (scipy's truncnorm) are what the masses carry."""
     region = Region(np.array([-2.0]), np.array([2.0]))
     quad = integration_grid(region, Grid((40,), "midpoint"))
     sd = sd_cells * float(quad.cell_width[0])
-    mu = -2.0 + depth * sd
+    mean = -2.0 + depth * sd
+    w = gaussian_node_masses(quad, region, np.array([mean]), np.array([[sd * sd]]))
+    a, b = (-2.0 - mean) / sd, (2.0 - mean) / sd
+    mass = float(truncnorm.cdf(b, -np.inf, np.inf) - truncnorm.cdf(a, -np.inf, np.inf))
+    first, second = truncnorm.stats(a, b, loc=mean, scale=sd, moments="mv")
+    x = quad.axes[0]
+    assert w.min() >= 0.0
+    assert w.sum() == pytest.approx(mass, abs=1e-10)
+    if depth < 0:  # mostly between the face and the outermost node: the mean moves by < h/2
+        assert abs((w @ x) / w.sum() - float(first)) <= 0.5 * float(quad.cell_width[0])
+        return
+    assert (w @ x) / w.sum() == pytest.approx(float(first), abs=2e-4 * sd)
+    variance = (w @ x**2) / w.sum() - ((w @ x) / w.sum()) ** 2
+    assert variance == pytest.approx(float(second), rel=2e-2)
 
-    def cubic(x: np.ndarray) -> np.ndarray:
-        return 1.0 + 0.5 * x - 0.8 * x**2 + 0.3 * x**3
 
-    node_masses = gaussian_masses(quad, region, np.array([[mu]]), np.array([[[sd * sd]]]))[0]
-    exact = integrate.quad(
-        lambda x: norm.pdf(x, mu, sd) * cubic(x),
-        -2.0,
-        mu + 12 * sd,
-        epsabs=1e-15,
-        epsrel=1e-13,
-        limit=200,
-    )[0]
-    assert abs(node_masses @ cubic(quad.axes[0]) - exact) <= 1e-9 * abs(exact)
+def test_mass_outside_the_region_is_zero() -> None:
+    quad = integration_grid(REGION, Grid((16, 16), "midpoint"))
+    for mean, cov in (
+        ([30.0, 0.0], np.eye(2)),
+        ([1e300, 1e300], np.eye(2)),
+        ([0.0, -9.0], np.zeros((2, 2))),
+    ):
+        w = gaussian_node_masses(quad, REGION, np.array(mean), cov)
+        assert np.all(w == 0.0)
 
 
-@pytest.mark.parametrize(
-    "lower, upper, cells, mean, direction",
-    [
-        pytest.param([-2, -2], [2, 2], 16, [0.0, 1.9], [1, 1], id="2-D-diagonal"),
-        pytest.param([-2, -2], [2, 2], 16, [0.3, 1.8], [1, 2], id="2-D-steep"),
-        pytest.param([-2, -2], [2, 2], 16, [1.9, 0.0], [-1, 1], id="2-D-first-axis"),
-        pytest.param([-1, -1, -1], [1, 1, 1], 8, [0.1, -0.2, 0.85], [1, -1, 2], id="3-D"),
-    ],
-)
-def test_a_line_of_mass_crossing_a_face_is_cut_exactly(
-    lower: list[float], upper: list[float], cells: int, mean: list[float], direction: list[float]
-) -> None:
-    """A singular density whose line leaves Q near its mean, through a face of a later
-    axis: the mass inside and its first moment are exact.  (They used to be decided at
-    quarter-cell pieces' centres: 4 % too much mass in the first case.)"""
-    region = Region(np.array(lower, float), np.array(upper, float))
-    quad = integration_grid(region, Grid((cells,) * region.dim, "midpoint"))
-    v = np.array(direction, float) / np.linalg.norm(direction)
-    mu, cov = np.array(mean), 0.3**2 * np.outer(v, v)
-    w = gaussian_node_masses(quad, region, mu, cov)
-    mass, first = line_moments(region, mu, cov)
-    assert 0.4 < mass < 0.99
-    assert w.sum() == pytest.approx(mass, abs=LATTICE_TOL)
-    np.testing.assert_allclose(w @ quad.nodes, first, atol=LATTICE_TOL)
+def test_a_near_singular_covariance_with_a_round_off_eigenvalue_keeps_its_mass() -> None:
+    """Exactly singular in exact arithmetic, its smaller eigenvalue +3.5e-18 in floating point."""
+    quad = integration_grid(REGION, Grid((40, 40), "midpoint"))
+    v = np.array([0.6, 0.8])
+    cov = 0.04 * np.outer(v, v)
+    cov[0, 0] += 3.5e-18
+    w = gaussian_node_masses(quad, REGION, np.array([0.1, 0.1]), cov)
+    assert w.min() >= 0.0
+    assert w.sum() == pytest.approx(
+        line_moments(REGION, np.array([0.1, 0.1]), 0.04 * np.outer(v, v))[0], abs=MASS_TOL
+    )
+
+
+def test_the_union_aggregate_sees_masses_in_zero_one() -> None:
+    """Node masses are probabilities: each in [0, 1], so 1 - prod(1 - m) is one too."""
+    quad = integration_grid(REGION, Grid((5, 5), "midpoint"))
+    w = gaussian_masses(quad, REGION, np.array([[0.0, 0.0], [0.4, 0.4]]), np.zeros((2, 2, 2)))
+    assert w.min() >= 0.0 and w.max() <= 1.0
+    assert math.isclose(w.sum(), 2.0)

@@ -328,15 +328,6 @@ def test_one_and_three_dimensional_regions_are_planned(
     assert res.positions.shape[-1] == sc.dim and res.objective_total > 0
 
 
-_QRQP_STALLS = pytest.mark.xfail(
-    strict=True,
-    raises=pn.SolverWarning,
-    reason="sqpmethod with qrqp stalls on the double integrator's multi-step windows: the steps "
-    "vanish but the dual infeasibility stays at ~2e-3 (inaccurate QP multipliers), so it "
-    "ends with Search_Direction_Becomes_Too_Small at IPOPT's optimum",
-)
-
-
 @pytest.mark.parametrize(
     "strategy, horizon, solver",
     [
@@ -344,14 +335,14 @@ _QRQP_STALLS = pytest.mark.xfail(
         pytest.param("greedy", None, "sqpmethod", id="greedy-sqpmethod"),
         pytest.param("receding", 3, "ipopt", id="receding-ipopt"),
         pytest.param("full", None, "ipopt", id="full-ipopt"),
-        pytest.param("full", None, "sqpmethod", id="full-sqpmethod", marks=_QRQP_STALLS),
     ],
 )
 def test_double_integrator_fleet_of_three(strategy: str, horizon: int | None, solver: str) -> None:
     """State [x, y, vx, vy], acceleration input, position = C s.  (Greedy sqpmethod needs
     ``max_iter_eig`` above CasADi's default 50 for the convexification of this Hessian.)
-    Receding sqpmethod stalls or converges with changes of ~1e-6 in the weights: what must
-    hold either way is below."""
+    Receding and full sqpmethod stall (qrqp's inaccurate multipliers leave the dual
+    infeasibility at ~2e-3) or converge with changes of ~1e-6 in the weights: what must
+    hold either way is the next test."""
     sc = pn.load_scenario(double_integrator(n=3, steps=5))
     res = solve_strict(sc, strategy, horizon, solver)
     assert_sound(sc, res)

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 from factories import one_target, small_dict
 from references import assert_sound, solve_strict
+from scipy.interpolate import RegularGridInterpolator
 
 import pursuit_nlp as pn
+from pursuit_nlp.quadrature import integration_grid
 from pursuit_nlp.sensing import joint_detection_at
 
 
@@ -65,19 +67,28 @@ def test_monte_carlo_evaluation_repeats_with_its_seed() -> None:
 
 @pytest.mark.parametrize("rule", ["midpoint", "gauss-legendre"])
 def test_a_point_target_is_detected_with_the_objective_s_probability(rule: str) -> None:
-    """w_cov = 0: the coverage is the fleet's detection probability (eq. 8) at the point
-    x0 + t B mu_w, and Monte Carlo, whose target is then deterministic, agrees exactly."""
+    """w_cov = 0: a point is deposited on the nodes around it with the linear (cloud-in-cell)
+    weights, so the coverage is the multilinear interpolant of the fleet's detection
+    probability (eq. 8) at x0 + t B mu_w; Monte Carlo, whose target is then deterministic,
+    gives eq. 8 at the point itself, an interpolation error O(h^2) away."""
     x0, w_mean = np.array([-1.3, 0.4]), np.array([1.0, -0.5])
     d = one_target(x0=x0.tolist(), w_mean=w_mean.tolist(), w_cov=[[0.0, 0.0], [0.0, 0.0]])
     d["grid"] = {"cells": [16, 16], "rule": rule}
     sc = pn.load_scenario(d)
     res = solve_strict(sc)
     assert_sound(sc, res)
+    quad = integration_grid(sc.region, sc.grid)
     means = [x0 + 0.1 * t * w_mean for t in range(1, sc.steps + 1)]  # B = 0.1 I
+    mesh = np.stack(np.meshgrid(*quad.axes, indexing="ij"), axis=-1)
+    interpolant = [
+        RegularGridInterpolator(quad.axes, joint_detection_at(mesh, p, sc.lambdas, sc.f0s))(m)[0]
+        for m, p in zip(means, res.positions[1:], strict=True)
+    ]
+    np.testing.assert_allclose(res.objective, interpolant, rtol=1e-9)
     detect = np.array(
         [joint_detection_at(m, p, sc.lambdas, sc.f0s) for m, p in zip(means, res.positions[1:])]
     )
-    np.testing.assert_allclose(res.objective, detect, rtol=1e-3)
+    np.testing.assert_allclose(res.objective, detect, rtol=0.05)
     ev = pn.evaluate(res, sc, runs=5)
     np.testing.assert_allclose(ev.detection_probability[:, 0], detect, rtol=1e-12)
     assert np.all(ev.detection_stderr <= 1e-15)

@@ -12,6 +12,7 @@ from references import LATTICE_TOL, line_moments
 
 import pursuit_nlp as pn
 from pursuit_nlp.quadrature import integration_grid
+from pursuit_nlp.scenario import Region
 from pursuit_nlp.weights import aggregate_weights, coverage_weights, step_weights
 
 #: Targets of rank-one noise: the mass of each step lies on a line.
@@ -75,21 +76,26 @@ def test_a_point_target_leaving_the_region_stops_counting() -> None:
 
 @pytest.mark.parametrize("target", LINE_TARGETS)
 def test_rank_deficient_noise_puts_the_mass_on_a_line(target: dict[str, Any]) -> None:
-    """Sigma_t of rank one: the weights carry the exact mass and first moment of the
-    line's Gaussian inside Q, and nothing lies more than a stencil away from the line."""
+    """Sigma_t of rank one: the weights carry the exact mass of the line's Gaussian inside Q
+    and its first moment (up to the mass between a face and the outermost nodes, which a
+    nonnegative deposit must pull half a cell inside), and nothing lies off the line."""
     sc = pn.load_scenario(one_target(**target))
     quad = integration_grid(sc.region, sc.grid)
     W = coverage_weights(sc, quad)
     h = float(np.max(quad.cell_width))
+    inner = Region(sc.region.lower + quad.cell_width / 2, sc.region.upper - quad.cell_width / 2)
     for t in range(1, sc.steps + 1):
         mean, cov = pn.target_moments(sc, t)
         mass, first = line_moments(sc.region, mean[0], cov[0])
-        assert W[t].sum() == pytest.approx(mass, abs=LATTICE_TOL), t
-        np.testing.assert_allclose(W[t] @ quad.nodes, first, atol=LATTICE_TOL)
-        # the cubic stencil reaches 2 cells from a point (3.5 beside a face of Q)
+        # tails beyond 5.5 standard deviations (2e-8 a side) are left out
+        assert W[t].sum() == pytest.approx(mass, abs=5e-8), t
+        assert W[t].min() >= 0.0
+        band = mass - line_moments(inner, mean[0], cov[0])[0]
+        np.testing.assert_allclose(W[t] @ quad.nodes, first, atol=band * h / 2 + LATTICE_TOL)
+        # a line's piece is deposited on the two nodes around it on each cross line
         normal = np.linalg.eigh(cov[0])[1][:, 0]
-        off_line = np.abs((quad.nodes - mean[0]) @ normal) > 5 * h
-        assert np.all(np.abs(W[t][off_line]) <= 1e-14), t
+        off_line = np.abs((quad.nodes - mean[0]) @ normal) > 2 * h
+        assert np.all(W[t][off_line] == 0.0), t
 
 
 def test_a_line_target_leaving_the_region_keeps_the_mass_left_inside() -> None:
