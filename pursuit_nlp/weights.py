@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .exceptions import InvariantError
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
 from .scenario import Scenario
@@ -23,10 +24,16 @@ def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
 
     ``sum`` is Boole's bound (eqs. 11-12); ``union`` is the probability that at
     least one target lies in the node's cell, ``1 - prod_i (1 - m_i)``, which the node
-    masses make a probability: each lies in [0, 1] (:mod:`pursuit_nlp.masses`).
+    masses make a probability: each lies in [0, 1] (:mod:`pursuit_nlp.masses`), which is
+    checked (:class:`~pursuit_nlp.exceptions.InvariantError` otherwise: a mass outside it
+    would make a weight that is no probability, a negative one rewarding looking away).
     """
     if aggregate == "sum":
         return masses.sum(axis=-2)
+    if masses.size and not (masses.min() >= 0.0 and masses.max() <= 1.0 + 1e-12):
+        raise InvariantError(
+            f"union weights need node masses in [0, 1], not [{masses.min():.3g}, {masses.max():.3g}]"
+        )
     return 1.0 - np.prod(1.0 - masses, axis=-2)
 
 

@@ -18,10 +18,12 @@ from scipy.stats import truncnorm
 
 import pursuit_nlp as pn
 from pursuit_nlp.deposit import moment_deposit
+from pursuit_nlp.exceptions import InvariantError
 from pursuit_nlp.masses import gaussian_masses, gaussian_node_masses
 from pursuit_nlp.quadrature import Quadrature, integration_grid
 from pursuit_nlp.scenario import Grid, Region
 from pursuit_nlp.targets import all_target_moments
+from pursuit_nlp.weights import aggregate_weights
 
 #: The masses' total is the exact probability to this (what lies beyond 5.5 sd: 4e-8).
 MASS_TOL = 1e-6
@@ -277,3 +279,10 @@ def test_the_union_aggregate_sees_masses_in_zero_one() -> None:
     w = gaussian_masses(quad, REGION, np.array([[0.0, 0.0], [0.4, 0.4]]), np.zeros((2, 2, 2)))
     assert w.min() >= 0.0 and w.max() <= 1.0
     assert math.isclose(w.sum(), 2.0)
+    union = aggregate_weights(w, "union")
+    assert union.min() >= 0.0 and union.max() <= 1.0
+    for bad in (-0.05, 1.2):  # what the cubic stencils once gave
+        broken = w.copy()
+        broken[0, 12] = bad
+        with pytest.raises(InvariantError, match=r"union weights need node masses in \[0, 1\]"):
+            aggregate_weights(broken, "union")
