@@ -51,12 +51,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
+from scipy.fft import irfftn, next_fast_len, rfftn
 
 from .exceptions import InvariantError
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
 from .scenario import Grid, Region, Scenario, Target
-from .sensing import miss_probability, sensing_function
+from .sensing import miss_probability, sensing_function, sensing_on_grid
 from .targets import psd_sqrt
 from .values import fingerprint
 from .weights import aggregate_weights
@@ -166,7 +167,10 @@ def _spectra(
     """The stencils' spectra, each padded into a box of half-width ``radius`` and to the
     FFT size of the grid plus that box, for :func:`_convolve`."""
     shape = np.array(kernels[0].quad.shape)
-    fshape = tuple(int(v) for v in shape + 2 * radius)
+    # a circular convolution of length L >= n + r agrees with the linear one on the n
+    # cropped nodes (what wraps around lands in the r padding nodes beyond them); of those
+    # lengths, the fast ones (small primes)
+    fshape = tuple(next_fast_len(int(v), real=True) for v in shape + radius)
     spectra = []
     for k in kernels:
         assert k.stencil is not None
@@ -174,7 +178,7 @@ def _spectra(
         box[
             tuple(slice(int(a - b), int(a + b) + 1) for a, b in zip(radius, k.radius, strict=True))
         ] = k.stencil
-        spectra.append(np.fft.rfftn(box, fshape, axes=tuple(range(box.ndim))))
+        spectra.append(rfftn(box, fshape, axes=tuple(range(box.ndim))))
     return np.stack(spectra), fshape
 
 
@@ -188,7 +192,7 @@ def _convolve(
     """Node masses ``(b, K)`` convolved with the stencils of ``spectra``, cropped to the grid."""
     axes = tuple(range(1, len(shape) + 1))
     grids = masses.reshape((masses.shape[0], *shape))
-    full = np.fft.irfftn(np.fft.rfftn(grids, fshape, axes=axes) * spectra, fshape, axes=axes)
+    full = irfftn(rfftn(grids, fshape, axes=axes) * spectra, fshape, axes=axes)
     crop = (slice(None), *(slice(int(r), int(r) + n) for r, n in zip(radius, shape, strict=True)))
     return full[crop].reshape(masses.shape[0], -1)
 
@@ -266,66 +270,97 @@ class BeliefFilter:
         ``prod_{j detects} f_j(q) N(z_ij; q, R) * prod_{j misses} (1 - f_j(q))``.
         """
         sc = self.scenario
-        nodes = self.quad.nodes
         out = belief.copy()
         pos = np.asarray(positions, dtype=float)
-        f = sensing_function(
-            np.sum((nodes[None] - pos[:, None]) ** 2, axis=-1), sc.lambdas[:, None], sc.f0s[:, None]
-        )  # (n, K)
-        for i in range(sc.n_targets):
-            det = np.asarray(meas.detected[i], dtype=bool)
-            miss = np.ones(nodes.shape[0]) * miss_probability(list(f[~det]))
-            if not det.any():
-                b = belief.masses[i] * miss
-                Z = b.sum() + belief.outside[i]
-                if Z > 0:
-                    out.masses[i], out.outside[i] = b / Z, belief.outside[i] / Z
-                continue
-            logl = np.log(np.maximum(miss, 1e-300))
-            for j in np.flatnonzero(det):
-                logl += np.log(np.maximum(f[j], 1e-300))
-                diff = nodes - meas.z[i, j]
-                logl -= 0.5 * np.sum((diff @ self.R_inv) * diff, axis=1)
-            b = belief.masses[i] * np.exp(logl - logl.max())
-            Z = b.sum()
-            if Z > 1e-300:
-                out.masses[i], out.outside[i] = b / Z, 0.0
-            else:  # no mass where the target was seen: restart from the measurements
-                zs = meas.z[i, det]
-                init = gaussian_masses(
-                    self.quad, sc.region, zs.mean(axis=0)[None], (self.R / det.sum())[None]
-                )[0]
-                # N(mean z, R / detections), its mass beyond Q (z may lie outside) booked there
-                out.masses[i], out.outside[i] = init, max(1.0 - init.sum(), 0.0)
+        f = sensing_on_grid(self.quad.axes, pos[None], sc.lambdas, sc.f0s)[0]  # (n, K)
+        detected = np.asarray(meas.detected, dtype=bool)
+        quiet = ~detected.any(axis=1)
+        if quiet.any():  # targets no pursuer saw share one likelihood: every sensor missed
+            b = belief.masses[quiet] * miss_probability(list(f))
+            Z = b.sum(axis=1) + belief.outside[quiet]
+            kept = Z > 0
+            rows = np.flatnonzero(quiet)[kept]
+            out.masses[rows] = b[kept] / Z[kept, None]
+            out.outside[rows] = belief.outside[rows] / Z[kept]
+        seen = np.flatnonzero(~quiet)
+        if seen.size:
+            self._detected(belief, out, seen, f, detected[seen], meas.z[seen], pos)
         return out
+
+    def _detected(
+        self,
+        belief: Belief,
+        out: Belief,
+        seen: np.ndarray,
+        f: np.ndarray,
+        D: np.ndarray,
+        z: np.ndarray,
+        pos: np.ndarray,
+    ) -> None:
+        """Bayes' rule for the targets ``seen`` (detected by the pursuers of ``D (S, n)``).
+
+        In logs, the misses add ``log(1 - f_j(q))`` and each detection
+        ``log f0_j - lambda_j |q - p_j|^2`` and its measurement's Gaussian: the detections
+        of a target sum to one quadratic ``q^T M q - 2 q^T v`` (the constants drop in the
+        normalisation), so the likelihoods of all of them are two matrix products.
+        """
+        sc, nodes = self.scenario, self.quad.nodes
+        if not hasattr(self, "_squares"):
+            self._squares = np.einsum("ka,kb->kab", nodes, nodes).reshape(nodes.shape[0], -1)
+        logl = (~D).astype(float) @ np.log(np.maximum(1.0 - f, 1e-300))  # (S, K)
+        k, lams = D.sum(axis=1), D @ sc.lambdas
+        M = 0.5 * k[:, None, None] * self.R_inv + lams[:, None, None] * np.eye(sc.dim)
+        v = 0.5 * np.where(D[..., None], z, 0.0).sum(axis=1) @ self.R_inv + D @ (
+            sc.lambdas[:, None] * pos
+        )
+        logl -= M.reshape(M.shape[0], -1) @ self._squares.T - 2.0 * v @ nodes.T
+        b = belief.masses[seen] * np.exp(logl - logl.max(axis=1, keepdims=True))
+        Z = b.sum(axis=1)
+        kept = Z > 1e-300
+        out.masses[seen[kept]], out.outside[seen[kept]] = b[kept] / Z[kept, None], 0.0
+        for s in np.flatnonzero(~kept):  # no mass where it was seen: restart from the measurements
+            i = seen[s]
+            init = gaussian_masses(
+                self.quad, sc.region, z[s, D[s]].mean(axis=0)[None], (self.R / k[s])[None]
+            )[0]
+            # N(mean z, R / detections), its mass beyond Q (z may lie outside) booked there
+            out.masses[i], out.outside[i] = init, max(1.0 - init.sum(), 0.0)
+
+    def means(self, belief: Belief) -> np.ndarray:
+        """Means ``(N, m)`` of the mass in Q (renormalised; NaN for a belief with none)."""
+        tot = belief.masses.sum(axis=1)
+        return belief.masses @ self.quad.nodes / np.where(tot > 0.0, tot, np.nan)[:, None]
 
     def moments(self, belief: Belief) -> tuple[np.ndarray, np.ndarray]:
         """Means ``(N, m)`` and covariances ``(N, m, m)`` of the mass in Q (renormalised;
         NaN for a belief with no mass in Q)."""
         nodes = self.quad.nodes
         tot = belief.masses.sum(axis=1)
-        safe = np.where(tot > 0.0, tot, np.nan)
-        mean = belief.masses @ nodes / safe[:, None]
+        mean = self.means(belief)
         diff = nodes[None] - np.nan_to_num(mean)[:, None]  # (N, K, m)
-        cov = np.einsum("nk,nka,nkb->nab", belief.masses, diff, diff) / safe[:, None, None]
-        return mean, cov
+        cov = np.einsum("nk,nka,nkb->nab", belief.masses, diff, diff)
+        return mean, cov / np.where(tot > 0.0, tot, np.nan)[:, None, None]
 
     def check(self, belief: Belief, mean: np.ndarray, tol: float = 1e-12) -> None:
         """Raise :class:`~pursuit_nlp.exceptions.InvariantError` unless every belief is a
         distribution: masses >= 0, mass in Q plus outside equal to 1 (to ``tol``), and the
-        ``mean`` of the mass in Q (from :meth:`moments`) inside Q, or NaN when there is none."""
+        ``mean`` of the mass in Q (from :meth:`means`) inside Q, or NaN when there is none."""
         region = self.scenario.region
-        for i, (b, out, mu) in enumerate(zip(belief.masses, belief.outside, mean, strict=True)):
-            total = b.sum() + out
-            if not (np.all(b >= 0.0) and out >= 0.0):
-                raise InvariantError(
-                    f"target {i}: a negative belief mass ({min(b.min(), out):.3g})"
-                )
-            if not abs(total - 1.0) <= tol:
-                raise InvariantError(f"target {i}: the belief sums to {total!r}, not 1")
-            inside = np.all((mu >= region.lower) & (mu <= region.upper))
-            if not (inside if b.sum() > 0.0 else np.all(np.isnan(mu))):
-                raise InvariantError(f"target {i}: the belief mean {mu} is not inside Q")
+        mass = belief.masses.sum(axis=1)
+        total = mass + belief.outside
+        within = np.all((mean >= region.lower) & (mean <= region.upper), axis=1)
+        negative = (np.min(belief.masses, axis=1) < 0.0) | (belief.outside < 0.0)
+        if negative.any():
+            i = int(np.argmax(negative))
+            low = min(belief.masses[i].min(), belief.outside[i])
+            raise InvariantError(f"target {i}: a negative belief mass ({low:.3g})")
+        if np.any(np.abs(total - 1.0) > tol):
+            i = int(np.argmax(np.abs(total - 1.0)))
+            raise InvariantError(f"target {i}: the belief sums to {total[i]!r}, not 1")
+        astray = np.where(mass > 0.0, ~within, ~np.all(np.isnan(mean), axis=1))
+        if astray.any():
+            i = int(np.argmax(astray))
+            raise InvariantError(f"target {i}: the belief mean {mean[i]} is not inside Q")
 
     def weights(self, belief: Belief) -> np.ndarray:
         """Coverage weights ``(K,)`` of one step from the beliefs (the scenario's ``aggregate``)."""

@@ -180,7 +180,7 @@ class EpisodeRunner:
             belief = flt.update(prior, pos, meas)
             detected[t] = meas.detected.any(axis=1)
             count[t] = meas.detected.sum(axis=1)
-            means[t], _ = flt.moments(belief)
+            means[t] = flt.means(belief)
             flt.check(belief, means[t])  # a broken belief is a bug, never an episode to keep
             inside[t] = belief.masses.sum(axis=1)
         if open_states is None:

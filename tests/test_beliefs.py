@@ -9,9 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 from factories import lone_target, small_dict
+from scipy.signal import convolve2d
+from scipy.stats import multivariate_normal
 
 import pursuit_nlp as pn
 from pursuit_nlp.beliefs import (
+    Belief,
     BeliefFilter,
     Measurements,
     TransitionKernel,
@@ -155,6 +158,36 @@ def test_missed_detection_lowers_belief_by_the_bayes_factor() -> None:
     assert post.masses[0].sum() + post.outside[0] == pytest.approx(1.0, abs=1e-12)
 
 
+def test_a_detection_among_misses_is_bayes_rule_node_by_node() -> None:
+    """Three pursuers, the first two detect target 0 and the third misses it, nobody sees
+    target 1: the posterior is the prior times f_1 N(z_1; q, R) f_2 N(z_2; q, R) (1 - f_3),
+    node by node from scipy's normal density, renormalised; the outside bin drops to 0."""
+    R = [[0.05, 0.01], [0.01, 0.03]]
+    d = lone_target([[1, 0], [0, 1]], [[1, 0], [0, 1]], [0.1, 0.0], [[0.2, 0.05], [0.05, 0.1]], 30)
+    d["tracking"] = {"measurement_cov": R}
+    d["targets"]["list"].append({**d["targets"]["list"][0], "x0": [1.0, -1.0]})
+    d["pursuers"]["sensing"] = {"lambda": 1.5, "f0": 0.8}
+    d["pursuers"]["list"] = [{"s0": [-0.5, 0.2]}, {"s0": [0.0, 0.6]}, {"s0": [0.4, -0.3]}]
+    sc = pn.load_scenario(d)
+    flt = BeliefFilter(sc)
+    prior = flt.predict(flt.predict(flt.initial()))
+    pos = sc.initial_positions
+    z = np.full((2, 3, 2), np.nan)
+    z[0, 0], z[0, 1] = [-0.3, 0.35], [-0.45, 0.2]
+    meas = Measurements(np.array([[True, True, False], [False, False, False]]), z)
+    post = flt.update(prior, pos, meas)
+    q = flt.quad.nodes
+    f = [0.8 * np.exp(-1.5 * np.sum((q - p) ** 2, axis=1)) for p in pos]
+    like = f[0] * f[1] * (1 - f[2])
+    like = like * multivariate_normal(z[0, 0], R).pdf(q) * multivariate_normal(z[0, 1], R).pdf(q)
+    expect = prior.masses[0] * like
+    np.testing.assert_allclose(post.masses[0], expect / expect.sum(), rtol=1e-9, atol=1e-300)
+    assert post.outside[0] == 0.0
+    miss = (1 - f[0]) * (1 - f[1]) * (1 - f[2])
+    quiet = prior.masses[1] * miss / (prior.masses[1] @ miss + prior.outside[1])
+    np.testing.assert_allclose(post.masses[1], quiet, rtol=1e-12, atol=1e-300)
+
+
 def test_prediction_by_convolution_equals_the_transition_matrix() -> None:
     """With A = I on the midpoint grid the kernel is one stencil (an FFT convolution); with
     A a hair from I it is a sparse K x K matrix: while the belief is far from the faces of
@@ -173,6 +206,29 @@ def test_prediction_by_convolution_equals_the_transition_matrix() -> None:
         np.testing.assert_allclose(a.masses, b.masses, rtol=0, atol=1e-12)
         np.testing.assert_allclose(a.outside, b.outside, rtol=0, atol=1e-12)
         assert a.masses.sum() + a.outside[0] == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("drift", [[0.0, 0.0], [2.0, -0.7], [-1.5, 3.0]])
+def test_prediction_by_fft_is_the_direct_convolution_cropped_to_q(drift: list[float]) -> None:
+    """A belief with mass up to every face, one FFT step against scipy's direct 2-D
+    convolution cropped to the grid: nothing wraps around (the FFT is only as long as the
+    grid plus one stencil radius), and what leaves Q is what the crop drops."""
+    sc = pn.load_scenario(
+        lone_target([[1, 0], [0, 1]], [[0.2, 0], [0, 0.2]], drift, [[0.5, 0.2], [0.2, 0.3]], 24)
+    )
+    flt = BeliefFilter(sc)
+    kernel = flt.kernels[0]
+    assert kernel.stencil is not None
+    rng = np.random.default_rng(5)
+    masses = rng.random((1, flt.quad.size))
+    masses *= 0.9 / masses.sum()
+    belief = Belief(masses, np.array([0.1]))
+    full = convolve2d(masses[0].reshape(flt.quad.shape), kernel.stencil, mode="full")
+    r = kernel.radius
+    direct = full[r[0] : r[0] + flt.quad.shape[0], r[1] : r[1] + flt.quad.shape[1]].ravel()
+    got = flt.predict(belief)
+    np.testing.assert_allclose(got.masses[0], direct, rtol=0, atol=1e-15)
+    assert got.outside[0] == pytest.approx(1.0 - direct.sum(), abs=1e-13)
 
 
 def test_mass_that_leaves_the_region_stays_outside() -> None:
