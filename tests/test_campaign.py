@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from factories import SCENARIOS, small_dict
 from references import files_in
+from scipy.stats import bootstrap
 
 import pursuit_nlp as pn
 from pursuit_nlp.campaign import run_campaign
@@ -102,6 +103,32 @@ def test_per_step_band_is_the_normal_95_percent_interval() -> None:
     np.testing.assert_allclose(band["high"], [2.0 + half, 1.0])
     one = per_step_band(values[:1])
     assert one["low"] == one["mean"] == one["high"] == [0.0, 1.0]
+
+
+def test_the_band_of_a_distance_stays_in_its_support_and_is_scipy_s_bootstrap() -> None:
+    """Skewed nonnegative values (a few large errors among small ones), where the normal
+    interval reaches below zero: the band of a distance is the bootstrap percentile
+    interval of the mean, within [min, max] of the values, and close to scipy's own; a
+    step unknown in some episodes (NaN: no belief with mass in Q) is the mean of the rest,
+    a step unknown in all is null."""
+    rng = np.random.default_rng(4)
+    values = rng.lognormal(-2.0, 1.5, size=(12, 3))
+    values[0, 1] = 40.0  # one far-off episode at step 2
+    normal = per_step_band(values)
+    assert normal["low"][1] < 0.0
+    band = per_step_band(values, positive=True)
+    low, high = np.array(band["low"]), np.array(band["high"])
+    assert np.all(low >= values.min(axis=0)) and np.all(high <= values.max(axis=0))
+    ref = bootstrap((values,), np.mean, axis=0, method="percentile", n_resamples=20000, rng=1)
+    np.testing.assert_allclose(low, ref.confidence_interval.low, rtol=0.25)
+    np.testing.assert_allclose(high, ref.confidence_interval.high, rtol=0.25)
+    unknown = values.copy()
+    unknown[:4, 0] = np.nan
+    unknown[:, 2] = np.nan
+    part = per_step_band(unknown, positive=True)
+    assert part["mean"][0] == pytest.approx(values[4:, 0].mean())
+    assert part["mean"][2] is None and part["low"][2] is None and part["high"][2] is None
+    assert part["low"][0] >= values[4:, 0].min()
 
 
 def test_metrics_of_a_campaign(scenario: pn.Scenario) -> None:
