@@ -79,11 +79,7 @@ def _later_faces(
         gb, vb = conditional(covs, a + 1, b)
         g, sb = gb[owner, a], np.sqrt(np.clip(vb, 0.0, None))[owner]
         scale = np.sqrt(covs[owner, b, b] + h * h)
-        base = (
-            means[owner, b]
-            + np.einsum("ki,ki->k", points - means[owner, :a], gb[owner, :a])
-            - g * means[owner, a]
-        )
+        base = _fixed_part(means, gb[:, :, None], owner, points, a, slice(b, b + 1))[:, 0]
         moves = np.abs(g) * h > 1e-12 * scale
         tied = moves & (sb <= 1e-6 * scale)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -99,6 +95,22 @@ def _later_faces(
     if means.shape[1] - a - 1 == 2:
         _corner_breaks(region, means, covs, owner, points, a, h, bo, bx)
     return clo, chi, (np.concatenate(bo), np.concatenate(bx))
+
+
+def _fixed_part(
+    means: np.ndarray,
+    gain: np.ndarray,
+    owner: np.ndarray,
+    points: np.ndarray,
+    a: int,
+    later: slice,
+) -> np.ndarray:
+    """``(k, l)``: the conditional mean of the ``later`` axes given axes ``0 .. a`` is
+    ``base + gain_a x_a`` at each point (its axes before ``a`` fixed); this is ``base``.
+    ``gain``: ``(G, a + 1, l)``, the conditional's gains on axes ``0 .. a``."""
+    g = gain[owner]
+    moved = np.einsum("ki,kij->kj", points - means[owner, :a], g[:, :a])
+    return means[owner, later] + moved - g[:, a] * means[owner, a, None]
 
 
 def _add_breaks(bo: list, bx: list, sel: np.ndarray, at: np.ndarray, width: np.ndarray) -> None:
@@ -130,11 +142,7 @@ def _corner_breaks(
     lam, vec = np.linalg.eigh(rest[owner])
     u = vec[:, :, 0]  # the narrow direction
     g = gain[owner, a, :]
-    base = (
-        means[owner, later]
-        + np.einsum("ki,kij->kj", points - means[owner, :a], gain[owner, :a, :])
-        - g * means[owner, a, None]
-    )
+    base = _fixed_part(means, gain, owner, points, a, later)
     ug = np.einsum("kj,kj->k", u, g)
     with np.errstate(divide="ignore", invalid="ignore"):
         width = np.sqrt(np.clip(lam[:, 0], 0.0, None)) / np.abs(ug)
