@@ -27,6 +27,7 @@ import numpy as np
 from . import status as st
 from .buffered import BufferedSolver
 from .console import pending
+from .nlp_functions import derivative_functions, objective_terms
 from .objective import CoverageObjective
 from .scenario import Planner, Scenario
 from .solver_options import IPOPT_WARM_START, option_error, solver_defaults
@@ -53,6 +54,7 @@ class WindowSolution:
     states: np.ndarray  # (L, n, d)
     inputs: np.ndarray  # (L, n, r)
     record: StepRecord
+    hold: np.ndarray | None = None  # (n, r): the input held after a braking tail
 
 
 def _interrupt_in(exc: BaseException) -> BaseException | None:
@@ -70,33 +72,6 @@ def _interrupt_in(exc: BaseException) -> BaseException | None:
     if "KeyboardInterrupt" in str(exc):  # CasADi kept only the name: which signal was it?
         return pending() or KeyboardInterrupt()
     return None
-
-
-def _with_gradient(value: ca.Function, gradient: ca.Function) -> ca.Function:
-    """``value`` with its Jacobian supplied by ``gradient`` (compiled code has no AD of its own).
-
-    Only ``P`` is differentiable; the weights and the sensing constants are parameters.
-    """
-    ins = [ca.MX.sym(value.name_in(i), value.sparsity_in(i)) for i in range(value.n_in())]
-    out = ca.MX.sym("out_H", 1)
-    rest = [ca.MX(1, value.nnz_in(i)) for i in range(1, value.n_in())]
-    names = [f"jac_H_{value.name_in(i)}" for i in range(value.n_in())]
-    jac = ca.Function(
-        "jac_coverage_ad",
-        [*ins, out],
-        [gradient(*ins)[1].T, *rest],
-        [*[value.name_in(i) for i in range(value.n_in())], "out_H"],
-        names,
-    )
-    diff = [True] + [False] * (value.n_in() - 1)
-    return ca.Function(
-        "coverage_ad",
-        ins,
-        [value(*ins)],
-        [value.name_in(i) for i in range(value.n_in())],
-        ["H"],
-        {"custom_jacobian": jac, "jac_penalty": 0, "is_diff_in": diff},
-    )
 
 
 class WindowProblem:
@@ -147,6 +122,7 @@ class WindowProblem:
         n = self.n
         self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)] if self.radius > 0 else []
         self._nx_states = length * n * self.d
+        self.n_weights = objective.quad.size * length
         nlp, funcs, self.compiled = self._formulate(objective)
         self.solver = self._nlpsol(planner, nlp, funcs, f"p1_window{length}", {})
         self._cold = BufferedSolver(self.solver)
@@ -183,43 +159,11 @@ class WindowProblem:
         )
         p = ca.vertcat(s_prev, ca.vec(W), lam, f0)
         g, positions = self._constraints(S, U, s_prev)
-        (val_c, grad_fn, hess_fn), compiled = objective.derivatives()
-        val_fn = _with_gradient(val_c, grad_fn)
-        # The objective -sum_t H(P_t, W_t) and its derivatives, assembled from the
-        # coverage functions' own gradient and Hessian: P_t = M_t x is linear in x, so
-        # grad = -sum M_t^T dH and hess = -sum M_t^T d2H M_t (block diagonal over steps).
-        # The gradient function returns the value as well: grad_f / jac_fg take f from it.
-        f, f_g = ca.MX(0), ca.MX(0)
-        grad, hess_f = ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
-        for t, pos in enumerate(positions):
-            Pt = ca.horzcat(*pos)
-            Mt = ca.DM(ca.Function("M", [x], [ca.jacobian(ca.vec(Pt), x)])(0))
-            f = f - val_fn(Pt, W[:, t], lam, f0)
-            h_t, dh_t = grad_fn(Pt, W[:, t], lam, f0)
-            f_g = f_g - h_t
-            grad = grad - ca.mtimes(Mt.T, dh_t)
-            hess_f = hess_f - ca.mtimes([Mt.T, hess_fn(Pt, W[:, t], lam, f0), Mt])
-        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
-        hess_l = lam_f * hess_f + ca.hessian(ca.dot(lam_g, g), x)[0]
-        lag = [x, p, lam_f, lam_g]
-        names = ["x", "p", "lam_f", "lam_g"]
-        funcs = {
-            "grad_f": ca.Function(
-                "nlp_grad_f", [x, p], [f_g, ca.densify(grad)], ["x", "p"], ["f", "grad_f_x"]
-            ),
-            "jac_fg": ca.Function(
-                "nlp_jac_fg",
-                [x, p],
-                [f_g, ca.densify(grad), g, ca.jacobian(g, x)],
-                ["x", "p"],
-                ["f", "grad_f_x", "g", "jac_g_x"],
-            ),
-            "hess_triu": ca.Function(
-                "nlp_hess_l", lag, [ca.triu(hess_l)], names, ["triu_hess_gamma_x_x"]
-            ),
-            "hess": ca.Function("nlp_hess_l", lag, [hess_l], names, ["hess_gamma_x_x"]),
-        }
-        return {"x": x, "p": p, "f": f, "g": g}, funcs, compiled
+        terms, compiled = objective_terms(objective, x, positions, W, lam, f0)
+        lam_g = ca.MX.sym("lam_g", g.numel())
+        hess_g = ca.hessian(ca.dot(lam_g, g), x)[0]
+        nlp, funcs = derivative_functions(x, p, g, terms, lam_g, hess_g)
+        return nlp, funcs, compiled
 
     def _constraints(
         self, S: list[list[ca.MX]], U: list[list[ca.MX]], s_prev: ca.MX
@@ -289,10 +233,15 @@ class WindowProblem:
     def _bounds(self, active: int) -> tuple[np.ndarray, ...]:
         """Bounds of x and g when the first ``active`` steps are live (cached: at most L sets)."""
         if active not in self._bounds_cache:
-            self._bounds_cache[active] = self._make_bounds(active)
+            self._bounds_cache[active] = self.make_bounds(active)
         return self._bounds_cache[active]
 
-    def _make_bounds(self, active: int) -> tuple[np.ndarray, ...]:
+    def fill_parameters(self, io: dict[str, np.ndarray]) -> None:
+        """Write what a subclass adds to the parameters and bounds of a solve (nothing here)."""
+
+    def make_bounds(self, active: int) -> tuple[np.ndarray, ...]:
+        """Bounds ``lbx, ubx, lbg, ubg`` when the first ``active`` steps are live (the later
+        ones coast, unconstrained)."""
         L, n, d, r, dyn = self.length, self.n, self.d, self.r, self.dynamics
         lo, hi = self.region.lower, self.region.upper
         s_lo = np.full((L, n, d), -np.inf)
@@ -348,22 +297,21 @@ class WindowProblem:
         lbx, ubx, lbg, ubg = self._bounds(active)
         solver = self._cold if warm is None or self._warm is None else self._warm
         io = solver.io
-        ns, n = s_prev.size, self.n
+        ns, n, nw = s_prev.size, self.n, self.n_weights
         io["p"][:ns] = np.ravel(s_prev)
-        W = io["p"][ns : io["p"].size - 2 * n].reshape(
-            self.length, -1
-        )  # vec of (K, L) = rows of (L, K)
+        W = io["p"][ns : ns + nw].reshape(self.length, -1)  # vec of (K, L) = rows of (L, K)
         W[:active] = weights[:active]
         W[active:] = 0.0
         if self.normalise:
             mass = float(W[:active].sum()) / active
             if mass > 1.0:
                 W[:active] *= 1.0 / mass
-        io["p"][io["p"].size - 2 * n :] = np.concatenate([sensing[0], sensing[1]])
+        io["p"][ns + nw : ns + nw + 2 * n] = np.concatenate([sensing[0], sensing[1]])
         np.clip(x0, lbx, ubx, out=io["x0"])
         x0 = io["x0"].copy()
         for name, value in zip(("lbx", "ubx", "lbg", "ubg"), (lbx, ubx, lbg, ubg), strict=True):
             io[name][:] = value
+        self.fill_parameters(io)
         if warm is not None and solver is self._warm:
             io["lam_x0"][:], io["lam_g0"][:] = warm
         self._last = solver
@@ -397,7 +345,9 @@ class WindowProblem:
                 stats = {"return_status": "no_status", "success": False}
         elapsed = time.perf_counter() - t0
         status, raw = st.classify(stats)
+        return self.solution(x, StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed))
+
+    def solution(self, x: np.ndarray, record: StepRecord) -> WindowSolution:
+        """The solution of a decision vector ``x``."""
         states, inputs = self.unpack(x)
-        return WindowSolution(
-            states, inputs, StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed)
-        )
+        return WindowSolution(states, inputs, record)
