@@ -1,5 +1,10 @@
 """The fleet's part of a scenario file: pursuer dynamics, sensors, starts, and the check
-that the starts satisfy P1's constraints (every error names its field's path)."""
+that the starts satisfy P1's constraints (every error names its field's path).
+
+For pursuers with inertia the check goes further (:func:`~pursuit_nlp.starts.check_safe_start`):
+the model must be able to hold a pursuer at rest somewhere in Q, and every start must be
+one from which the fleet can still stop inside Q without two pursuers coming closer than
+``collision_radius``."""
 
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ import numpy as np
 from .exceptions import ScenarioError
 from .fields import kind, mapping, matrix, number, vector
 from .scenario import Pursuer, PursuerDynamics, Scenario, Sensing
+from .starts import check_safe_start
 from .values import frozen_array
 
 __all__ = ["check_start", "pursuers_section"]
@@ -97,7 +103,8 @@ def pursuers_section(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer,
 
 def check_start(sc: Scenario) -> None:
     """Initial positions must lie in Q and keep the collision radius (a planned
-    trajectory could not otherwise satisfy the constraints from the start)."""
+    trajectory could not otherwise satisfy the constraints from the start); a fleet with
+    inertia must also be able to brake to rest from its starts without breaking them."""
     with np.errstate(
         over="ignore", invalid="ignore"
     ):  # huge finite entries give inf or nan: outside
@@ -118,3 +125,4 @@ def check_start(sc: Scenario) -> None:
                     f"pursuers.list[{i}].s0",
                     f"starts {dist:.3g} from pursuer {j}, closer than collision_radius {r:g}",
                 )
+    check_safe_start(sc)

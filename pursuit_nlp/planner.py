@@ -26,6 +26,8 @@ from .compiled import compiler
 from .exceptions import SolverWarning
 from .nlp import StepRecord, WindowProblem
 from .objective import CoverageObjective
+from .safe_window import SafeWindowProblem
+from .safety import analyse, method
 from .scenario import Planner, Scenario
 from .stepping import Stepper
 from .values import fingerprint
@@ -66,9 +68,13 @@ def window_problem(
     The shape is everything the NLP is built from: the dynamics, region, collision radius
     and number of pursuers, the grid, the window's length and the planner's settings.  The
     targets and the sensors are parameters of each solve, so a later run that differs
-    only in those reuses the NLP; its ``build_s`` is then the time of the lookup.
+    only in those reuses the NLP; its ``build_s`` is then the time of the lookup.  A fleet
+    with inertia gets a :class:`~pursuit_nlp.safe_window.SafeWindowProblem` (its braking
+    tail or terminal rows, :func:`~pursuit_nlp.safety.method`).
     """
     t0 = time.perf_counter()
+    safety = analyse(scenario.dynamics, scenario.region)
+    how = method(safety, length)
     cache: dict[str, WindowProblem] = _PROBLEMS.__dict__.setdefault("cache", {})
     key = fingerprint(
         scenario.dynamics,
@@ -80,10 +86,17 @@ def window_problem(
         length,
         verbose,
         compiler(),
+        how,
+        safety.steps,
     )
     problem = cache.pop(key, None)
     if problem is None:
-        problem = WindowProblem(scenario, planner, objective, length, verbose)
+        if how == "none":
+            problem = WindowProblem(scenario, planner, objective, length, verbose)
+        else:
+            problem = SafeWindowProblem(
+                scenario, planner, objective, length, verbose, method=how, steps=safety.steps
+            )
         built = problem.build_s
     else:
         built = time.perf_counter() - t0
@@ -202,9 +215,12 @@ def plan(
     states, inputs, records = _run(stepper, s0, weights, T, whole, progress)
     solve_s = stepper.solve_s + (0.0 if warm is None else warm.build_s + warm.solve_s)
     result = Plan(states, inputs, records, stepper.problem.build_s, solve_s)
-    if whole and warm is not None and result.failed_steps:
+    fell_back = stepper.guard is not None and any(r.fallback for r in records)
+    if whole and warm is not None and (result.failed_steps or fell_back):
         # a full window that did not converge may end below the greedy plan it started
         # from (a stalled SQP, say); that plan is feasible, so the better of the two is kept
+        # (with inertia, also when the window's plan did not check and its braking plan was
+        # flown instead)
         C, W = scenario.dynamics.C.T, weights[1 : T + 1]
         if (
             objective.values(W, warm.states[1:] @ C).sum()

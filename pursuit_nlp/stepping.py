@@ -13,6 +13,10 @@ Open loop (:func:`pursuit_nlp.planner.plan`) and closed loop
    (:class:`~pursuit_nlp.fallbacks.Fallbacks`), recorded by name;
 4. apply exactly what the pursuers can do: inputs clipped into U, states re-simulated from
    the dynamics.
+
+A fleet with inertia (a :class:`~pursuit_nlp.safe_window.SafeWindowProblem`) is advanced
+by its :class:`~pursuit_nlp.guard.Guard` instead: a step is applied only when the fleet can
+still brake to rest inside Q after it, else the fleet follows its last braking plan.
 """
 
 from __future__ import annotations
@@ -23,7 +27,9 @@ import numpy as np
 
 from . import status as st
 from .fallbacks import Fallbacks
+from .guard import Guard
 from .nlp import StepRecord, WindowProblem, WindowSolution
+from .safe_window import SafeWindowProblem
 from .scenario import PursuerDynamics, Scenario
 
 __all__ = ["AppliedStep", "Stepper", "coast", "shift"]
@@ -89,6 +95,9 @@ class Stepper:
         self._coasting = True
         self._planned = False
         self._multipliers: tuple[np.ndarray, np.ndarray] | None = None
+        self.guard = (
+            Guard(scenario, problem, retry) if isinstance(problem, SafeWindowProblem) else None
+        )
 
     def start(self, guess: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Begin a new run; its first window starts from ``guess`` (states, inputs of the
@@ -96,6 +105,8 @@ class Stepper:
         self._guess, self._coasting = guess, guess is None
         self._planned = False
         self._multipliers = None
+        if self.guard is not None:
+            self.guard.start(guess)
 
     def _solve(self, s_prev: np.ndarray, weights: np.ndarray, active: int) -> WindowSolution:
         problem = self.problem
@@ -117,6 +128,10 @@ class Stepper:
     ) -> list[AppliedStep]:
         """Solve the window from ``s_prev`` with ``weights`` (its first ``active`` rows live)
         and apply its first ``apply`` steps; returns them as applied."""
+        if self.guard is not None:
+            steps = self.guard.advance(s_prev, weights, active, apply)
+            self.solve_s += sum(rec.solve_s for _, _, rec in steps)
+            return [AppliedStep(*step) for step in steps]
         sol = self._solve(s_prev, weights, active)
         good = sol.record.status in st.CONVERGED
         previous = self._guess if self._planned and self.retry else None

@@ -151,8 +151,8 @@ def test_boundary_values_are_accepted() -> None:
     put(d, "pursuers.collision_radius", 2.0)  # the two pursuers are exactly 2 apart
     put(d, "pursuers.list[0].s0", [2.0, 1.0])  # on the boundary of Q
     put(d, "pursuers.list[1].s0", [2.0, -1.0])
-    put(d, "pursuers.dynamics.u_lower", [0.5, -1.0])  # u_lower == u_upper is allowed
-    put(d, "pursuers.dynamics.u_upper", [0.5, 1.0])
+    put(d, "pursuers.dynamics.u_lower", [0.0, -1.0])  # u_lower == u_upper is allowed
+    put(d, "pursuers.dynamics.u_upper", [0.0, 1.0])  # (a constant push could never stop)
     put(d, "control.weight", 0)
     put(d, "grid.cells", [1, 1])
     sc = pn.load_scenario(d)
@@ -624,9 +624,13 @@ def test_pursuer_starts_outside(s0: list[float], message: str) -> None:
 def test_pursuer_starts_outside_through_position_matrix() -> None:
     d = put(double_integrator(), "pursuers.list[0].s0", [0.0, 2.5, 0.0, 0.0])
     fails(d, "pursuers.list[0].s0: starts outside the region (position 0, 2.5)")
-    # the velocity part of the state is free
-    assert pn.load_scenario(
-        put(double_integrator(), "pursuers.list[0].s0", [0.0, 1.0, 50.0, -50.0])
+    # a velocity the pursuer can brake from inside Q is accepted, one it cannot is refused
+    assert pn.load_scenario(put(double_integrator(), "pursuers.list[0].s0", [0.0, 1.0, 1.0, -1.0]))
+    fails(
+        put(double_integrator(), "pursuers.list[0].s0", [0.0, 1.0, 50.0, -50.0]),
+        "pursuers.list[0].s0: cannot be kept inside the region: braking as hard as "
+        "[u_lower, u_upper] allows, it still leaves the region by 623 before it can stop "
+        "(within 160 steps)",
     )
 
 

@@ -332,17 +332,15 @@ def test_one_and_three_dimensional_regions_are_planned(
     "strategy, horizon, solver",
     [
         pytest.param("greedy", None, "ipopt", id="greedy-ipopt"),
-        pytest.param("greedy", None, "sqpmethod", id="greedy-sqpmethod"),
         pytest.param("receding", 3, "ipopt", id="receding-ipopt"),
         pytest.param("full", None, "ipopt", id="full-ipopt"),
     ],
 )
 def test_double_integrator_fleet_of_three(strategy: str, horizon: int | None, solver: str) -> None:
-    """State [x, y, vx, vy], acceleration input, position = C s.  (Greedy sqpmethod needs
-    ``max_iter_eig`` above CasADi's default 50 for the convexification of this Hessian.)
-    Receding and full sqpmethod stall (qrqp's inaccurate multipliers leave the dual
-    infeasibility at ~2e-3) or converge with changes of ~1e-6 in the weights: what must
-    hold either way is the next test."""
+    """State [x, y, vx, vy], acceleration input, position = C s.  sqpmethod stalls (qrqp's
+    inaccurate multipliers leave the dual infeasibility at ~2e-3 on multi-step windows, and
+    where a pursuer brakes as hard as it can along the edge of its safe set the one-step QP
+    is degenerate) or converges: what must hold either way is the next test."""
     sc = pn.load_scenario(double_integrator(n=3, steps=5))
     res = solve_strict(sc, strategy, horizon, solver)
     assert_sound(sc, res)
@@ -352,13 +350,13 @@ def test_double_integrator_fleet_of_three(strategy: str, horizon: int | None, so
     )
 
 
-@pytest.mark.parametrize("strategy, horizon", [("receding", 3), ("full", None)])
+@pytest.mark.parametrize("strategy, horizon", [("greedy", None), ("receding", 3), ("full", None)])
 def test_double_integrator_sqpmethod_is_feasible_and_reports_its_stalls(
     strategy: str, horizon: int | None
 ) -> None:
-    """Whether sqpmethod's multi-step windows stall on the double integrator or not, the
-    result is feasible and finite, and says exactly which steps did not converge: in its
-    statuses, in ``success`` and in the one warning."""
+    """Whether sqpmethod stalls on the double integrator or not, the result is feasible and
+    finite, and says exactly which steps did not converge: in its statuses, in ``success``
+    and in the one warning."""
     sc = pn.load_scenario(double_integrator(n=3, steps=5, solver="sqpmethod"))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", pn.SolverWarning)

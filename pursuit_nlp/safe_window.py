@@ -1,0 +1,236 @@
+"""The window NLP of a fleet with inertia: every plan it finds leaves the fleet able to stop.
+
+:class:`SafeWindowProblem` is P1 over a window (:class:`~pursuit_nlp.nlp.WindowProblem`)
+with one of two ways to keep its plan recoverable (:func:`~pursuit_nlp.safety.method`):
+
+- ``tail``: ``N_b`` more steps after the window, with the same dynamics, input bounds,
+  region and collision constraints, ending at rest (``E [s_end; u_r] = 0`` with the held
+  input ``u_r`` a variable in U; :func:`~pursuit_nlp.braking.rest_equations`).  The tail
+  carries no weight, so the objective is the window's; a window plan with a tail after it
+  stays feasible when moved on a step (the tail's rest state is held once more), which is
+  recursive feasibility for any linear model.  Window steps past the run's end are more
+  tail (constrained, free inputs, no weight).  The tail's region is shrunk and its radius
+  grown by :data:`MARGIN`, so that a plan the solver returns passes the exact check.
+- ``terminal``: the one-step problem with ``slots`` linear rows ``G s_1 <= b`` per pursuer
+  on its next state, their coefficients parameters of each solve (the rows of the safe set
+  :class:`~pursuit_nlp.box_sets.BoxSet` that this step can reach).
+
+The constraints are built in SX (their Jacobian and Hessian evaluate several times faster
+than MX's over a long tail) and called from the MX graph of the compiled objective.  A
+position map that picks state coordinates becomes bounds on them instead of rows.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .braking import rest_equations
+from .nlp import StepRecord, WindowProblem, WindowSolution
+from .nlp_functions import derivative_functions, objective_terms
+from .objective import CoverageObjective
+from .scenario import Planner, Scenario
+
+__all__ = ["MARGIN", "SafeWindowProblem", "selection_columns"]
+
+#: How much the braking tail's region is shrunk and its collision radius grown.
+MARGIN = 1e-6
+
+
+def selection_columns(C: np.ndarray) -> list[int] | None:
+    """The state coordinates that ``C`` picks when each row is a distinct unit vector."""
+    cols = []
+    for row in C:
+        nz = np.flatnonzero(row)
+        if nz.size != 1 or row[nz[0]] != 1.0:
+            return None
+        cols.append(int(nz[0]))
+    return cols if len(set(cols)) == len(cols) else None
+
+
+class SafeWindowProblem(WindowProblem):
+    """P1 over a window of ``length`` steps kept recoverable by ``method`` (``tail`` with
+    ``steps`` braking steps, or ``terminal`` with ``slots`` rows per pursuer).
+
+    Other parameters as :class:`~pursuit_nlp.nlp.WindowProblem`.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        planner: Planner,
+        objective: CoverageObjective,
+        length: int,
+        verbose: bool = False,
+        *,
+        method: str,
+        steps: int,
+        slots: int = 10,
+    ) -> None:
+        dyn = scenario.dynamics
+        self.method = method
+        self.tail = steps if method == "tail" else 0
+        self.slots = slots if method == "terminal" else 0
+        self.total = length + self.tail
+        self.columns = selection_columns(dyn.C)
+        self.rest = rest_equations(dyn.A, dyn.B, dyn.C)
+        self._rows: tuple[np.ndarray, np.ndarray] | None = None
+        super().__init__(scenario, planner, objective, length, verbose)
+
+    def _split(self, x: ca.SX | ca.MX) -> tuple[list[list], list[list], list]:
+        """States ``S[t][i]``, inputs ``U[t][i]`` and held inputs ``hold[i]`` of ``x``."""
+        T, n, d, r = self.total, self.n, self.d, self.r
+        ns = T * n * d
+        S = [[x[(t * n + i) * d : (t * n + i + 1) * d] for i in range(n)] for t in range(T)]
+        U = [
+            [x[ns + (t * n + i) * r : ns + (t * n + i + 1) * r] for i in range(n)] for t in range(T)
+        ]
+        base = ns + T * n * r
+        hold = [x[base + i * r : base + (i + 1) * r] for i in range(n)] if self.tail else []
+        return S, U, hold
+
+    def _safe_constraints(self, x: ca.SX, s_prev: ca.SX, rows: ca.SX) -> ca.SX:
+        """Each step's dynamics, positions (unless they are bounds) and pairs; then the rest
+        rows after a tail, or the terminal rows on the last state."""
+        n, d, k = self.n, self.d, self.slots
+        A, B, C = (ca.DM(a) for a in (self.dynamics.A, self.dynamics.B, self.dynamics.C))
+        S, U, hold = self._split(x)
+        parts = []
+        for t in range(self.total):
+            prev = [s_prev[i * d : (i + 1) * d] for i in range(n)] if t == 0 else S[t - 1]
+            parts += [S[t][i] - ca.mtimes(A, prev[i]) - ca.mtimes(B, U[t][i]) for i in range(n)]
+            pos = [ca.mtimes(C, S[t][i]) for i in range(n)]
+            if self.columns is None:
+                parts += pos
+            parts += [ca.sumsqr(pos[i] - pos[j]) for i, j in self.pairs]
+        E = ca.DM(self.rest)
+        parts += [ca.mtimes(E, ca.vertcat(S[-1][i], hold[i])) for i in range(len(hold))]
+        for i in range(n if k else 0):
+            parts.append(ca.mtimes(ca.reshape(rows[i * k * d : (i + 1) * k * d], k, d), S[-1][i]))
+        return ca.vertcat(*parts)
+
+    def _formulate(self, objective: CoverageObjective) -> tuple[dict, dict, bool]:
+        T, L, n, d, r = self.total, self.length, self.n, self.d, self.r
+        nx = T * n * (d + r) + (n * r if self.tail else 0)
+        xs, sp, rows = (
+            ca.SX.sym("x", nx),
+            ca.SX.sym("s_prev", n * d),
+            ca.SX.sym("rows", n * self.slots * d),
+        )
+        g_sx = self._safe_constraints(xs, sp, rows)
+        lam_sx = ca.SX.sym("lam", g_sx.numel())
+        g_fun = ca.Function("g_safe", [xs, sp, rows], [g_sx])
+        hg_fun = ca.Function(
+            "hg_safe", [xs, sp, rows, lam_sx], [ca.hessian(ca.dot(lam_sx, g_sx), xs)[0]]
+        )
+        x, s_prev, rows_mx = (
+            ca.MX.sym("x", nx),
+            ca.MX.sym("s_prev", n * d),
+            ca.MX.sym("rows", rows.numel()),
+        )
+        W = ca.MX.sym("W", objective.quad.size, L)
+        lam, f0 = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
+        S, _, _ = self._split(x)
+        C = ca.DM(self.dynamics.C)
+        positions = [[ca.mtimes(C, S[t][i]) for i in range(n)] for t in range(L)]
+        p = ca.vertcat(s_prev, ca.vec(W), lam, f0, rows_mx)
+        g = g_fun(x, s_prev, rows_mx)
+        terms, compiled = objective_terms(objective, x, positions, W, lam, f0)
+        lam_g = ca.MX.sym("lam_g", g.numel())
+        hess_g = hg_fun(x, s_prev, rows_mx, lam_g)
+        nlp, funcs = derivative_functions(x, p, g, terms, lam_g, hess_g)
+        return nlp, funcs, compiled
+
+    def make_bounds(self, active: int) -> tuple[np.ndarray, ...]:
+        """Bounds when the first ``active`` steps are live: those with the exact region and
+        radius, the later ones (past the run's end, and the tail) with :data:`MARGIN`."""
+        T, n, d, dyn = self.total, self.n, self.d, self.dynamics
+        lo, hi = self.region.lower, self.region.upper
+        margin = np.where(np.arange(T) < active, 0.0, MARGIN)[:, None]
+        s_lo, s_hi = np.full((T, n, d), -np.inf), np.full((T, n, d), np.inf)
+        if self.columns is not None:
+            s_lo[:, :, self.columns] = (lo + margin)[:, None, :]
+            s_hi[:, :, self.columns] = (hi - margin)[:, None, :]
+        steps_u = T + (1 if self.tail else 0)
+        u_lo, u_hi = np.tile(dyn.u_lower, steps_u * n), np.tile(dyn.u_upper, steps_u * n)
+        lbg, ubg = [], []
+        for t in range(T):
+            mu = float(margin[t, 0])
+            lbg.append(np.zeros(n * d))
+            ubg.append(np.zeros(n * d))
+            if self.columns is None:
+                lbg.append(np.tile(lo + mu, n))
+                ubg.append(np.tile(hi - mu, n))
+            lbg.append(np.full(len(self.pairs), (self.radius + mu) ** 2))
+            ubg.append(np.full(len(self.pairs), np.inf))
+        extra = (n * self.rest.shape[0] if self.tail else 0, n * self.slots)
+        lbg += [np.zeros(extra[0]), np.full(extra[1], -np.inf)]
+        ubg += [np.zeros(extra[0]), np.full(extra[1], np.inf)]
+        lbx = np.concatenate([s_lo.ravel(), u_lo])
+        ubx = np.concatenate([s_hi.ravel(), u_hi])
+        return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+
+    def fill_parameters(self, io: dict[str, np.ndarray]) -> None:
+        """The terminal rows of this solve: coefficients into the parameters, bounds into
+        ``ubg``."""
+        if not self.slots or self._rows is None:
+            return
+        G, b = self._rows
+        io["p"][io["p"].size - G.size :] = np.concatenate([Gi.ravel(order="F") for Gi in G])
+        io["ubg"][io["ubg"].size - b.size :] = b.ravel()
+
+    def solve(
+        self,
+        s_prev: np.ndarray,
+        weights: np.ndarray,
+        active: int,
+        x0: np.ndarray,
+        sensing: tuple[np.ndarray, np.ndarray],
+        warm: tuple[np.ndarray, np.ndarray] | None = None,
+        rows: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> WindowSolution:
+        """As :meth:`WindowProblem.solve`; ``rows``: the terminal rows ``(G (n, slots, d),
+        b (n, slots))`` (``terminal`` only)."""
+        self._rows = rows
+        return super().solve(s_prev, weights, active, x0, sensing, warm)
+
+    def pack(
+        self, states: np.ndarray, inputs: np.ndarray, hold: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Decision vector from states ``(T, n, d)``, inputs ``(T, n, r)`` and, after a tail,
+        the held inputs ``(n, r)``."""
+        parts = [np.ravel(states), np.ravel(inputs)]
+        if self.tail:
+            parts.append(np.ravel(hold) if hold is not None else np.zeros(self.n * self.r))
+        return np.concatenate(parts)
+
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States ``(T, n, d)`` and inputs ``(T, n, r)`` of a decision vector (``T`` the
+        window and its tail)."""
+        T, n, d, r = self.total, self.n, self.d, self.r
+        k = T * n * d
+        return x[:k].reshape(T, n, d), x[k : k + T * n * r].reshape(T, n, r)
+
+    def solution(self, x: np.ndarray, record: StepRecord) -> WindowSolution:
+        states, inputs = self.unpack(x)
+        k = self.total * self.n * (self.d + self.r)
+        hold = x[k:].reshape(self.n, self.r) if self.tail else None
+        return WindowSolution(states, inputs, record, hold)
+
+    def shift_multipliers(
+        self, lam_x: np.ndarray, lam_g: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Multipliers moved one step on with the plan (the last step's repeated; those of the
+        held inputs, the rest rows and the terminal rows kept)."""
+        T, n, d, r = self.total, self.n, self.d, self.r
+        a, b = T * n * d, T * n * (d + r)
+        per_step = lam_g.size - n * (self.rest.shape[0] if self.tail else 0) - n * self.slots
+        parts = [
+            lam_x[:a].reshape(T, -1),
+            lam_x[a:b].reshape(T, -1),
+            lam_g[:per_step].reshape(T, -1),
+        ]
+        moved = [np.concatenate([m[1:], m[-1:]]).ravel() for m in parts]
+        return np.concatenate([moved[0], moved[1], lam_x[b:]]), np.concatenate(
+            [moved[2], lam_g[per_step:]]
+        )

@@ -1,0 +1,124 @@
+"""What a fleet with inertia needs to stay safe, worked out once per model and kept on disk.
+
+A planner that looks one step (or a short window) ahead can steer a pursuer with inertia
+into a state from which it can no longer stop inside Q, or no longer avoid another.  The
+planner therefore only applies steps after which the fleet can still brake to rest inside
+Q with every two pursuers ``collision_radius`` apart (recursive feasibility; the argument
+is in :mod:`pursuit_nlp.braking`).  :func:`analyse` gives what that takes for a model:
+
+- ``steps``, the braking horizon ``N_b`` (:func:`~pursuit_nlp.braking.braking_steps`): 0
+  for a model whose every state can be held where it is (a single integrator with ``0``
+  in U), whose planning is then exactly as it always was;
+- ``boxes``, the safe sets of the one-step planner as linear rows
+  (:mod:`pursuit_nlp.box_sets`), for models made of per-axis parts; None otherwise;
+- ``problem``: why no state can be held at rest inside Q, for a model that cannot be
+  kept there at all (a scenario error).
+
+They take a second or two of LPs for a new model, so they are kept on disk next to the
+compiled objective (:func:`~pursuit_nlp.compiled.cache_dir`), keyed by a fingerprint of
+the dynamics and the region, and in memory for the process.  :func:`method` says how a
+window keeps the guarantee: ``terminal`` (the one-step planner with the box rows on its
+next state), ``tail`` (a braking tail of ``N_b`` constrained steps ending at rest appended
+to the window: exact for any linear model) or ``none``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from .box_sets import BoxSet, box_set
+from .braking import LinearModel, braking_steps, holds_everywhere, rest_problem
+from .compiled import cache_dir
+from .scenario import PursuerDynamics, Region
+from .values import fingerprint
+
+__all__ = ["METHODS", "Safety", "analyse", "method"]
+
+#: How a window keeps a fleet with inertia safe (:func:`method`).
+METHODS = ("none", "terminal", "tail")
+#: Bumped when what is stored changes, so that older files are not read.
+_VERSION = "safety-2"
+_MEMORY: dict[str, Safety] = {}
+_LOCK = threading.Lock()
+
+
+@dataclass(frozen=True, eq=False)
+class Safety:
+    """The braking horizon, the box rows (or None) and the model's problem (or None)."""
+
+    steps: int
+    boxes: BoxSet | None
+    problem: str | None = None
+
+
+def method(safety: Safety, length: int) -> str:
+    """How a window of ``length`` steps keeps the fleet safe: ``none`` when nothing is needed
+    (``N_b = 0``), ``terminal`` for the one-step planner of a model with box rows, else
+    ``tail``."""
+    if safety.steps == 0 or safety.problem is not None:
+        return "none"
+    return "terminal" if length == 1 and safety.boxes is not None else "tail"
+
+
+def _compute(dynamics: PursuerDynamics, region: Region) -> Safety:
+    model = LinearModel.of(dynamics, region.lower, region.upper)
+    problem = rest_problem(model)
+    if problem is not None:
+        return Safety(0, None, problem)
+    steps = braking_steps(model)
+    return Safety(steps, box_set(model, steps) if steps else None)
+
+
+_FIELDS = ("Gs", "Gl", "Gu", "g", "lower", "upper")
+
+
+def _save(path: os.PathLike[str], safety: Safety) -> None:
+    """Write ``safety`` to ``path`` atomically (a staged file renamed into place)."""
+    meta = {"steps": safety.steps, "problem": safety.problem, "boxes": safety.boxes is not None}
+    arrays = {k: getattr(safety.boxes, k) for k in _FIELDS} if safety.boxes is not None else {}
+    staged = f"{os.fspath(path)}.{os.getpid()}.part"
+    with open(staged, "wb") as f:
+        np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
+    os.replace(staged, path)
+
+
+def _load(path: os.PathLike[str]) -> Safety | None:
+    """The :class:`Safety` stored at ``path``, or None when it cannot be read."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            boxes = BoxSet(*(np.array(data[k]) for k in _FIELDS)) if meta["boxes"] else None
+        return Safety(int(meta["steps"]), boxes, meta["problem"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def analyse(dynamics: PursuerDynamics, region: Region) -> Safety:
+    """The :class:`Safety` of a model on a region: from memory, from disk, or computed (and
+    kept in both).  A model whose every state can be held is answered without LPs."""
+    key = fingerprint(_VERSION, dynamics, region)
+    with _LOCK:
+        known = _MEMORY.get(key)
+    if known is not None:
+        return known
+    model = LinearModel.of(dynamics, region.lower, region.upper)
+    if holds_everywhere(model):  # a single integrator with 0 in U: no LP, nothing changes
+        safety = Safety(0, None)
+    else:
+        path = cache_dir() / f"safety_{key[:24]}.npz"
+        safety = _load(path) if path.exists() else None
+        if safety is None:
+            safety = _compute(dynamics, region)
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                _save(path, safety)
+            except OSError:
+                pass  # an unwritable cache only costs the computation next time
+    with _LOCK:
+        _MEMORY[key] = safety
+    return safety

@@ -1,0 +1,238 @@
+"""Starts a fleet with inertia can be kept safe from, and the braking plan that shows it.
+
+A pursuer that starts at speed may be unable to stop before it leaves Q, and two pursuers
+may be on a collision course they cannot brake or swerve out of: no planner can then keep
+the constraints, so such a start is a scenario error naming ``pursuers.list[i].s0``
+(:func:`check_safe_start`, called when a scenario is read or its pursuers changed).  A start
+that can be kept safe has a fleet braking :class:`~pursuit_nlp.plans.Plan`
+(:func:`initial_plan`), the planner's first fallback:
+
+- each pursuer alone, one LP: brought to rest within ``2 N_b`` steps inside Q, moving as
+  little as possible (:func:`~pursuit_nlp.braking.braking_plan`); when there is none the
+  least overshoot is the message;
+- the fleet: those compact plans, re-simulated and checked (:func:`~pursuit_nlp.plans.plan_violation`);
+  when two of them come closer than the radius, an NLP over the fleet's braking inputs that
+  maximises the smallest distance (IPOPT, started from the compact plans and from them
+  pushed sideways, since a head-on start is a saddle point that the solver does not leave),
+  and, if it falls short, the same NLP per conflicting pair, to name the pair.  An NLP is a
+  local search: a pair it finds no way to separate is reported as "closest found".
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+from typing import Any
+
+import numpy as np
+
+from .braking import LP_TOL, LinearModel, rest_equations
+from .constraints import TOL
+from .exceptions import ScenarioError
+from .plans import HOLD_CHECK, Plan, braking_plan, plan_violation, simulate
+from .safety import analyse
+from .scenario import Scenario
+from .values import fingerprint
+
+__all__ = ["check_safe_start", "initial_plan", "start_horizon"]
+
+_PLANS: dict[str, Plan] = {}
+_LOCK = threading.Lock()
+_KEEP = 64
+
+
+def start_horizon(steps: int) -> int:
+    """Steps a start may take to come to rest: twice the braking horizon ``steps``."""
+    return 2 * steps
+
+
+def _model(sc: Scenario) -> LinearModel:
+    return LinearModel.of(sc.dynamics, sc.region.lower, sc.region.upper)
+
+
+def _alone(sc: Scenario, S0: np.ndarray, N: int) -> Plan:
+    """Each pursuer's compact braking plan (one LP each); a ScenarioError for one that
+    cannot stop inside Q."""
+    model, plans = _model(sc), []
+    scale = max(1.0, float(np.abs(sc.region.upper - sc.region.lower).max()))
+    for i, s0 in enumerate(S0):
+        plan = braking_plan(model, s0, N)
+        if plan is None:
+            raise ScenarioError(
+                f"pursuers.list[{i}].s0",
+                "the braking analysis failed numerically (rescale the model)",
+            )
+        if plan.overshoot > LP_TOL * scale:
+            raise ScenarioError(f"pursuers.list[{i}].s0", _overshoot(model, s0, N, plan.overshoot))
+        plans.append(plan)
+    return Plan(np.stack([p.inputs for p in plans], axis=1), np.stack([p.hold for p in plans]))
+
+
+def _overshoot(model: LinearModel, s0: np.ndarray, N: int, over: float) -> str:
+    """Why a start cannot be kept in Q: how far it leaves Q before it can stop (with a longer
+    horizon when it cannot stop within ``N`` steps at all)."""
+    steps = N
+    while not np.isfinite(over) and steps < 64 * max(N, 1):
+        steps *= 2
+        plan = braking_plan(model, s0, steps)
+        over = np.inf if plan is None else plan.overshoot
+    head = "cannot be kept inside the region: braking as hard as [u_lower, u_upper] allows, it"
+    if not np.isfinite(over):
+        return f"{head} does not even stop within {steps} steps"
+    return f"{head} still leaves the region by {over:.3g} before it can stop (within {steps} steps)"
+
+
+def _separation_nlp(sc: Scenario, S0: np.ndarray, N: int) -> tuple[Any, dict[str, np.ndarray]]:
+    """IPOPT over the braking plans of the pursuers ``S0`` (states and inputs of ``N`` steps,
+    the held inputs) that maximises ``e``, the squared distance every two keep (capped a little
+    above the radius's square), with positions in Q and rest at the end.  Returns the solver
+    and its bounds; ``x = [states (N, k, d), inputs (N, k, r), holds (k, r), e]``."""
+    import casadi as ca
+
+    dyn, k = sc.dynamics, len(S0)
+    d, r = dyn.state_dim, dyn.input_dim
+    A, B, C = (ca.DM(x) for x in (dyn.A, dyn.B, dyn.C))
+    E = ca.DM(rest_equations(dyn.A, dyn.B, dyn.C))
+    x = ca.SX.sym("x", N * k * (d + r) + k * r + 1)
+    S = [[x[(t * k + i) * d : (t * k + i + 1) * d] for i in range(k)] for t in range(N)]
+    base = N * k * d
+    U = [
+        [x[base + (t * k + i) * r : base + (t * k + i + 1) * r] for i in range(k)] for t in range(N)
+    ]
+    hold = [x[base + N * k * r + i * r : base + N * k * r + (i + 1) * r] for i in range(k)]
+    e = x[-1]
+    g, lbg, ubg = [], [], []
+    for t in range(N):
+        for i in range(k):
+            prev = ca.DM(S0[i]) if t == 0 else S[t - 1][i]
+            g += [S[t][i] - ca.mtimes(A, prev) - ca.mtimes(B, U[t][i]), ca.mtimes(C, S[t][i])]
+            lbg += [np.zeros(d), sc.region.lower]
+            ubg += [np.zeros(d), sc.region.upper]
+        for i, j in itertools.combinations(range(k), 2):
+            g.append(ca.sumsqr(ca.mtimes(C, S[t][i] - S[t][j])) - e)
+            lbg.append(np.zeros(1))
+            ubg.append(np.full(1, np.inf))
+    for i in range(k):
+        g.append(ca.mtimes(E, ca.vertcat(S[-1][i], hold[i])))
+        lbg.append(np.zeros(E.shape[0]))
+        ubg.append(np.zeros(E.shape[0]))
+    cap = (1.05 * sc.collision_radius) ** 2
+    inputs = np.r_[np.tile(dyn.u_lower, N * k + k)], np.r_[np.tile(dyn.u_upper, N * k + k)]
+    lbx = np.r_[np.full(N * k * d, -np.inf), inputs[0], 0.0]
+    ubx = np.r_[np.full(N * k * d, np.inf), inputs[1], cap]
+    opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 200}
+    solver = ca.nlpsol("brake_apart", "ipopt", {"x": x, "f": -e, "g": ca.vertcat(*g)}, opts)
+    bounds = {"lbx": lbx, "ubx": ubx, "lbg": np.concatenate(lbg), "ubg": np.concatenate(ubg)}
+    return solver, bounds
+
+
+def _apart(sc: Scenario, S0: np.ndarray, compact: Plan, N: int) -> tuple[Plan | None, float]:
+    """A braking plan of the pursuers ``S0`` that keeps them apart (by the NLP), re-simulated
+    and checked, or None; and the smallest distance of the best try."""
+    solver, bounds = _separation_nlp(sc, S0, N)
+    dyn, k, r = sc.dynamics, len(S0), sc.dynamics.input_dim
+    centre = (S0 @ dyn.C.T).mean(axis=0)
+    best, closest = None, 0.0
+    for push in (0.0, 0.5, -0.5):
+        u0 = compact.padded(N).copy()  # (N, k, r)
+        for i in range(k):
+            side = S0[i] @ dyn.C.T - centre
+            side = np.array([-side[1], side[0]]) if side.size == 2 else side
+            norm = max(float(np.linalg.norm(side)), 1e-9)
+            u0[:, i] += push * np.linalg.lstsq(dyn.C @ dyn.B, side / norm, rcond=None)[0]
+        u0 = np.clip(u0, dyn.u_lower, dyn.u_upper)
+        x0 = np.r_[simulate(dyn, S0, u0).ravel(), u0.ravel(), compact.hold.ravel(), 0.0]
+        x = np.asarray(solver(x0=x0, **bounds)["x"]).ravel()
+        base = N * k * dyn.state_dim
+        inputs = x[base : base + N * k * r].reshape(N, k, r)
+        plan = Plan(inputs, x[base + N * k * r : -1].reshape(k, r)).clipped(dyn)
+        closest = max(closest, sc.collision_radius - _gap_violation(sc, S0, plan))
+        if plan_violation(sc, S0, plan, HOLD_CHECK) <= TOL:
+            best = plan
+            break
+    return best, closest
+
+
+def _gap_violation(sc: Scenario, S0: np.ndarray, plan: Plan) -> float:
+    """How far a plan's closest pair comes inside the radius (region ignored)."""
+    p = simulate(sc.dynamics, S0, plan.inputs) @ sc.dynamics.C.T
+    i, j = np.triu_indices(len(S0), 1)
+    return sc.collision_radius - float(np.sqrt(((p[:, i] - p[:, j]) ** 2).sum(axis=-1)).min())
+
+
+def _conflicts(sc: Scenario, S0: np.ndarray, plan: Plan) -> list[tuple[int, int]]:
+    """Pairs whose compact plans come closer than the radius."""
+    from .plans import simulate
+
+    p = (
+        np.concatenate([S0[None], simulate(sc.dynamics, S0, plan.padded(len(plan.inputs) + 1))])
+        @ sc.dynamics.C.T
+    )
+    out = []
+    for i, j in itertools.combinations(range(len(S0)), 2):
+        if (
+            float(np.sqrt(((p[:, i] - p[:, j]) ** 2).sum(axis=-1)).min())
+            < sc.collision_radius - TOL
+        ):
+            out.append((i, j))
+    return out
+
+
+def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
+    """The braking plan of the whole fleet, or a ScenarioError naming an unsafe start."""
+    N = start_horizon(steps)
+    compact = _alone(sc, S0, N)
+    if plan_violation(sc, S0, compact, HOLD_CHECK) <= TOL:
+        return compact
+    conflicts = _conflicts(sc, S0, compact)
+    plan, closest = _apart(sc, S0, compact, N)
+    if plan is not None:
+        return plan
+    r = sc.collision_radius
+    for i, j in conflicts:
+        found = None
+        if len(S0) > 2:  # (with two pursuers the fleet was the pair)
+            pair = np.array([S0[i], S0[j]])
+            sub = Plan(compact.inputs[:, [i, j]], compact.hold[[i, j]])
+            found, closest = _apart(sc, pair, sub, N)
+        if found is None:
+            raise ScenarioError(
+                f"pursuers.list[{j}].s0",
+                f"on a collision course with pursuer {i}: no braking inputs in [u_lower, u_upper] "
+                f"found that keep them collision_radius {r:g} apart (closest found {closest:.3g})",
+            )
+    who = sorted({k for pair in conflicts for k in pair}) or list(range(len(S0)))
+    raise ScenarioError(
+        f"pursuers.list[{who[-1]}].s0",
+        f"pursuers {', '.join(map(str, who))} cannot all brake clear of each other: no braking "
+        f"inputs found that keep every two collision_radius {r:g} apart",
+    )
+
+
+def initial_plan(sc: Scenario, S0: np.ndarray) -> Plan:
+    """The fleet's braking plan from the states ``S0`` (kept for the process), or a
+    :class:`~pursuit_nlp.exceptions.ScenarioError` naming a start that cannot be kept safe."""
+    steps = analyse(sc.dynamics, sc.region).steps
+    key = fingerprint(
+        sc.dynamics, sc.region, sc.collision_radius, np.asarray(S0, dtype=float), steps
+    )
+    with _LOCK:
+        plan = _PLANS.get(key)
+    if plan is None:
+        plan = _fleet_plan(sc, np.asarray(S0, dtype=float), steps)
+        with _LOCK:
+            _PLANS[key] = plan
+            while len(_PLANS) > _KEEP:
+                _PLANS.pop(next(iter(_PLANS)))
+    return plan
+
+
+def check_safe_start(sc: Scenario) -> None:
+    """Raise :class:`~pursuit_nlp.exceptions.ScenarioError` for a model that cannot be held
+    inside Q (``pursuers.dynamics.A``) or a start that cannot be kept safe
+    (``pursuers.list[i].s0``); nothing for a model that needs no braking (``N_b = 0``)."""
+    safety = analyse(sc.dynamics, sc.region)
+    if safety.problem is not None:
+        raise ScenarioError("pursuers.dynamics.A", safety.problem)
+    if safety.steps > 0:
+        initial_plan(sc, sc.initial_states)
