@@ -46,7 +46,7 @@ def _draw_first(fig: Figure, result: RunResult, scenario: Scenario, frame: Any) 
     x, y = quad.axes
     mesh = ax.pcolormesh(x, y, frame, shading="nearest", cmap="viridis", vmin=0.0, vmax=1.0)
     fig.colorbar(mesh, ax=ax, shrink=0.8, label="aggregate likelihood / its peak at t")
-    box = draw_region(ax, scenario)
+    box = draw_region(ax, scenario, pos)
     (stars,) = ax.plot(
         means[0, :, 0],
         means[0, :, 1],

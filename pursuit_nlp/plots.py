@@ -116,7 +116,7 @@ def plot_snapshot(
     need_2d(scenario)
     t = check_step(t, scenario.steps)
     ax = new_axes(ax, region_size(scenario, 5.0))
-    draw_region(ax, scenario)
+    draw_region(ax, scenario, result.positions)
     means, covs = result_moments(result)
     _draw_targets(ax, means[t], covs[t])
     pos = result.positions
@@ -205,7 +205,7 @@ def plot_aggregate_density(
     mesh = ax.pcolormesh(x, y, Z, shading="nearest", cmap="viridis", zorder=0)
     if np.ptp(Z) > 0:
         ax.contour(x, y, Z, levels=6, colors="white", linewidths=0.6, alpha=0.7, zorder=1)
-    draw_region(ax, scenario)
+    draw_region(ax, scenario, positions)
     if means is not None:
         ax.plot(
             means[:, 0],

@@ -131,8 +131,12 @@ def result_inputs(result: RunResult) -> tuple[np.ndarray, str]:
     return np.asarray(result.plan_controls), "P1 (P2 not solved)"
 
 
-def draw_region(ax: Axes, scenario: Scenario) -> Rectangle:
-    """Draw the region box, set equal aspect, limits and labels; return the box."""
+def draw_region(ax: Axes, scenario: Scenario, points: np.ndarray | None = None) -> Rectangle:
+    """Draw the region box, set equal aspect, limits and labels; return the box.
+
+    The limits are Q's, widened to show any of ``points`` (positions, ``(..., m)``) that lie
+    outside it: a trajectory that leaves Q is drawn where it went, not cropped.
+    """
     lo, hi = scenario.region.lower, scenario.region.upper
     box = Rectangle(
         tuple(lo),
@@ -144,9 +148,15 @@ def draw_region(ax: Axes, scenario: Scenario) -> Rectangle:
         zorder=1,
     )
     ax.add_patch(box)
-    pad = 0.04 * float(np.max(hi - lo))
-    ax.set_xlim(lo[0] - pad, hi[0] + pad)
-    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    shown_lo, shown_hi = lo, hi
+    if points is not None:
+        p = np.asarray(points, dtype=float).reshape(-1, lo.size)
+        p = p[np.all(np.isfinite(p), axis=1)]
+        if p.size:
+            shown_lo, shown_hi = np.minimum(lo, p.min(axis=0)), np.maximum(hi, p.max(axis=0))
+    pad = 0.04 * float(np.max(shown_hi - shown_lo))
+    ax.set_xlim(shown_lo[0] - pad, shown_hi[0] + pad)
+    ax.set_ylim(shown_lo[1] - pad, shown_hi[1] + pad)
     ax.set_aspect("equal")
     ax.set_xlabel("x")
     ax.set_ylabel("y")

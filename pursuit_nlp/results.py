@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from . import status as st
-from .constraints import trajectory_violations
+from .constraints import TOL, trajectory_violations
 from .exceptions import ResultError
 from .files import write_file
 from .objective import coverage_value
@@ -73,6 +73,9 @@ class RunResult:
         Their covariances.
     weights : ndarray (T+1, K), optional
         The coverage weights of each step (``result.npz`` holds them, ``result.json`` not).
+    violations : dict
+        The largest violation of each constraint, as :func:`verify` found it when the result
+        was made (empty for a result that was not checked).
     """
 
     scenario: str
@@ -95,11 +98,19 @@ class RunResult:
     target_means: np.ndarray | None = None
     target_covs: np.ndarray | None = None
     weights: np.ndarray | None = None
+    violations: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        """True unless the result was found to violate a constraint by more than
+        :data:`~pursuit_nlp.constraints.TOL` (:attr:`violations`)."""
+        return not self.violations or max(self.violations.values()) <= TOL
 
     @property
     def success(self) -> bool:
-        """True when every solve converged and P2 was solved."""
-        return self.control_found and all(s in st.CONVERGED for s in self.status)
+        """True when every solve converged, P2 was solved and no constraint is violated."""
+        converged = all(s in st.CONVERGED for s in self.status)
+        return self.control_found and converged and self.feasible
 
     @property
     def objective_total(self) -> float:
@@ -134,6 +145,7 @@ class RunResult:
             control_found=self.control_found,
             timings=dict(self.timings),
             versions=dict(self.versions),
+            violations=dict(self.violations),
         )
         return out
 
@@ -205,11 +217,22 @@ class RunResult:
                 control_found=bool(meta.get("control_found", True)),
                 timings={k: float(v) for k, v in meta.get("timings", {}).items()},
                 versions={k: str(v) for k, v in meta.get("versions", {}).items()},
+                violations=_violations(meta.get("violations", {})),
                 **{k: v for k, v in arrays.items() if k != "iterations"},
                 iterations=np.nan_to_num(arrays["iterations"]).astype(int),
             )
         except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise ResultError(f"not a result file: a bad field ({exc})") from None
+
+
+def _violations(value: Any) -> dict[str, float]:
+    """The ``violations`` of a result file (``null`` for a violation that was not finite)."""
+    numbers = (int, float, type(None))
+    if not isinstance(value, dict) or not all(
+        isinstance(v, numbers) and not isinstance(v, bool) for v in value.values()
+    ):
+        raise ResultError("not a result file: violations is not an object of numbers")
+    return {str(k): float("inf") if v is None else float(v) for k, v in value.items()}
 
 
 def _json_safe(value: Any) -> Any:

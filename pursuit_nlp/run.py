@@ -11,12 +11,13 @@ import casadi as ca
 import numpy as np
 
 from ._version import __version__, installed_version, ipopt_version
+from .constraints import TOL
 from .control import synthesize_controls
 from .exceptions import SolverWarning
 from .loading import with_planner
 from .objective import CoverageObjective
 from .planner import plan
-from .results import RunResult
+from .results import RunResult, verify
 from .scenario import Scenario
 from .targets import all_target_moments
 
@@ -63,7 +64,10 @@ def solve(
     RunResult
         ``success`` is False when some solve did not converge; the trajectory is still
         feasible (a fallback step was applied, see ``fallback``) and a
-        :class:`~pursuit_nlp.exceptions.SolverWarning` is issued.
+        :class:`~pursuit_nlp.exceptions.SolverWarning` is issued.  The result is checked
+        against every constraint (:func:`~pursuit_nlp.results.verify`, kept in
+        ``violations``); a violation, which the planner's checks should make impossible,
+        is never silent: ``success`` is False and a SolverWarning names it.
 
     Raises
     ------
@@ -89,7 +93,7 @@ def solve(
     values = objective.values(weights[1:], positions[1:])
     pl = scenario.planner
     means, covs = all_target_moments(scenario)
-    return RunResult(
+    result = RunResult(
         scenario=scenario.name,
         strategy=pl.strategy,
         solver=pl.solver,
@@ -117,3 +121,18 @@ def solve(
         target_covs=covs,
         weights=weights,
     )
+    _check(scenario, result)
+    return result
+
+
+def _check(scenario: Scenario, result: RunResult) -> None:
+    """Keep the result's violations in it, and warn about any beyond the tolerance."""
+    result.violations = verify(scenario, result)
+    worst = {k: v for k, v in result.violations.items() if not v <= TOL}
+    if worst:
+        shown = ", ".join(f"{k} {v:.2g}" for k, v in worst.items())
+        warnings.warn(
+            f"the result violates its constraints by more than {TOL:g}: {shown}",
+            SolverWarning,
+            stacklevel=3,
+        )

@@ -107,7 +107,7 @@ def plot_final_configurations(
     sc0 = scenarios[0]
     need_2d(sc0)
     t = sc0.steps if t is None else check_step(t, sc0.steps)
-    draw_region(ax, sc0)
+    draw_region(ax, sc0, np.concatenate([r.positions[: t + 1] for r in results]))
     for k, res in enumerate(results):
         pos = res.positions
         mk, ls = _MARKERS[k % len(_MARKERS)], _STYLES[k % len(_STYLES)]
