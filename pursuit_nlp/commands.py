@@ -43,11 +43,14 @@ OUTPUT_FILES = (
 
 def check_outdir(outdir: Path) -> str | None:
     """Why the outputs could not be written to ``outdir``, or None."""
-    if outdir.exists() and not outdir.is_dir():
-        return "exists and is not a folder"
-    probe = outdir
-    while not probe.exists():
-        probe = probe.parent
+    try:
+        if outdir.exists() and not outdir.is_dir():
+            return "exists and is not a folder"
+        probe = outdir
+        while not probe.exists():
+            probe = probe.parent
+    except OSError as exc:  # a folder on the way that may not be searched
+        return f"cannot reach it ({exc.strerror or exc})"
     if not probe.is_dir():
         return f"{probe} is not a folder"
     if not os.access(probe, os.W_OK | os.X_OK):

@@ -48,7 +48,12 @@ def scenario_path(given: str | os.PathLike[str]) -> Path:
     """The scenario file a command means by ``given``: the file if it exists, else the
     shipped scenario of that name, else ``given`` as it is (the reader then says it is missing)."""
     path = Path(given)
-    if path.exists() or path.parent != Path("."):
+    try:
+        if path.exists() or path.parent != Path("."):
+            return path
+    except (
+        OSError
+    ):  # there but out of reach (a folder that may not be searched): the reader says so
         return path
     try:
         return example_path(path.name)

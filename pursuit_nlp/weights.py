@@ -19,6 +19,18 @@ from .targets import all_target_moments, target_moments
 __all__ = ["aggregate_weights", "coverage_weights", "step_weights"]
 
 
+#: At most this many node masses (doubles) exist at once while the weights are made: the
+#: masses of the steps and targets are made a block at a time and folded into the weights.
+BLOCK_VALUES = 1 << 21
+
+
+def _check_union(masses: np.ndarray) -> None:
+    if masses.size and not (masses.min() >= 0.0 and masses.max() <= 1.0 + 1e-12):
+        raise InvariantError(
+            f"union weights need node masses in [0, 1], not [{masses.min():.3g}, {masses.max():.3g}]"
+        )
+
+
 def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
     """Combine per-target node masses ``(..., N, K)`` into the coverage weights ``(..., K)``.
 
@@ -30,27 +42,53 @@ def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
     """
     if aggregate == "sum":
         return masses.sum(axis=-2)
-    if masses.size and not (masses.min() >= 0.0 and masses.max() <= 1.0 + 1e-12):
-        raise InvariantError(
-            f"union weights need node masses in [0, 1], not [{masses.min():.3g}, {masses.max():.3g}]"
-        )
+    _check_union(masses)
     return 1.0 - np.prod(1.0 - masses, axis=-2)
 
 
 def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:
     """Coverage weights ``W_{t,k}`` of one step ``t``, shape ``(K,)``."""
     means, covs = target_moments(scenario, t)
-    return aggregate_weights(
-        gaussian_masses(quad, scenario.region, means, covs), scenario.aggregate
-    )
+    return _folded(scenario, quad, means[None], covs[None])[0]
 
 
-def coverage_weights(scenario: Scenario, quad: Quadrature | None = None) -> np.ndarray:
-    """Coverage weights ``W_{t,k}`` of every step ``t = 0 .. T``, shape ``(T+1, K)``."""
+def coverage_weights(
+    scenario: Scenario, quad: Quadrature | None = None, block: int = BLOCK_VALUES
+) -> np.ndarray:
+    """Coverage weights ``W_{t,k}`` of every step ``t = 0 .. T``, shape ``(T+1, K)``; at
+    most ``block`` node masses are held at once."""
     quad = quad or integration_grid(scenario.region, scenario.grid)
     means, covs = all_target_moments(scenario)  # (T+1, N, m), (T+1, N, m, m)
-    T1, N, m = means.shape
-    masses = gaussian_masses(
-        quad, scenario.region, means.reshape(T1 * N, m), covs.reshape(T1 * N, m, m)
-    )
-    return aggregate_weights(masses.reshape(T1, N, quad.size), scenario.aggregate)
+    return _folded(scenario, quad, means, covs, block)
+
+
+def _folded(
+    scenario: Scenario,
+    quad: Quadrature,
+    means: np.ndarray,
+    covs: np.ndarray,
+    block: int = BLOCK_VALUES,
+) -> np.ndarray:
+    """The weights ``(S, K)`` of the densities ``means (S, N, m)``, ``covs (S, N, m, m)``,
+    their masses made a block of steps and targets at a time (at most ``block`` of them)
+    and folded into the sum or into the product of misses, so that the memory does not
+    grow with the number of targets."""
+    S, N, m = means.shape
+    K = quad.size
+    targets = max(1, min(N, block // K))
+    steps = max(1, min(S, block // (targets * K)))
+    union = scenario.aggregate == "union"
+    out = np.full((S, K), 1.0 if union else 0.0)
+    for t in range(0, S, steps):
+        for i in range(0, N, targets):
+            mu, cv = means[t : t + steps, i : i + targets], covs[t : t + steps, i : i + targets]
+            s, n = mu.shape[:2]
+            block = gaussian_masses(
+                quad, scenario.region, mu.reshape(s * n, m), cv.reshape(s * n, m, m)
+            ).reshape(s, n, K)
+            if union:
+                _check_union(block)
+                out[t : t + s] *= np.prod(1.0 - block, axis=1)
+            else:
+                out[t : t + s] += block.sum(axis=1)
+    return 1.0 - out if union else out

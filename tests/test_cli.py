@@ -890,16 +890,48 @@ def test_simulate_keeps_an_episodes_folder_it_did_not_write(tmp_path: Path) -> N
     assert mine.read_text() == "keep me"
 
 
-def test_an_output_folder_without_permission_is_one_line(tmp_path: Path) -> None:
-    if os.geteuid() == 0:
-        pytest.skip("root may write anywhere")
-    scenario = write_scenario(tmp_path, tiny())
+def _unprivileged() -> list[str]:
+    """A command prefix that runs without root's power to ignore file modes (empty when not
+    root); the test is skipped where root cannot drop it."""
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.skip("root may write anywhere, and setpriv is not here to drop that")
+    caps = "-dac_override,-dac_read_search"
+    return ["setpriv", f"--inh-caps={caps}", f"--bounding-set={caps}"]
+
+
+@pytest.mark.parametrize(
+    "mode, where, needle",
+    [
+        (0o500, "output", "permission denied"),  # may be searched, not written
+        (0o600, "output", "cannot reach it (Permission denied)"),  # may not be searched
+        (0o600, "input", "cannot be read (Permission denied)"),
+    ],
+)
+def test_a_folder_without_permission_is_one_line(
+    tmp_path: Path, mode: int, where: str, needle: str
+) -> None:
+    """Folders the user may not write or search, on the way to the outputs or to the
+    scenario: rc 2, one line that says why, nothing written."""
     locked = tmp_path / "locked"
-    locked.mkdir(mode=0o500)
+    locked.mkdir()
+    scenario = write_scenario(locked if where == "input" else tmp_path, tiny())
+    out = tmp_path / "out" if where == "input" else locked / "out"
+    locked.chmod(mode)
     try:
-        _one_error(run("solve", scenario, "-o", locked / "out"), "permission denied")
+        done = subprocess.run(
+            [*_unprivileged(), sys.executable, "-m", "pursuit_nlp", "solve", str(scenario)]
+            + ["--no-plots", "-o", str(out)],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        _one_error(done, needle)
     finally:
         locked.chmod(0o700)
+    assert not out.exists()
 
 
 def test_an_output_name_too_long_for_the_file_system_is_one_line(tmp_path: Path) -> None:

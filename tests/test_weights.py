@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import tracemalloc
 from typing import Any
 
 import numpy as np
@@ -11,6 +12,7 @@ from factories import one_target, small_dict
 from references import LATTICE_TOL, line_moments
 
 import pursuit_nlp as pn
+from pursuit_nlp.masses import gaussian_masses
 from pursuit_nlp.quadrature import integration_grid
 from pursuit_nlp.scenario import Region
 from pursuit_nlp.weights import aggregate_weights, coverage_weights, step_weights
@@ -34,6 +36,52 @@ def test_union_aggregate_is_at_most_sum_and_at_least_max() -> None:
     u, s = aggregate_weights(m, "union"), aggregate_weights(m, "sum")
     assert np.all(u <= s + 1e-15) and np.all(u >= m.max(axis=0) - 1e-15)
     np.testing.assert_allclose(u, 1 - np.prod(1 - m, axis=0))
+
+
+def _many_targets(n: int, steps: int, aggregate: str) -> pn.Scenario:
+    rng = np.random.default_rng(7)
+    d = small_dict(steps=steps, grid={"cells": [100, 100]}, aggregate=aggregate)
+    d["targets"]["list"] = [
+        {
+            "x0": rng.uniform(-2, 2, 2).tolist(),
+            "w_mean": [0.5, -0.5],
+            "w_cov": [[1.0, 0.2], [0.2, 0.6]],
+        }
+        for _ in range(n)
+    ]
+    return pn.load_scenario(d)
+
+
+@pytest.mark.parametrize("aggregate", ["sum", "union"])
+def test_weights_made_a_block_at_a_time_are_the_weights(aggregate: str) -> None:
+    """Folding the masses into the weights a few targets and steps at a time (down to one
+    target of one step) gives the weights of all the masses at once."""
+    sc = _many_targets(7, 3, aggregate)
+    quad = integration_grid(sc.region, sc.grid)
+    means, covs = pn.target_moments(sc, 2)
+    whole = aggregate_weights(gaussian_masses(quad, sc.region, means, covs), aggregate)
+    for block in (quad.size, 3 * quad.size, 10**9):
+        W = coverage_weights(sc, quad, block=block)
+        np.testing.assert_allclose(W[2], whole, rtol=1e-12, atol=1e-300)
+        assert W.min() >= 0.0 and (aggregate == "sum" or W.max() <= 1.0)
+
+
+def test_the_weights_of_600_targets_stay_in_bounded_memory() -> None:
+    """The union of 600 targets on 100 x 100 cells: all their masses at once would be
+    600 x 4 x 10,000 doubles (192 MB); made a block at a time the peak stays far below."""
+    sc = _many_targets(600, 3, "union")
+    tracemalloc.start()
+    try:
+        W = coverage_weights(sc)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 100 * 1024**2, peak
+    assert np.all((W >= 0.0) & (W <= 1.0))
+    quad = integration_grid(sc.region, sc.grid)
+    means, covs = pn.target_moments(sc, 3)
+    masses = gaussian_masses(quad, sc.region, means, covs)  # one step's masses, at once
+    np.testing.assert_allclose(W[3], 1.0 - np.prod(1.0 - masses, axis=0), rtol=1e-12)
 
 
 def test_step_weights_are_one_row_of_the_weights_of_every_step(small: pn.Scenario) -> None:
