@@ -148,13 +148,16 @@ def _looks_numeric(text: str) -> bool:
     return math.isfinite(x)
 
 
-def integer(value: Any, path: str, minimum: int) -> int:
-    """An integer of at least ``minimum`` (not a boolean, not a float)."""
+def integer(value: Any, path: str, minimum: int, maximum: int | None = None) -> int:
+    """An integer of at least ``minimum`` and, when given, at most ``maximum`` (not a
+    boolean, not a float)."""
     if isinstance(value, bool) or not isinstance(value, int):
         shown = show(value) if isinstance(value, float) else kind(value)
         raise ScenarioError(path, f"must be an integer, not {shown}")
     if value < minimum:
         raise ScenarioError(path, f"must be at least {minimum}, not {show(value)}")
+    if maximum is not None and value > maximum:
+        raise ScenarioError(path, f"must be at most {maximum:,}, not {show(value)}")
     return int(value)
 
 

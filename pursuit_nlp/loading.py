@@ -65,6 +65,9 @@ __all__ = [
 _NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 #: Longest scenario name: it names the output folder, and its staging folder next to it.
 MAX_NAME = 100
+#: Most iterations a solve may be given (the solvers count them in a C int; no window
+#: that needs more converges).
+MAX_ITER = 1_000_000
 
 
 def load_scenario(source: str | os.PathLike[str] | Mapping[str, Any]) -> Scenario:
@@ -257,7 +260,7 @@ def planner_section(data: Any, steps: int) -> Planner:
             )
         horizon = 1
     solver = choice(data.get("solver", "ipopt"), "planner.solver", SOLVERS)
-    max_iter = integer(data.get("max_iter", 200), "planner.max_iter", 1)
+    max_iter = integer(data.get("max_iter", 200), "planner.max_iter", 1, MAX_ITER)
     options = data.get("options", {})
     if options is None:
         options = {}
