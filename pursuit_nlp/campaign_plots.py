@@ -28,8 +28,8 @@ __all__ = [
 ]
 
 
-def _band(ax: Axes, label: str, values: np.ndarray, positive: bool = False) -> None:
-    band = per_step_band(values, positive=positive)
+def _band(ax: Axes, label: str, values: np.ndarray, bounded: bool = False) -> None:
+    band = per_step_band(values, bounded=bounded)
     steps = np.arange(1, values.shape[1] + 1)
     mean, low, high = (np.array(band[k], dtype=float) for k in ("mean", "low", "high"))
     (line,) = ax.plot(steps, mean, label=label)
@@ -45,7 +45,7 @@ def plot_detected_fraction(campaigns: Sequence[Campaign], ax: Axes | None = None
     """Share of targets detected per step, mean over episodes with a 95 % band."""
     ax = new_axes(ax, (6.4, 4.0))
     for c in campaigns:
-        _band(ax, f"{c.mode} loop ({c.runs} runs)", _detected(c))
+        _band(ax, f"{c.mode} loop ({c.runs} runs)", _detected(c), bounded=True)
     ax.set(
         xlabel="step",
         ylabel="share of targets detected",
@@ -76,7 +76,7 @@ def plot_tracking_error(campaigns: Sequence[Campaign], ax: Axes | None = None) -
     with a 95 % band that stays positive (the error's own support)."""
     ax = new_axes(ax, (6.4, 4.0))
     for c in campaigns:
-        _band(ax, f"{c.mode} loop ({c.runs} runs)", tracking_errors(c), positive=True)
+        _band(ax, f"{c.mode} loop ({c.runs} runs)", tracking_errors(c), bounded=True)
     ax.set(xlabel="step", ylabel="||belief mean - target||", title="Tracking error (95 % band)")
     ax.set_ylim(bottom=0)
     ax.legend()

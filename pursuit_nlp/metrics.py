@@ -22,17 +22,13 @@ __all__ = ["campaign_metrics", "paired_difference", "per_step_band", "tracking_e
 _Z95 = 1.959963984540054
 
 
-def _mean_ci(x: np.ndarray) -> tuple[float, list[float]]:
-    """Mean and the normal 95 % confidence interval of the mean over episodes."""
-    x = np.asarray(x, dtype=float)
-    mean = float(np.mean(x))
-    if x.size < 2:
-        return mean, [mean, mean]
-    half = _Z95 * float(np.std(x, ddof=1)) / math.sqrt(x.size)
-    return mean, [mean - half, mean + half]
+def _mean_ci(x: np.ndarray, bounded: bool = False) -> tuple[float, list[float]]:
+    """Mean and 95 % confidence interval of the mean over episodes (see :func:`per_step_band`)."""
+    band = per_step_band(np.asarray(x, dtype=float)[:, None], bounded)
+    return float(band["mean"][0]), [float(band["low"][0]), float(band["high"][0])]
 
 
-#: Resamples of the bootstrap band of a nonnegative quantity (seeded: the band is reproducible).
+#: Resamples of the bootstrap band of a bounded quantity (seeded: the band is reproducible).
 _BOOTSTRAP = 1000
 
 
@@ -55,20 +51,20 @@ def tracking_errors(c: Campaign) -> np.ndarray:
     return np.stack([_nanmean(e.tracking_error, axis=1) for e in c.episodes])
 
 
-def per_step_band(values: np.ndarray, positive: bool = False) -> dict[str, list[float]]:
+def per_step_band(values: np.ndarray, bounded: bool = False) -> dict[str, list[float]]:
     """Mean and 95 % band per step of ``values`` ``(runs, T)``.
 
-    The band is the normal interval of the mean; for a nonnegative quantity
-    (``positive``, such as a distance) it is the bootstrap percentile interval of the mean
-    over episodes, which stays within the quantity's support where the normal one can
-    reach below zero on skewed values.  A nonnegative quantity may be unknown (NaN) in some
-    episodes: its means are over the episodes where it is known.
+    The band is the normal interval of the mean; for a quantity with bounds to respect
+    (``bounded``: a share in [0, 1], a distance >= 0) it is the bootstrap percentile
+    interval of the mean over episodes, which stays within the values' range where the
+    normal one can cross the bounds on skewed values.  A bounded quantity may be unknown
+    (NaN) in some episodes: its means are over the episodes where it is known.
     """
     runs = values.shape[0]
-    if positive:
+    if bounded:
         mean = _nanmean(values, axis=0)
         if runs < 2:
-            return {"mean": mean.tolist(), "low": mean.tolist(), "high": mean.tolist()}
+            return {"mean": _listed(mean), "low": _listed(mean), "high": _listed(mean)}
         picks = np.random.default_rng(0).integers(0, runs, size=(_BOOTSTRAP, runs))
         means = _nanmean(values[picks], axis=1)  # (resamples, T)
         known = ~np.isnan(mean)
@@ -85,13 +81,13 @@ def per_step_band(values: np.ndarray, positive: bool = False) -> dict[str, list[
 def campaign_metrics(c: Campaign) -> dict[str, Any]:
     """The figures of ``metrics.json`` for one campaign."""
     frac = c.detected_fractions
-    mean, ci = _mean_ci(frac)
+    mean, ci = _mean_ci(frac, bounded=True)
     det = np.stack([e.detected.mean(axis=1) for e in c.episodes])  # (runs, T)
     err = tracking_errors(c)  # (runs, T)
     first = np.concatenate([e.first_detection for e in c.episodes])
     per_run = _nanmean(err, axis=1)
     known = per_run[~np.isnan(per_run)]
-    err_mean, err_ci = _mean_ci(known) if known.size else (None, None)
+    err_mean, err_ci = _mean_ci(known, bounded=True) if known.size else (None, None)
     seen = first[~np.isnan(first)]
     statuses = [s for e in c.episodes for s in e.status]
     return {
@@ -101,10 +97,10 @@ def campaign_metrics(c: Campaign) -> dict[str, Any]:
         "seed": c.seed,
         "detected_fraction_mean": mean,
         "detected_fraction_ci95": ci,
-        "detected_fraction_per_step": per_step_band(det),
+        "detected_fraction_per_step": per_step_band(det, bounded=True),
         "tracking_error_mean": err_mean,
         "tracking_error_ci95": err_ci,
-        "tracking_error_per_step": per_step_band(err, positive=True),
+        "tracking_error_per_step": per_step_band(err, bounded=True),
         "first_detection_mean": float(seen.mean()) if seen.size else None,
         "never_detected_share": float(np.mean(np.isnan(first))),
         "solves_not_converged": int(sum(s not in st.CONVERGED for s in statuses)),

@@ -116,7 +116,7 @@ def test_the_band_of_a_distance_stays_in_its_support_and_is_scipy_s_bootstrap() 
     values[0, 1] = 40.0  # one far-off episode at step 2
     normal = per_step_band(values)
     assert normal["low"][1] < 0.0
-    band = per_step_band(values, positive=True)
+    band = per_step_band(values, bounded=True)
     low, high = np.array(band["low"]), np.array(band["high"])
     assert np.all(low >= values.min(axis=0)) and np.all(high <= values.max(axis=0))
     ref = bootstrap((values,), np.mean, axis=0, method="percentile", n_resamples=20000, rng=1)
@@ -125,10 +125,20 @@ def test_the_band_of_a_distance_stays_in_its_support_and_is_scipy_s_bootstrap() 
     unknown = values.copy()
     unknown[:4, 0] = np.nan
     unknown[:, 2] = np.nan
-    part = per_step_band(unknown, positive=True)
+    part = per_step_band(unknown, bounded=True)
     assert part["mean"][0] == pytest.approx(values[4:, 0].mean())
     assert part["mean"][2] is None and part["low"][2] is None and part["high"][2] is None
     assert part["low"][0] >= values[4:, 0].min()
+
+
+def test_the_band_of_a_share_stays_in_zero_one() -> None:
+    """Eleven episodes that saw everything and one that saw a fifth: the normal interval
+    of the mean reaches above 1, the band of a share (bootstrap percentile) stays within
+    the shares seen."""
+    shares = np.array([[1.0]] * 11 + [[0.2]])
+    assert per_step_band(shares)["high"][0] > 1.0
+    band = per_step_band(shares, bounded=True)
+    assert 0.2 <= band["low"][0] <= band["mean"][0] <= band["high"][0] <= 1.0
 
 
 def test_metrics_of_a_campaign(scenario: pn.Scenario) -> None:
