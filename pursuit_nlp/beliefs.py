@@ -47,6 +47,7 @@ inside Q (a convex combination of nodes).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -367,6 +368,12 @@ class BeliefFilter:
         return aggregate_weights(belief.masses, self.scenario.aggregate)
 
 
+@functools.lru_cache(maxsize=8)
+def _measurement_sqrt(cov: bytes, m: int) -> np.ndarray:
+    """``R^(1/2)`` of a measurement covariance (by its bytes: one per scenario, not per step)."""
+    return psd_sqrt(np.frombuffer(cov).reshape(m, m))
+
+
 def simulate_measurements(
     scenario: Scenario,
     truth: np.ndarray,
@@ -382,7 +389,7 @@ def simulate_measurements(
     d2 = np.sum((truth[:, None, :] - positions[None, :, :]) ** 2, axis=-1)  # (N, n)
     prob = sensing_function(d2, scenario.lambdas[None, :], scenario.f0s[None, :])
     detected = uniform < prob
-    L = psd_sqrt(scenario.measurement_cov)
+    L = _measurement_sqrt(scenario.measurement_cov.tobytes(), scenario.dim)
     z = truth[:, None, :] + normal[..., : L.shape[1]] @ L.T
     z[~detected] = np.nan
     return Measurements(detected, z)
