@@ -6,8 +6,11 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import fnmatch
+import importlib.resources
 import json
 import os
+import re
 import select
 import shutil
 import signal
@@ -15,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+import tomllib
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -24,7 +28,7 @@ import pytest
 import yaml
 from factories import ROOT, SCENARIOS, TINY_STEPS, put, small_dict, tiny
 from PIL import Image
-from references import files_in
+from references import assert_sound, files_in
 
 import pursuit_nlp as pn
 from pursuit_nlp.cli import main
@@ -996,3 +1000,129 @@ def test_verbose_shows_the_solvers_own_log(tmp_path: Path) -> None:
     assert "This is Ipopt version" in done.stdout and "iter    objective" in done.stdout
     quiet = run("solve", scenario, "--no-plots", "-q", "-o", tmp_path / "out2")
     assert "Ipopt" not in quiet.stdout
+
+
+# ---------------------------------------------------------------------------
+# planner options: refused before any solver (or compiler) is built
+
+#: Words of CasADi's plugin loader and of a compiler run (none may reach the user).
+_LOADER_WORDS = ("WARNING", "plugin", "dlopen", "libcasadi", "libhsl", ".so", "jit_")
+
+
+@pytest.mark.parametrize(
+    ("solver", "options", "needle"),
+    [
+        ("ipopt", {"expand": True}, "planner.options.expand: not an option pursuit-nlp passes on"),
+        (
+            "ipopt",
+            {"ipopt.linear_solver": "ma57"},
+            "planner.options.ipopt.linear_solver: must be one of mumps, spral",
+        ),
+        ("ipopt", {"ipopt.tol": NAN}, "planner.options.ipopt.tol: must be a finite number"),
+        ("sqpmethod", {"qpsol": "bogus"}, "planner.options.qpsol: must be one of qrqp, osqp"),
+        ("ipopt", {"jit": True}, "planner.options.jit: not an option pursuit-nlp passes on"),
+        (
+            "ipopt",
+            {"compiler": "shell", "jit_options": {"flags": ["-O0"]}},
+            "planner.options.compiler: not an option pursuit-nlp passes on",
+        ),
+    ],
+    ids=["expand", "ma57", "tol-nan", "qpsol-bogus", "jit", "compiler-shell"],
+)
+def test_a_refused_option_is_the_same_line_for_validate_and_solve_and_builds_nothing(
+    tmp_path: Path, solver: str, options: dict[str, Any], needle: str
+) -> None:
+    """Run in the scenario's folder: ``validate`` and ``solve`` print the same single
+    error line (rc 2) naming the option, no output folder appears and neither does
+    anything CasADi's JIT or plugin loader would leave or say (``jit_*``, ``*.o``,
+    ``*.so``, a loader warning)."""
+    write_scenario(tmp_path, tiny(planner={"solver": solver, "options": options}))
+    text = (tmp_path / "tiny.yaml").read_text()
+    assert "ipopt.tol: .nan" in text or "ipopt.tol" not in options
+    lines = []
+    for argv in (["validate", "tiny.yaml"], ["solve", "tiny.yaml", "-o", "out", "--no-plots"]):
+        done = run(*argv, cwd=tmp_path)
+        _one_error(done, f"error: tiny.yaml: {needle}")
+        assert done.stdout == ""
+        assert not [w for w in _LOADER_WORDS if w in done.stderr], done.stderr
+        lines.append(done.stderr)
+    assert lines[0] == lines[1]
+    assert files_in(tmp_path) == ["tiny.yaml"]
+
+
+def test_sqpmethod_with_osqp_as_its_qp_solver_solves_soundly(tmp_path: Path) -> None:
+    """``solver: sqpmethod, options: {qpsol: osqp}`` is accepted and runs: rc 0 (or 1 when
+    some step did not converge), a finite, feasible result that ``verify`` passes."""
+    d = tiny(planner={"solver": "sqpmethod", "options": {"qpsol": "osqp"}})
+    write_scenario(tmp_path, d)
+    done = run("solve", "tiny.yaml", "-o", "out", "--no-plots", "-q", cwd=tmp_path)
+    assert done.returncode in (0, 1), done.stderr
+    res = RunResult.from_npz(tmp_path / "out" / "result.npz")
+    assert res.solver == "sqpmethod"
+    assert_sound(pn.load_scenario(d), res, converged=done.returncode == 0)
+    assert files_in(tmp_path) == ["out", "tiny.yaml"]
+
+
+# ---------------------------------------------------------------------------
+# limits, the paired summary, the package's metadata
+
+
+def test_max_iter_past_a_million_is_one_line_naming_the_limit(tmp_path: Path) -> None:
+    """The solvers count iterations in a C int: more than 1,000,000 is refused by
+    ``validate`` and ``solve`` alike, in one line, before IPOPT could print its option
+    help; nothing is written."""
+    scenario = write_scenario(tmp_path, tiny(planner={"max_iter": 1_000_000_000_000}))
+    for argv in (["validate", scenario], ["solve", scenario, "-o", tmp_path / "out"]):
+        done = run(*argv)
+        _one_error(done, "planner.max_iter: must be at most 1,000,000, not 1000000000000")
+        assert done.stdout == ""
+    assert files_in(tmp_path) == ["tiny.yaml"]
+
+
+_PAIRED = re.compile(
+    r"^closed - open: ([+-]\d+\.\d{3}) \[([+-]\d+\.\d{3}), ([+-]\d+\.\d{3})\] of target-steps",
+    re.MULTILINE,
+)
+
+
+def test_simulate_both_prints_the_paired_difference_of_metrics_json(tmp_path: Path) -> None:
+    """``--mode both`` prints ``closed - open: +x.xxx [lo, hi]``: the numbers of
+    metrics.json's ``detected_fraction_difference_mean`` and ``_ci95`` to the printed
+    precision, on a scenario where the loops differ (sharp sensors); the mean is the
+    difference of the two loops' means."""
+    d = small_dict(steps=5, grid={"cells": [10, 10]})
+    d["pursuers"]["sensing"] = {"lambda": 2.0}
+    scenario = write_scenario(tmp_path, d)
+    out = tmp_path / "out"
+    done = run("simulate", scenario, "--mode", "both", "--runs", "10", "--no-plots", "-o", out)
+    assert done.returncode == 0, done.stderr
+    (printed,) = _PAIRED.findall(done.stdout)
+    metrics = json.loads((out / "metrics.json").read_text())
+    mean = metrics["detected_fraction_difference_mean"]
+    lo, hi = metrics["detected_fraction_difference_ci95"]
+    assert abs(mean) > 0.005 and lo <= mean <= hi  # the loops differ: the test can tell
+    assert printed == tuple(f"{x:+.3f}" for x in (mean, lo, hi))
+    gap = metrics["closed"]["detected_fraction_mean"] - metrics["open"]["detected_fraction_mean"]
+    assert mean == pytest.approx(gap, abs=1e-12)
+
+
+def test_the_package_metadata_names_its_licence_and_ships_the_scenarios() -> None:
+    """pyproject.toml: ``license = "MIT"`` as an SPDX string (PEP 639, setuptools >= 77),
+    the LICENSE file listed and present; the package data covers every shipped
+    ``scenarios/*.yaml``, and the installed package lists the same scenarios."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    meta = project["project"]
+    assert meta["license"] == "MIT"  # a string, not a {file = ...} or {text = ...} table
+    (setuptools,) = [r for r in project["build-system"]["requires"] if "setuptools" in r]
+    floor = re.fullmatch(r"setuptools\s*>=\s*(\d+)(\.\d+)*", setuptools)
+    assert floor and int(floor.group(1)) >= 77, setuptools  # the first to read an SPDX string
+    listed = meta.get("license-files", ["LICEN[CS]E*"])  # setuptools' default patterns
+    assert any(fnmatch.fnmatch("LICENSE", pattern) for pattern in listed), listed
+    assert (ROOT / "LICENSE").read_text().startswith("MIT License")
+    shipped = sorted(p.name for p in SCENARIOS.glob("*.yaml"))
+    assert shipped
+    patterns = project["tool"]["setuptools"]["package-data"]["pursuit_nlp"]
+    for name in shipped:
+        assert any(fnmatch.fnmatch(f"scenarios/{name}", p) for p in patterns), (name, patterns)
+    installed = importlib.resources.files("pursuit_nlp").joinpath("scenarios")
+    assert sorted(p.name for p in installed.iterdir() if p.name.endswith(".yaml")) == shipped

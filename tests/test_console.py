@@ -100,7 +100,21 @@ def test_each_signal_during_the_solves(tmp_path: Path, sig: int) -> None:
     _assert_stopped_cleanly(done, sig, tmp_path)
 
 
-def test_sigterm_stops_the_campaign_workers_too(tmp_path: Path) -> None:
+def _alive(pid: str) -> bool:
+    """Whether process ``pid`` runs (a zombie, dead and not yet reaped, does not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds the workers in /proc")
+@pytest.mark.parametrize("sig", SIGNALS, ids=lambda s: signal.Signals(s).name)
+def test_each_signal_stops_the_campaign_workers_too(tmp_path: Path, sig: int) -> None:
+    """SIGINT, SIGTERM and SIGHUP sent to ``simulate --workers 2`` (to it alone, not to its
+    process group) stop its worker processes as well: a second after it exits (with
+    128 + signal and one line) none is left running, and nothing is written."""
     proc = subprocess.Popen(
         [*SIMULATE, "-o", str(tmp_path / "out")],
         stdout=subprocess.PIPE,
@@ -116,12 +130,20 @@ def test_sigterm_stops_the_campaign_workers_too(tmp_path: Path) -> None:
         ).stdout.split()
         workers = found
     time.sleep(1.0)
-    proc.send_signal(signal.SIGTERM)
-    _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 143, stderr
-    time.sleep(0.5)
-    assert workers and not [w for w in workers if Path(f"/proc/{w}").exists()]
-    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    proc.send_signal(sig)
+    # wait for the command itself (not for its pipes: a worker left running would hold
+    # them open), then give its workers a second
+    proc.wait(timeout=60)
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline and any(map(_alive, workers)):
+        time.sleep(0.05)
+    left = [w for w in workers if _alive(w)]
+    stdout, stderr = proc.communicate(timeout=60)
+    assert len(workers) == min(2, os.cpu_count() or 1), workers
+    assert not left, (left, stderr[-500:])
+    assert proc.returncode == 128 + sig, stderr[-500:]
+    done = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
+    _assert_stopped_cleanly(done, sig, tmp_path)  # one line, nothing written
 
 
 def test_what_a_killed_run_staged_is_swept_by_the_next(tmp_path: Path) -> None:

@@ -4,11 +4,13 @@ solved by OSQP, and what a P2 that fails reports."""
 from __future__ import annotations
 
 import dataclasses
+import warnings
+from typing import Any
 
 import numpy as np
 import pytest
 from factories import double_integrator, redundant_inputs
-from references import PLAN_CHECKS, assert_sound
+from references import PLAN_CHECKS, assert_sound, solve_strict
 
 import pursuit_nlp as pn
 from pursuit_nlp.constraints import TOL
@@ -108,3 +110,57 @@ def test_pinned_inputs_outside_the_bounds_go_to_the_qp() -> None:
     states[1, 0, 2] += 5.0  # a velocity jump of 5 in one step needs an input of 25
     p2 = synthesize_controls(sc, states)
     assert p2.osqp_status != "unique" and not p2.found
+
+
+def _ill_weight(kind: str, r: int) -> float | list[list[float]]:
+    """``control.weight`` for an ``r``-input fleet: ``diag(1e8, 1e-8, ...)`` (condition
+    number 1e16), ``1e300`` as a scalar, or both at once (entries up to 1e308)."""
+    ill = np.diag([1e8] + [1e-8] * (r - 1))
+    return {"ill": ill.tolist(), "huge": 1e300, "ill-huge": (1e300 * ill).tolist()}[kind]
+
+
+_OVERFLOW = (
+    "P2 scales the weight as 2.0 * W / top: 2 * 1e308 overflows to inf, OSQP reports "
+    "'problem non convex' and the controls miss the plan by 0.3 (a weight the loader accepts)"
+)
+
+
+def _weight_case(fleet: Any, kind: str) -> Any:
+    broken = (fleet, kind) == (redundant_inputs, "ill-huge")
+    marks = pytest.mark.xfail(strict=True, reason=_OVERFLOW) if broken else ()
+    return pytest.param(fleet, kind, id=f"{fleet.__name__}-{kind}", marks=marks)
+
+
+@pytest.mark.parametrize(
+    ("fleet", "kind"),
+    [
+        _weight_case(fleet, kind)
+        for fleet in (redundant_inputs, double_integrator)
+        for kind in ("ill", "huge", "ill-huge")
+    ],
+)
+def test_an_ill_conditioned_weight_still_gives_controls_that_fly_the_plan(
+    fleet: Any, kind: str
+) -> None:
+    """The loader accepts any finite PSD weight (it checks ``W / max|W|``) and P2 scales
+    the weight to a largest eigenvalue of one, so a weight of condition 1e16, of size 1e300
+    or both gives inputs in U with ``B u_t = s_t - A s_(t-1)`` to 1e-9, recomputed here from
+    the result's arrays, and the same inputs as the weight divided by its largest entry (a
+    positive factor does not move P2's answer)."""
+    d = fleet(steps=4)
+    r = len(d["pursuers"]["dynamics"]["u_lower"])
+    weight = _ill_weight(kind, r)
+    sc = pn.load_scenario({**d, "control": {"weight": weight}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # no overflow on the way
+        res = solve_strict(sc)
+    dyn = sc.dynamics
+    s, u = res.states, res.controls
+    assert np.all(np.isfinite(u)) and res.control_found
+    assert np.all(dyn.u_lower <= u) and np.all(u <= dyn.u_upper)
+    residual = np.max(np.abs(u @ dyn.B.T - (s[1:] - s[:-1] @ dyn.A.T)))
+    assert residual <= 1e-9, residual
+    unit = np.asarray(weight, dtype=float) / np.max(np.abs(weight))
+    plain = pn.solve(pn.load_scenario({**d, "control": {"weight": unit.tolist()}}))
+    np.testing.assert_array_equal(plain.states, s)
+    np.testing.assert_allclose(u, plain.controls, rtol=0, atol=1e-9)

@@ -4,6 +4,7 @@ that return what they drew, one artist per thing, drawing what the result holds.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import warnings
 from pathlib import Path
 
@@ -19,7 +20,8 @@ from PIL import Image
 import pursuit_nlp as pn
 from pursuit_nlp import campaign_plots, plots, sweep_plots
 from pursuit_nlp.animation import animate
-from pursuit_nlp.campaign import run_campaign
+from pursuit_nlp.campaign import Campaign, run_campaign
+from pursuit_nlp.episodes import Episode
 from pursuit_nlp.metrics import per_step_band
 from pursuit_nlp.quadrature import integration_grid
 from pursuit_nlp.sensing import footprint_radius
@@ -300,3 +302,164 @@ def test_campaign_figures_draw_each_campaign_s_band(tmp_path: Path) -> None:
     for path in written:
         with Image.open(path) as img:
             assert img.format == "PNG"
+
+
+# ---------------------------------------------------------------------------
+# Nothing hidden, nothing out of place
+
+
+_SAME_SIZE = (
+    "final markers are max(14 - 3.5 k, 4) pt: from the 4th run on every run's is 4 pt, so a "
+    "later run's marker is no smaller than the one under it (the 7th run's square covers "
+    "the 6th run's filled plus of the same size entirely)"
+)
+
+
+@pytest.mark.parametrize(
+    "runs", [2, 3, pytest.param(7, marks=pytest.mark.xfail(strict=True, reason=_SAME_SIZE))]
+)
+def test_final_markers_of_runs_that_end_together_are_all_visible(tiny_sc, result, runs):
+    """Fig. 7 with runs whose final positions coincide (the same run ``runs`` times): at
+    each final position, every marker drawn over another is smaller than it, so each
+    shows at least as a ring."""
+    ax = sweep_plots.plot_final_configurations(
+        [result] * runs, [tiny_sc] * runs, [f"run {k}" for k in range(runs)]
+    )
+    finals = [ln for ln in ax.lines if len(ln.get_xdata()) == 1 and ln.get_marker() != "*"]
+    assert len(finals) == runs * tiny_sc.n_pursuers
+    for i in range(tiny_sc.n_pursuers):
+        here = [ln for ln in finals if np.allclose(ln.get_xydata()[0], result.positions[-1, i])]
+        assert len(here) == runs
+        here.sort(key=lambda ln: ln.get_zorder())
+        zorders = [ln.get_zorder() for ln in here]
+        sizes = [ln.get_markersize() for ln in here]
+        assert len(set(zorders)) == runs, zorders  # a defined drawing order
+        assert all(a > b for a, b in itertools.pairwise(sizes)), sizes
+
+
+def _campaign(mode: str, detected: np.ndarray) -> Campaign:
+    """A campaign whose episodes detected ``detected`` ``(runs, T, N)`` (the rest zeros)."""
+    runs, T, N = detected.shape
+    episodes = [
+        Episode(
+            mode=mode,
+            episode=e,
+            positions=np.zeros((T + 1, 1, 2)),
+            truth=np.zeros((T + 1, N, 2)),
+            detected=detected[e],
+            detections=detected[e].astype(int),
+            belief_mean=np.zeros((T, N, 2)),
+            belief_inside=np.ones((T, N)),
+            tracking_error=np.ones((T, N)),
+        )
+        for e in range(runs)
+    ]
+    return Campaign("synthetic", mode, 0, episodes, 1.0, 1, "local")
+
+
+def _first_at(T: int, firsts: list[list[int | None]]) -> np.ndarray:
+    """Detections ``(runs, T, N)``: target ``i`` of run ``e`` first seen at step
+    ``firsts[e][i]`` (1-based; None: never) and every step after."""
+    det = np.zeros((len(firsts), T, len(firsts[0])), dtype=bool)
+    for e, row in enumerate(firsts):
+        for i, s in enumerate(row):
+            if s is not None:
+                det[e, s - 1 :, i] = True
+    return det
+
+
+@pytest.fixture(scope="module")
+def loops() -> tuple[Campaign, Campaign]:
+    """Open and closed loop over 6 steps, 3 targets, 2 runs; no first detection after 3."""
+    T = 6
+    open_ = _campaign("open", _first_at(T, [[1, 3, None], [1, None, None]]))
+    closed = _campaign("closed", _first_at(T, [[1, 2, 2], [1, 3, None]]))
+    return open_, closed
+
+
+def test_first_detection_bars_are_apart_coloured_and_end_with_the_data(loops):
+    """One colour per loop, no two bars overlapping in x, and the x axis ending at the
+    last step with a first detection (3 of 6) and the "never" bar, not at ``T + 1``."""
+    open_, closed = loops
+    ax = campaign_plots.plot_first_detection([open_, closed])
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["1", "2", "3", "never"]
+    never_x = ax.get_xticks()[-1]
+    assert never_x < 6  # set one step past the last step with data (3), not at T + 1 = 7
+    bars = [list(c.patches) for c in ax.containers]
+    assert len(bars) == 2 and all(len(b) == 4 for b in bars)
+    assert [b.get_height() for b in bars[0]] == [2, 0, 1, 3]  # open: steps 1, 2, 3, never
+    assert [b.get_height() for b in bars[1]] == [2, 2, 1, 1]
+    colours = [{tuple(b.get_facecolor()) for b in side} for side in bars]
+    assert all(len(c) == 1 for c in colours) and colours[0] != colours[1]
+    spans = sorted((b.get_x(), b.get_x() + b.get_width()) for side in bars for b in side)
+    assert all(end <= start + 1e-12 for (_, end), (start, _) in itertools.pairwise(spans)), spans
+    right = max(end for _, end in spans)
+    assert right <= ax.get_xlim()[1] < never_x + 1.0
+
+
+def test_detected_fraction_with_both_loops_has_the_difference_panel(loops, tmp_path):
+    """The difference panel's line is closed minus open per step (paired by episode) and
+    its band is ``per_step_band`` of those differences; with both loops the saved figure
+    is two panels wide."""
+    open_, closed = loops
+    ax = campaign_plots.plot_detected_difference(closed, open_)
+    share = [np.stack([e.detected.mean(axis=1) for e in c.episodes]) for c in (closed, open_)]
+    diff = share[0] - share[1]
+    (line,) = [ln for ln in ax.lines if ln.get_label().startswith("closed - open")]
+    np.testing.assert_array_equal(line.get_xdata(), np.arange(1, 7))
+    np.testing.assert_allclose(line.get_ydata(), diff.mean(axis=0))
+    assert np.ptp(line.get_ydata()) > 0  # the loops differ, and by step
+    (band,) = ax.collections
+    vertices = band.get_paths()[0].vertices
+    expected = per_step_band(diff)
+    for t in range(6):
+        ys = vertices[np.isclose(vertices[:, 0], t + 1), 1]
+        assert ys.min() == pytest.approx(expected["low"][t])
+        assert ys.max() == pytest.approx(expected["high"][t])
+    widths = {}
+    for name, campaigns in (("one", [closed]), ("both", [open_, closed])):
+        (tmp_path / name).mkdir()
+        campaign_plots.save_campaign_figures(campaigns, tmp_path / name)
+        with Image.open(tmp_path / name / "detected_fraction.png") as img:
+            widths[name] = img.size[0]
+    assert widths == {"one": round(6.4 * 110), "both": round(12.0 * 110)}
+
+
+@pytest.fixture(scope="module", params=[(8.0, 2.0), (2.0, 8.0)], ids=["8x2", "2x8"])
+def shaped(request) -> tuple[pn.Scenario, pn.RunResult]:
+    """A tiny run on a ``w x h`` region centred on 0 (pursuers and targets set along its
+    long side)."""
+    w, h = request.param
+    d = tiny(region={"lower": [-w / 2, -h / 2], "upper": [w / 2, h / 2]})
+    along = np.array([1.0, 0.0] if w > h else [0.0, 1.0])
+    across = 0.5 * along[::-1]
+    d["pursuers"]["list"] = [{"s0": (-along + across).tolist()}, {"s0": (along - across).tolist()}]
+    d["targets"]["list"][0]["x0"] = (-along).tolist()
+    d["targets"]["list"][1]["x0"] = along.tolist()
+    sc = pn.load_scenario(d)
+    return sc, pn.solve(sc)
+
+
+def test_a_non_square_region_gives_panels_of_its_shape_and_a_close_colour_bar(shaped):
+    """Trajectory panels of an 8 x 2 (and a 2 x 8) region: one data unit is as long in x
+    as in y, and each axes box has about the region's shape (height / width within a
+    factor 1.5 of h / w); the density figure's colour bar sits within 5 % of the figure's
+    width of its axes."""
+    sc, res = shaped
+    w, h = sc.region.upper - sc.region.lower
+    fig = plots.plot_snapshots(res, sc)
+    fig.canvas.draw()
+    panels = [ax for ax in fig.axes if ax.get_title()]
+    assert len(panels) == 4
+    for ax in panels:
+        box = ax.get_window_extent()
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        assert ax.get_aspect() == 1.0
+        assert box.width / (x1 - x0) == pytest.approx(box.height / (y1 - y0), rel=0.01)
+        assert 1 / 1.5 < (box.height / box.width) / (h / w) < 1.5, box
+    ax = plots.plot_density(res, sc)
+    ax.get_figure().canvas.draw()
+    (mesh,) = [c for c in ax.collections if isinstance(c, QuadMesh)]
+    assert mesh.colorbar is not None
+    gap = mesh.colorbar.ax.get_position().x0 - ax.get_position().x1
+    assert 0 <= gap < 0.05, gap

@@ -4,11 +4,14 @@ duplicate keys, YAML 1.2 numbers), and every way a file can be unreadable as one
 from __future__ import annotations
 
 import random
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 import yaml
-from factories import small_dict, write_text
+from factories import put, small_dict, write_text
 from references import fails
 
 import pursuit_nlp as pn
@@ -169,3 +172,78 @@ def test_a_file_too_large_is_refused_before_parsing(tmp_path: Path) -> None:
         path,
         f"is {MAX_FILE_BYTES + 3:,} bytes; a scenario file may have at most {MAX_FILE_BYTES:,}",
     )
+
+
+def _cli(*args: str | Path, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    """``python -m pursuit_nlp ARGS`` in a subprocess (stdout and stderr captured)."""
+    return subprocess.run(
+        [sys.executable, "-m", "pursuit_nlp", *map(str, args)],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def _one_line(done: subprocess.CompletedProcess[str], needle: str) -> None:
+    lines = done.stderr.splitlines()
+    assert done.returncode == 2, done.stderr
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], lines
+    assert done.stdout == ""
+
+
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")
+def test_validate_of_a_device_is_one_line_and_reads_nothing() -> None:
+    """/dev/zero never ends: it is refused as not a regular file before any read."""
+    fails("/dev/zero", "is not a regular file")
+    _one_line(_cli("validate", "/dev/zero", timeout=30), "/dev/zero: is not a regular file")
+
+
+#: Anchors that would expand without end (recursive) or to 9**10 strings (the alias bomb),
+#: as the lines of ``planner.options`` in an otherwise valid scenario file.
+_ALIASES = {
+    "recursive": "    ipopt.tol: &r [*r]\n",
+    "recursive-mapping": "    ipopt.tol: &r {x: *r}\n",
+    "bomb": "    a0: &a0 [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"
+    + "".join(f"    a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]\n" for i in range(1, 10)),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(_ALIASES))
+def test_anchors_inside_planner_options_are_refused_at_once(tmp_path: Path, kind: str) -> None:
+    """Aliases are refused while the file is parsed, wherever they are: the CLI's
+    ``validate`` and ``solve`` end with one line naming aliases, quickly, writing nothing."""
+    text = yaml.safe_dump(small_dict(planner={"options": {"ipopt.tol": "@@"}}))
+    assert text.count("    ipopt.tol: '@@'\n") == 1
+    path = write_text(tmp_path, text.replace("    ipopt.tol: '@@'\n", _ALIASES[kind]))
+    for argv in (["validate", path], ["solve", path, "-o", tmp_path / "out", "--no-plots"]):
+        start = time.monotonic()
+        done = _cli(*argv, timeout=5)
+        assert time.monotonic() - start < 5
+        _one_line(done, "aliases (*name) are not allowed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]
+
+
+@pytest.mark.parametrize(
+    ("text", "field", "value"),
+    [
+        ("1.0e3", "pursuers.sensing.lambda", 1000.0),
+        ("1e-3", "pursuers.collision_radius", 0.001),
+        ("-2.5E+2", "targets.list[0].x0[0]", -250.0),
+        ("-2.5E+2", "region.lower[0]", -250.0),
+    ],
+)
+def test_unquoted_exponents_are_numbers(
+    tmp_path: Path, text: str, field: str, value: float
+) -> None:
+    """``1.0e3``, ``1e-3`` and ``-2.5E+2`` unquoted (a capital E, a sign, no '.') are the
+    numbers they write, in float fields other than ``steps``."""
+    d = put(small_dict(), field, "@@")
+    sc = pn.load_scenario(write_text(tmp_path, yaml.safe_dump(d).replace("'@@'", text)))
+    read = {
+        "pursuers.sensing.lambda": lambda: sc.lambdas.tolist(),
+        "pursuers.collision_radius": lambda: [sc.collision_radius],
+        "targets.list[0].x0[0]": lambda: [sc.targets[0].x0[0]],
+        "region.lower[0]": lambda: [sc.region.lower[0]],
+    }[field]()
+    assert all(isinstance(x, float) and x == value for x in read), read
