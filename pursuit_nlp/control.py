@@ -83,7 +83,9 @@ def synthesize_controls(
     # strictly convex when the weight is only semidefinite
     weight = np.asarray(scenario.control_weight, dtype=float)
     top = float(np.max(np.abs(np.linalg.eigvalsh(weight)), initial=0.0))
-    weight = 2.0 * weight / (top if top > 0 else 1.0) + 1e-12 * np.eye(r)
+    weight = weight / (top if top > 0 else 1.0) * 2.0 + 1e-12 * np.eye(
+        r
+    )  # (2 W overflows at 1e308)
     P = sp.kron(sp.identity(blocks), sp.csc_matrix(weight), format="csc")
     A = sp.kron(sp.identity(blocks), sp.csc_matrix(dyn.B), format="csc")
     problem = qpsolvers.Problem(

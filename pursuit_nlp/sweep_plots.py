@@ -108,6 +108,8 @@ def plot_final_configurations(
     need_2d(sc0)
     t = sc0.steps if t is None else check_step(t, sc0.steps)
     draw_region(ax, sc0, np.concatenate([r.positions[: t + 1] for r in results]))
+    # final markers from 14 pt down to 4 pt, each run's smaller than the one before
+    sizes = np.linspace(14.0, 4.0, max(len(results), 2))
     for k, res in enumerate(results):
         pos = res.positions
         mk, ls = _MARKERS[k % len(_MARKERS)], _STYLES[k % len(_STYLES)]
@@ -130,7 +132,7 @@ def plot_final_configurations(
                 *pos[t, i],
                 marker=mk,
                 color=colour(i),
-                markersize=max(14.0 - 3.5 * k, 4.0),
+                markersize=sizes[k],
                 markeredgecolor="k",
                 linestyle="none",
                 label="_nolegend_",

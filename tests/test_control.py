@@ -119,16 +119,8 @@ def _ill_weight(kind: str, r: int) -> float | list[list[float]]:
     return {"ill": ill.tolist(), "huge": 1e300, "ill-huge": (1e300 * ill).tolist()}[kind]
 
 
-_OVERFLOW = (
-    "P2 scales the weight as 2.0 * W / top: 2 * 1e308 overflows to inf, OSQP reports "
-    "'problem non convex' and the controls miss the plan by 0.3 (a weight the loader accepts)"
-)
-
-
 def _weight_case(fleet: Any, kind: str) -> Any:
-    broken = (fleet, kind) == (redundant_inputs, "ill-huge")
-    marks = pytest.mark.xfail(strict=True, reason=_OVERFLOW) if broken else ()
-    return pytest.param(fleet, kind, id=f"{fleet.__name__}-{kind}", marks=marks)
+    return pytest.param(fleet, kind, id=f"{fleet.__name__}-{kind}")
 
 
 @pytest.mark.parametrize(

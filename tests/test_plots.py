@@ -308,16 +308,7 @@ def test_campaign_figures_draw_each_campaign_s_band(tmp_path: Path) -> None:
 # Nothing hidden, nothing out of place
 
 
-_SAME_SIZE = (
-    "final markers are max(14 - 3.5 k, 4) pt: from the 4th run on every run's is 4 pt, so a "
-    "later run's marker is no smaller than the one under it (the 7th run's square covers "
-    "the 6th run's filled plus of the same size entirely)"
-)
-
-
-@pytest.mark.parametrize(
-    "runs", [2, 3, pytest.param(7, marks=pytest.mark.xfail(strict=True, reason=_SAME_SIZE))]
-)
+@pytest.mark.parametrize("runs", [2, 3, 7, 12])
 def test_final_markers_of_runs_that_end_together_are_all_visible(tiny_sc, result, runs):
     """Fig. 7 with runs whose final positions coincide (the same run ``runs`` times): at
     each final position, every marker drawn over another is smaller than it, so each
