@@ -234,19 +234,30 @@ class BoxSet:
         ``G (A s + B c) + |G B diag(h)| 1 - rhs`` in closed form.  Rows no input can bring
         within ``1e-9`` of their bound cannot constrain this step and are left out (a row
         ``0 <= 1`` pads the slots); ``forced`` ``(n, F)`` marks rows to take first (rows a
-        solve violated).  Returns the rows ``(n, slots, d)`` and their bounds ``(n, slots)``.
+        solve violated).  With as many slots as rows on the state (:attr:`state_rows`) every
+        one of them is taken.  Returns the rows ``(n, slots, d)`` and their bounds
+        ``(n, slots)``.
         """
         centre, spread = reach
+        n, d = centre.shape
+        G, b = np.zeros((n, slots, d)), np.ones((n, slots))
+        if slots >= self.state_rows.size:
+            k = self.state_rows.size
+            G[:, :k], b[:, :k] = self.Gs[self.state_rows], rhs[:, self.state_rows]
+            return G, b
         worst = centre @ self.Gs.T + np.abs(self.Gs @ spread).sum(axis=1) - rhs
         if forced is not None:
             worst = np.where(forced, np.inf, worst)
-        n, d = centre.shape
-        G, b = np.zeros((n, slots, d)), np.ones((n, slots))
         order = np.argsort(-worst, axis=1)[:, :slots]
         for i in range(n):
             live = order[i][worst[i, order[i]] > -1e-9]
             G[i, : live.size], b[i, : live.size] = self.Gs[live], rhs[i, live]
         return G, b
+
+    @property
+    def state_rows(self) -> np.ndarray:
+        """The rows that involve the state (the others bound the box alone)."""
+        return np.flatnonzero(np.abs(self.Gs).max(axis=1) > 0)
 
 
 def separated(lo: np.ndarray, hi: np.ndarray, gap: float) -> bool:
@@ -265,15 +276,17 @@ def box_set(model: LinearModel, N: int) -> BoxSet | None:
     parts = [p for p in components(model.A, model.B, model.C) if p[2]]
     if not parts:
         return None
-    rows = []
+    rows, known = [], {}
     for states, inputs, axes in parts:
         part = model.part(states, inputs, axes)
         if len(axes) != 1 or len(observable_rows(part.A, part.C)) + 2 > MAX_PART_DIM:
             return None
-        try:
-            Gs, Gb, g = _part_rows(part, N)
-        except ValueError:
-            return None
+        if part.key() not in known:  # (the axes of a square are one problem)
+            try:
+                known[part.key()] = _part_rows(part, N)
+            except ValueError:
+                return None
+        Gs, Gb, g = known[part.key()]
         full = np.zeros((len(g), model.d + 2 * model.m))
         full[:, states] = Gs
         full[:, model.d + axes[0]] = Gb[:, 0]

@@ -88,6 +88,11 @@ class LinearModel:
         """Position dimension."""
         return int(self.C.shape[0])
 
+    def key(self) -> bytes:
+        """The model's arrays as bytes (equal models, equal keys)."""
+        arrays = (self.A, self.B, self.u_lower, self.u_upper, self.C, self.lower, self.upper)
+        return b"|".join(np.ascontiguousarray(a).tobytes() + str(a.shape).encode() for a in arrays)
+
     def part(self, states: list[int], inputs: list[int], rows: list[int]) -> LinearModel:
         """The sub-model of some states, inputs and position rows (a :func:`components` part)."""
         return LinearModel(
@@ -353,10 +358,12 @@ def braking_steps(model: LinearModel, tol: float = 1e-3, cap: int = HORIZON_CAP)
     """
     if holds_everywhere(model):
         return 0
-    worst = 0
+    worst, seen = 0, set()
     for states, inputs, rows in components(model.A, model.B, model.C):
-        if rows:
-            worst = max(worst, _part_steps(model.part(states, inputs, rows), tol, cap))
+        part = model.part(states, inputs, rows)
+        if rows and part.key() not in seen:  # (the axes of a square are one problem)
+            seen.add(part.key())
+            worst = max(worst, _part_steps(part, tol, cap))
     return worst
 
 

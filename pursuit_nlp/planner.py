@@ -27,7 +27,7 @@ from .exceptions import SolverWarning
 from .nlp import StepRecord, WindowProblem
 from .objective import CoverageObjective
 from .safe_window import SafeWindowProblem
-from .safety import analyse, method
+from .safety import analyse, method, terminal_slots
 from .scenario import Planner, Scenario
 from .stepping import Stepper
 from .values import fingerprint
@@ -95,7 +95,14 @@ def window_problem(
             problem = WindowProblem(scenario, planner, objective, length, verbose)
         else:
             problem = SafeWindowProblem(
-                scenario, planner, objective, length, verbose, method=how, steps=safety.steps
+                scenario,
+                planner,
+                objective,
+                length,
+                verbose,
+                method=how,
+                steps=safety.steps,
+                slots=terminal_slots(safety, length),
             )
         built = problem.build_s
     else:

@@ -17,8 +17,8 @@ is in :mod:`pursuit_nlp.braking`).  :func:`analyse` gives what that takes for a 
 They take a second or two of LPs for a new model, so they are kept on disk next to the
 compiled objective (:func:`~pursuit_nlp.compiled.cache_dir`), keyed by a fingerprint of
 the dynamics and the region, and in memory for the process.  :func:`method` says how a
-window keeps the guarantee: ``terminal`` (the one-step planner with the box rows on its
-next state), ``tail`` (a braking tail of ``N_b`` constrained steps ending at rest appended
+window keeps the guarantee: ``terminal`` (the box rows on its last state, for models with
+box sets), ``tail`` (a braking tail of ``N_b`` constrained steps ending at rest appended
 to the window: exact for any linear model) or ``none``.
 """
 
@@ -37,10 +37,12 @@ from .compiled import cache_dir
 from .scenario import PursuerDynamics, Region
 from .values import fingerprint
 
-__all__ = ["METHODS", "Safety", "analyse", "method"]
+__all__ = ["METHODS", "ONE_STEP_SLOTS", "Safety", "analyse", "method", "terminal_slots"]
 
 #: How a window keeps a fleet with inertia safe (:func:`method`).
 METHODS = ("none", "terminal", "tail")
+#: Rows of the braking set a one-step window holds per pursuer (:func:`terminal_slots`).
+ONE_STEP_SLOTS = 10
 #: Bumped when what is stored changes, so that older files are not read.
 _VERSION = "safety-2"
 _MEMORY: dict[str, Safety] = {}
@@ -58,11 +60,19 @@ class Safety:
 
 def method(safety: Safety, length: int) -> str:
     """How a window of ``length`` steps keeps the fleet safe: ``none`` when nothing is needed
-    (``N_b = 0``), ``terminal`` for the one-step planner of a model with box rows, else
-    ``tail``."""
+    (``N_b = 0``), ``terminal`` for a model with braking sets of boxes, else ``tail``."""
     if safety.steps == 0 or safety.problem is not None:
         return "none"
-    return "terminal" if length == 1 and safety.boxes is not None else "tail"
+    return "terminal" if safety.boxes is not None else "tail"
+
+
+def terminal_slots(safety: Safety, length: int) -> int:
+    """Rows of the braking set a ``terminal`` window holds per pursuer: a few, picked per
+    step, for a one-step window (its next state reaches only a few facets); every row on the
+    state for a longer one (its last state can reach any)."""
+    if safety.boxes is None:
+        return 0
+    return ONE_STEP_SLOTS if length == 1 else int(safety.boxes.state_rows.size)
 
 
 def _compute(dynamics: PursuerDynamics, region: Region) -> Safety:
