@@ -28,6 +28,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -38,6 +39,7 @@ from .braking import (
     components,
     observable_rows,
 )
+from .constraints import pairs
 
 __all__ = ["SHRINK", "BoxSet", "box_set", "polytope", "separated"]
 
@@ -191,13 +193,9 @@ class BoxSet:
         n, m = S.shape[0], self.lower.size
         lq, hq = np.tile(self.lower, (n, 1)), np.tile(self.upper, (n, 1))
         slack = self.rhs(lq, hq) - S @ self.Gs.T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            up = np.where(self.Gl[None] > 1e-12, slack[:, :, None] / self.Gl[None], np.inf).min(
-                axis=1
-            )
-            down = np.where(self.Gu[None] < -1e-12, slack[:, :, None] / self.Gu[None], -np.inf).max(
-                axis=1
-            )
+        (up_scale, up_off), (down_scale, down_off) = self._ratios
+        up = (slack[:, :, None] * up_scale + up_off).min(axis=1)
+        down = (slack[:, :, None] * down_scale + down_off).max(axis=1)
         low_end, high_end = np.minimum(hq, lq + up), np.maximum(lq, hq + down)
         lo, hi = lq.copy(), hq.copy()
         half = gap / 2 * (1 + 1e-9)  # the cut a hair wider than gap: no round-off below it
@@ -254,7 +252,19 @@ class BoxSet:
             G[i, : live.size], b[i, : live.size] = self.Gs[live], rhs[i, live]
         return G, b
 
-    @property
+    @cached_property
+    def _ratios(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """``1 / Gl`` where a row limits raising ``l`` (``+inf`` elsewhere, by an offset), and
+        ``1 / Gu`` where it limits lowering ``u`` (``-inf`` elsewhere): the ratios of
+        :meth:`boxes` without divisions."""
+        up, down = self.Gl > 1e-12, self.Gu < -1e-12
+        with np.errstate(divide="ignore"):
+            return (
+                (np.where(up, 1.0 / self.Gl, 0.0), np.where(up, 0.0, np.inf)),
+                (np.where(down, 1.0 / self.Gu, 0.0), np.where(down, 0.0, -np.inf)),
+            )
+
+    @cached_property
     def state_rows(self) -> np.ndarray:
         """The rows that involve the state (the others bound the box alone)."""
         return np.flatnonzero(np.abs(self.Gs).max(axis=1) > 0)
@@ -262,7 +272,7 @@ class BoxSet:
 
 def separated(lo: np.ndarray, hi: np.ndarray, gap: float) -> bool:
     """Whether every two boxes are at least ``gap`` apart along some axis."""
-    i, j = np.triu_indices(lo.shape[0], 1)
+    i, j = pairs(lo.shape[0])
     apart = (hi[i] + gap <= lo[j]) | (hi[j] + gap <= lo[i])
     return bool(np.all(apart.any(axis=1)))
 

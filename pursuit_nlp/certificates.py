@@ -104,10 +104,12 @@ class Certifier:
         fleet = Plan(np.stack([p.inputs for p in plans], axis=1), np.stack([p.hold for p in plans]))
         return self.checked(S, fleet)
 
-    def end(self, S: np.ndarray, cert: Certificate, steps: int) -> tuple[np.ndarray, Boxes | None]:
+    def end(
+        self, S: np.ndarray, cert: Certificate, steps: int, redraw: bool
+    ) -> tuple[np.ndarray, Boxes | None]:
         """The states a certificate reaches from ``S`` after ``steps`` steps (a chain's: after
-        its own steps, if it has no more), and boxes certifying them: a chain's own, else
-        boxes found around them (None when there are none)."""
+        its own steps, if it has no more), and boxes certifying them: boxes found around them
+        when ``redraw`` or none are known, else the chain's own (None when there are none)."""
         if isinstance(cert, Chain) and len(cert.inputs) <= steps:
             e = simulate(self.sc.dynamics, S, cert.inputs)[-1] if len(cert.inputs) else S
             known: Boxes | None = cert.boxes
@@ -115,7 +117,9 @@ class Certifier:
             inputs = cert.padded(steps) if isinstance(cert, Plan) else cert.inputs[:steps]
             e = simulate(self.sc.dynamics, S, inputs)[-1] if steps else S
             known = None
-        found = self.sets.boxes(e, self.gap) if self.sets is not None else None
+        if (known is not None and not redraw) or self.sets is None:
+            return e, known
+        found = self.sets.boxes(e, self.gap)
         return e, Boxes(*found) if found is not None else known
 
     def explicit(self, S: np.ndarray, chain: Chain) -> Plan | None:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .scenario import Scenario
 
-__all__ = ["TOL", "step_violation", "trajectory_violations"]
+__all__ = ["TOL", "pairs", "step_violation", "trajectory_violations"]
 
 #: Default tolerance of the checks.
 TOL = 1e-6
@@ -51,14 +51,14 @@ def step_violation(
     r = scenario.collision_radius
     n = p.shape[0]
     if r > 0 and n > 1:
-        i, j = _pairs(n)
+        i, j = pairs(n)
         gaps = p[i] - p[j]
         out["collision"] = max(r - math.sqrt(float((gaps * gaps).sum(axis=1).min())), 0.0)
     return out
 
 
 @functools.lru_cache(maxsize=16)
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+def pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Indices ``i < j`` of every pair of ``n`` pursuers."""
     return np.triu_indices(n, 1)
 

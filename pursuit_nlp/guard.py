@@ -107,10 +107,11 @@ class Guard:
         padded = Plan(inputs, hold).padded(self.problem.total)
         return self.problem.pack(simulate(self.dynamics, S, padded), padded, hold)
 
-    def _solve(self, S, weights, active, start, rows=None) -> WindowSolution:  # type: ignore[no-untyped-def]
+    def _solve(self, S, weights, active, start, rows=None, regular=False) -> WindowSolution:  # type: ignore[no-untyped-def]
         """One solve from ``start = (inputs, hold, multipliers)``."""
         x0 = self._x0(S, start[0], start[1])
-        return self.problem.solve(S, weights, active, x0, self.sensing, warm=start[2], rows=rows)
+        warm = None if regular else start[2]
+        return self.problem.solve(S, weights, active, x0, self.sensing, warm, rows, regular)
 
     def _apply(
         self, S: np.ndarray, cert: Certificate, count: int, rec: StepRecord
@@ -193,6 +194,8 @@ class Guard:
             centre = before @ dyn.A.T + ((dyn.u_lower + dyn.u_upper) / 2) @ dyn.B.T
             screened = sets.screen((centre, half), rows[0], self.problem.slots, forced)
             sol = self._solve(S, weights, active, (guess, None, starts[k][1]), screened)
+            if not sol.record.iterations and self.problem.has_regular:  # (see has_regular)
+                sol = self._solve(S, weights, active, (guess, None, None), screened, True)
             iters, secs = iters + sol.record.iterations, secs + sol.record.solve_s
             inputs = np.clip(sol.inputs[:L], dyn.u_lower, dyn.u_upper)
             last = simulate(dyn, S, inputs)[-1]
@@ -221,7 +224,7 @@ class Guard:
         certificate followed."""
         sets, certs, L = self.sets, self.certs, self.problem.length
         assert sets is not None and self._guess is not None and self.cert is not None
-        e, boxes = certs.end(S, self.cert, L - 1)
+        e, boxes = certs.end(S, self.cert, L - 1, redraw=L > 1)  # (a step's own boxes hold)
         coast = np.broadcast_to(
             self.dynamics.coast_input, (1, *S.shape[:1], self.dynamics.input_dim)
         )

@@ -236,6 +236,10 @@ class WindowProblem:
             self._bounds_cache[active] = self.make_bounds(active)
         return self._bounds_cache[active]
 
+    def pick_solver(self, warm: tuple[np.ndarray, np.ndarray] | None) -> BufferedSolver:
+        """The solver of a solve: the warm-start twin when there are multipliers to start from."""
+        return self._cold if warm is None or self._warm is None else self._warm
+
     def fill_parameters(self, io: dict[str, np.ndarray]) -> None:
         """Write what a subclass adds to the parameters and bounds of a solve (nothing here)."""
 
@@ -295,7 +299,7 @@ class WindowProblem:
         to start from (used by IPOPT's warm-start twin; ignored by solvers without one).
         """
         lbx, ubx, lbg, ubg = self._bounds(active)
-        solver = self._cold if warm is None or self._warm is None else self._warm
+        solver = self.pick_solver(warm)
         io = solver.io
         ns, n, nw = s_prev.size, self.n, self.n_weights
         io["p"][:ns] = np.ravel(s_prev)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .braking import LinearModel, braking_lp, linprog
-from .constraints import TOL
+from .constraints import TOL, pairs
 from .scenario import PursuerDynamics, Scenario
 
 __all__ = ["HOLD_CHECK", "BrakingPlan", "Plan", "braking_plan", "plan_violation", "simulate"]
@@ -75,7 +75,7 @@ def _step_violation(sc: Scenario, p: np.ndarray) -> float:
     worst = float(np.max(np.maximum(lo - p, p - hi), initial=0.0))
     n, r = p.shape[-2], sc.collision_radius
     if r > 0 and n > 1:
-        i, j = np.triu_indices(n, 1)
+        i, j = pairs(n)
         gaps = np.sqrt(((p[..., i, :] - p[..., j, :]) ** 2).sum(axis=-1))
         worst = max(worst, r - float(gaps.min()))
     return worst if math.isfinite(worst) else math.inf
@@ -117,7 +117,7 @@ def plan_violation(sc: Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:
         apart = 0.0
         n = s.shape[0]
         if sc.collision_radius > 0 and n > 1:
-            i, j = np.triu_indices(n, 1)
+            i, j = pairs(n)
             gaps = np.sqrt(((stop[i] - stop[j]) ** 2).sum(axis=-1)) - drift[i] - drift[j]
             apart = sc.collision_radius - float(gaps.min())
     held = max(region, apart)

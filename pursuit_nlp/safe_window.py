@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from .braking import rest_equations
+from .buffered import BufferedSolver
 from .nlp import StepRecord, WindowProblem, WindowSolution
 from .nlp_functions import derivative_functions, objective_terms
 from .objective import CoverageObjective
@@ -75,7 +76,16 @@ class SafeWindowProblem(WindowProblem):
         self.columns = selection_columns(dyn.C)
         self.rest = rest_equations(dyn.A, dyn.B, dyn.C)
         self._rows: tuple[np.ndarray, np.ndarray] | None = None
+        self._sqp = planner.solver == "sqpmethod"
+        self._regular: BufferedSolver | None = None
+        self._use_regular = False
         super().__init__(scenario, planner, objective, length, verbose)
+        if self._sqp and method == "terminal":
+            # sqpmethod's eigenvalue clipping gives up, without a status, on some of these
+            # Hessians (it does in the problem without inertia too); regularising does not
+            nlp, funcs, _ = self._formulate(objective)
+            extra = {"convexify_strategy": "regularize"}
+            self._regular = BufferedSolver(self._nlpsol(planner, nlp, funcs, "p1_regular", extra))
 
     def _split(self, x: ca.SX | ca.MX) -> tuple[list[list], list[list], list]:
         """States ``S[t][i]``, inputs ``U[t][i]`` and held inputs ``hold[i]`` of ``x``."""
@@ -170,6 +180,17 @@ class SafeWindowProblem(WindowProblem):
         ubx = np.concatenate([s_hi.ravel(), u_hi])
         return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
 
+    def pick_solver(self, warm: tuple[np.ndarray, np.ndarray] | None) -> BufferedSolver:
+        """The regularising twin when :meth:`solve` was asked for it, else as the base class."""
+        if self._use_regular and self._regular is not None:
+            return self._regular
+        return super().pick_solver(warm)
+
+    @property
+    def has_regular(self) -> bool:
+        """Whether :meth:`solve` can use a regularising twin (sqpmethod, terminal rows)."""
+        return self._regular is not None
+
     def fill_parameters(self, io: dict[str, np.ndarray]) -> None:
         """The terminal rows of this solve: coefficients into the parameters, bounds into
         ``ubg``."""
@@ -188,10 +209,11 @@ class SafeWindowProblem(WindowProblem):
         sensing: tuple[np.ndarray, np.ndarray],
         warm: tuple[np.ndarray, np.ndarray] | None = None,
         rows: tuple[np.ndarray, np.ndarray] | None = None,
+        regular: bool = False,
     ) -> WindowSolution:
         """As :meth:`WindowProblem.solve`; ``rows``: the terminal rows ``(G (n, slots, d),
-        b (n, slots))`` (``terminal`` only)."""
-        self._rows = rows
+        b (n, slots))`` (``terminal`` only); ``regular``: with the regularising twin."""
+        self._rows, self._use_regular = rows, regular
         return super().solve(s_prev, weights, active, x0, sensing, warm)
 
     def pack(

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from .braking import LP_TOL, LinearModel, rest_equations
-from .constraints import TOL
+from .constraints import TOL, pairs
 from .exceptions import ScenarioError
 from .plans import HOLD_CHECK, Plan, braking_plan, plan_violation, simulate
 from .safety import analyse
@@ -156,7 +156,7 @@ def _apart(sc: Scenario, S0: np.ndarray, compact: Plan, N: int) -> tuple[Plan | 
 def _gap_violation(sc: Scenario, S0: np.ndarray, plan: Plan) -> float:
     """How far a plan's closest pair comes inside the radius (region ignored)."""
     p = simulate(sc.dynamics, S0, plan.inputs) @ sc.dynamics.C.T
-    i, j = np.triu_indices(len(S0), 1)
+    i, j = pairs(len(S0))
     return sc.collision_radius - float(np.sqrt(((p[:, i] - p[:, j]) ** 2).sum(axis=-1)).min())
 
 

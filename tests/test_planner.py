@@ -527,11 +527,11 @@ def test_solves_stopped_before_their_first_iteration_stay_feasible(
 
 
 def test_a_solve_without_a_status_is_failed_and_stays_sound() -> None:
-    """CasADi's own max_iter_eig (5 here; its default is 50) makes sqpmethod stop on the
-    double integrator's Hessian with no status: every such step is 'failed', and the
-    trajectory stays feasible."""
+    """A max_iter_eig of 1 makes sqpmethod stop on the coverage's Hessian with no status:
+    every such step is 'failed', and the trajectory stays feasible.  (A fleet with inertia
+    solves such a step again with a regularised Hessian: test_safety_guard.py.)"""
     sc = pn.load_scenario(
-        double_integrator(n=2, steps=5, solver="sqpmethod", options={"max_iter_eig": 5})
+        small_dict(planner={"solver": "sqpmethod", "options": {"max_iter_eig": 1}})
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pn.SolverWarning)
