@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ import numpy as np
 
 from . import status as st
 from .constraints import TOL, trajectory_violations
-from .exceptions import ResultError
+from .exceptions import ResultError, SolverWarning
 from .files import write_file
 from .objective import coverage_value
 from .quadrature import integration_grid
@@ -23,7 +24,14 @@ from .result_io import check_fields, load_json, load_npz
 from .scenario import Scenario
 from .weights import coverage_weights
 
-__all__ = ["RunResult", "objective_error", "read_result", "shape_problems", "verify"]
+__all__ = [
+    "RunResult",
+    "check_result",
+    "objective_error",
+    "read_result",
+    "shape_problems",
+    "verify",
+]
 
 _ARRAYS = ("states", "positions", "controls", "plan_controls", "objective", "iterations")
 #: Arrays a result may lack (files of earlier versions; the weights are not in JSON).
@@ -329,3 +337,19 @@ def objective_error(scenario: Scenario, result: RunResult) -> float:
         ]
     )
     return float(np.max(np.abs(H - result.objective) / np.maximum(1.0, np.abs(H)), initial=0.0))
+
+
+def check_result(scenario: Scenario, result: RunResult, stacklevel: int = 2) -> dict[str, float]:
+    """Keep :func:`verify`'s violations in ``result`` (so that its ``success`` and its files
+    say them) and warn, with a :class:`~pursuit_nlp.exceptions.SolverWarning`, of every one
+    beyond :data:`~pursuit_nlp.constraints.TOL`; returns them."""
+    result.violations = verify(scenario, result)
+    worst = {k: v for k, v in result.violations.items() if not v <= TOL}
+    if worst:
+        shown = ", ".join(f"{k} {v:.2g}" for k, v in worst.items())
+        warnings.warn(
+            f"the result violates its constraints by more than {TOL:g}: {shown}",
+            SolverWarning,
+            stacklevel=stacklevel,
+        )
+    return result.violations

@@ -11,13 +11,12 @@ import casadi as ca
 import numpy as np
 
 from ._version import __version__, installed_version, ipopt_version
-from .constraints import TOL
 from .control import synthesize_controls
 from .exceptions import SolverWarning
 from .loading import with_planner
 from .objective import CoverageObjective
 from .planner import plan
-from .results import RunResult, verify
+from .results import RunResult, check_result
 from .scenario import Scenario
 from .targets import all_target_moments
 
@@ -121,18 +120,5 @@ def solve(
         target_covs=covs,
         weights=weights,
     )
-    _check(scenario, result)
+    check_result(scenario, result, stacklevel=3)
     return result
-
-
-def _check(scenario: Scenario, result: RunResult) -> None:
-    """Keep the result's violations in it, and warn about any beyond the tolerance."""
-    result.violations = verify(scenario, result)
-    worst = {k: v for k, v in result.violations.items() if not v <= TOL}
-    if worst:
-        shown = ", ".join(f"{k} {v:.2g}" for k, v in worst.items())
-        warnings.warn(
-            f"the result violates its constraints by more than {TOL:g}: {shown}",
-            SolverWarning,
-            stacklevel=3,
-        )
