@@ -15,8 +15,10 @@ What a campaign measured is :mod:`pursuit_nlp.metrics`; its files are
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import multiprocessing
+import multiprocessing.pool
 import os
 import signal
 import time
@@ -124,6 +126,10 @@ def _single_threaded_workers() -> Iterator[None]:
                 os.environ[v] = old
 
 
+def _pool_chunk(jobs: list[tuple[int, str, int]]) -> list[Episode]:
+    return [_pool_task(job) for job in jobs]
+
+
 def _run_pool(
     scenario: Scenario,
     key: str,
@@ -131,16 +137,31 @@ def _run_pool(
     workers: int,
     done: Callable[[Episode], None],
 ) -> None:
-    """The jobs on ``workers`` spawned processes, each building its runner once; episodes
-    are handed out in chunks.  However the loop ends (an error, Ctrl-C, SIGTERM), the
-    workers are stopped with it."""
+    """The jobs on ``workers`` processes: this one and ``workers - 1`` spawned ones, each
+    building its runner once.  Episodes are handed out in chunks, a few ahead of what each
+    worker is doing; this process runs chunks of its own while the others start up and
+    work, so their start-up (imports, NLP) is not time it waits.  However the loop ends
+    (an error, Ctrl-C, SIGTERM), the workers are stopped with it."""
     ctx = multiprocessing.get_context("spawn")
+    helpers = workers - 1
     with _single_threaded_workers():
-        pool = ctx.Pool(workers, initializer=_pool_init, initargs=(scenario, key))
-    chunk = max(1, len(jobs) // (4 * workers))
+        pool = ctx.Pool(helpers, initializer=_pool_init, initargs=(scenario, key))
+    size = max(1, min(8, len(jobs) // (8 * workers)))
+    queue = collections.deque(jobs[i : i + size] for i in range(0, len(jobs), size))
+    sent: collections.deque[multiprocessing.pool.AsyncResult] = collections.deque()
     try:
-        for episode in pool.imap_unordered(_pool_task, jobs, chunksize=chunk):
-            done(episode)
+        while queue or sent:
+            while queue and len(sent) < 2 * helpers:
+                sent.append(pool.apply_async(_pool_chunk, (queue.popleft(),)))
+            while sent and sent[0].ready():
+                for episode in sent.popleft().get():
+                    done(episode)
+            if queue:  # this process works too
+                for job in queue.popleft():
+                    done(_task(scenario, key, *job))
+            elif sent:
+                for episode in sent.popleft().get():
+                    done(episode)
         pool.close()
     except BaseException:
         pool.terminate()

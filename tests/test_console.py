@@ -113,8 +113,9 @@ def _alive(pid: str) -> bool:
 @pytest.mark.parametrize("sig", SIGNALS, ids=lambda s: signal.Signals(s).name)
 def test_each_signal_stops_the_campaign_workers_too(tmp_path: Path, sig: int) -> None:
     """SIGINT, SIGTERM and SIGHUP sent to ``simulate --workers 2`` (to it alone, not to its
-    process group) stop its worker processes as well: a second after it exits (with
-    128 + signal and one line) none is left running, and nothing is written."""
+    process group) stop its worker process as well (the command itself is the other
+    worker): a second after it exits (with 128 + signal and one line) none is left
+    running, and nothing is written."""
     proc = subprocess.Popen(
         [*SIMULATE, "-o", str(tmp_path / "out")],
         stdout=subprocess.PIPE,
@@ -123,7 +124,7 @@ def test_each_signal_stops_the_campaign_workers_too(tmp_path: Path, sig: int) ->
     )
     deadline = time.monotonic() + 60
     workers: list[str] = []
-    while time.monotonic() < deadline and len(workers) < 2:
+    while time.monotonic() < deadline and not workers:
         time.sleep(0.2)
         found = subprocess.run(
             ["pgrep", "-f", "-P", str(proc.pid), "spawn_main"], capture_output=True, text=True
@@ -139,7 +140,7 @@ def test_each_signal_stops_the_campaign_workers_too(tmp_path: Path, sig: int) ->
         time.sleep(0.05)
     left = [w for w in workers if _alive(w)]
     stdout, stderr = proc.communicate(timeout=60)
-    assert len(workers) == min(2, os.cpu_count() or 1), workers
+    assert len(workers) == min(2, os.cpu_count() or 1) - 1, workers
     assert not left, (left, stderr[-500:])
     assert proc.returncode == 128 + sig, stderr[-500:]
     done = subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
