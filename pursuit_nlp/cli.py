@@ -20,7 +20,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
-from .console import EXIT_BAD_INPUT, EXIT_INTERNAL, exit_status, print_error, signals_stop
+from .console import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERNAL,
+    exit_status,
+    pending,
+    print_error,
+    signals_stop,
+)
 
 __all__ = ["build_parser", "main"]
 
@@ -303,6 +310,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print_error(f"interrupted ({name}); nothing was written")
         return exit_status(exc)
     except Exception as exc:  # a bug: one line, and the traceback on request
+        interrupt = pending()
+        if interrupt is not None:  # a library turned the signal into an error of its own
+            print_error(f"interrupted ({interrupt.args[0]}); nothing was written")
+            return exit_status(interrupt)
         if os.environ.get("PURSUIT_NLP_TRACEBACK"):
             raise
         reason = " ".join(str(exc).split())[:200]

@@ -484,10 +484,11 @@ def test_ctrl_c_on_a_terminal_shows_progress_then_exits_130(tmp_path):
                 seen += os.read(master, 4096)
         assert b"planning small" in seen, seen  # the tqdm bar, on the terminal
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 130
+        status = proc.wait(timeout=30)
         with contextlib.suppress(OSError):  # EIO once the child has closed the terminal
             while select.select([master], [], [], 0.2)[0]:
                 seen += os.read(master, 4096)
+        assert status == 130, seen[-2000:]
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -544,6 +545,30 @@ def test_a_signal_stops_solve_with_nothing_written(
     captured = capsys.readouterr()
     assert captured.err.splitlines() == ["error: interrupted (SIGINT); nothing was written"]
     assert captured.out == ""
+    assert files_in(tmp_path) == ["tiny.yaml"]
+
+
+def test_a_signal_a_library_turned_into_its_own_error_still_exits_130(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A library that catches the interrupt and raises an error of its own (as CasADi's
+    functions do when they check for signals) stops the run as the signal, not as a bug."""
+    import pursuit_nlp.run
+
+    def interrupted_in_a_library(*args: Any, **kwargs: Any) -> None:
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5)
+        except KeyboardInterrupt:
+            raise RuntimeError("Error in Function::call for 'f': interrupted") from None
+
+    monkeypatch.setattr(pursuit_nlp.run, "solve", interrupted_in_a_library)
+    scenario = write_scenario(tmp_path, small_dict())
+    rc = main(["solve", str(scenario), "-o", str(tmp_path / "out"), "--no-plots"])
+    assert rc == 130
+    assert capsys.readouterr().err.splitlines() == [
+        "error: interrupted (SIGINT); nothing was written"
+    ]
     assert files_in(tmp_path) == ["tiny.yaml"]
 
 
