@@ -8,11 +8,12 @@ from pathlib import Path
 from typing import Any
 
 from .harness import RESULTS, load_study
+from .inertia import section as inertia_section
 from .sensors import section as sensors_section
 
 __all__ = ["readme_path", "write_readme"]
 
-ORDER = ("baseline", "profile", "sensors", "targets", "pursuers", "horizon", "scale")
+ORDER = ("baseline", "profile", "sensors", "inertia", "targets", "pursuers", "horizon", "scale")
 
 
 def readme_path(out: Path) -> Path:
@@ -509,6 +510,8 @@ def write_readme(out: Path) -> Path:
             lines += _section_profile(d, rel)
         elif name == "sensors":
             lines += sensors_section(d, rel)
+        elif name == "inertia":
+            lines += inertia_section(d, rel)
         elif name == "targets":
             lines += _section_counts(
                 d,

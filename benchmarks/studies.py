@@ -6,7 +6,9 @@
 ``pursuers``  Fig. 6: the first 5 targets, n = 1..10 pursuers;
 ``baseline``  the scipy-SLSQP greedy loop against ``pursuit_nlp.solve``, alternating runs;
 ``scale``     10 pursuers on 100 x 100 cells over 100 steps (greedy), and ``full`` with 10 pursuers;
-``profile``   where the solve time goes, NLP construction time, peak memory of the CLI.
+``profile``   where the solve time goes, NLP construction time, peak memory of the CLI;
+``inertia``   Fig. 4 greedy with double integrators against single ones, and the examples
+              of fleets with inertia (``benchmarks/inertia.py``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from .harness import (
     target,
     write_csv,
 )
+from .inertia import inertia
 from .plotting import COLORS, bars, errorbar, footer, log_axis, plt, save
 from .sensors import sensors
 
@@ -1250,6 +1253,7 @@ def _profile_plot(
 
 STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
     "baseline": baseline,
+    "inertia": inertia,
     "sensors": sensors,
     "profile": profile,
     "targets": targets,
@@ -1260,6 +1264,7 @@ STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
 #: Repeats used when ``--repeats`` is not given.
 DEFAULT_REPEATS = {
     "baseline": 5,
+    "inertia": 7,
     "sensors": 3,
     "profile": 5,
     "targets": 5,

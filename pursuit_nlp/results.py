@@ -212,6 +212,7 @@ class RunResult:
             if arrays[name].dtype.kind not in "fiub":
                 raise ResultError(f"not a result file: {name} is not an array of numbers")
         residual = meta.get("control_residual", 0.0)
+        violations = _violations(meta.get("violations", {}))
         try:
             return cls(
                 scenario=str(meta["scenario"]),
@@ -225,7 +226,7 @@ class RunResult:
                 control_found=bool(meta.get("control_found", True)),
                 timings={k: float(v) for k, v in meta.get("timings", {}).items()},
                 versions={k: str(v) for k, v in meta.get("versions", {}).items()},
-                violations=_violations(meta.get("violations", {})),
+                violations=violations,
                 **{k: v for k, v in arrays.items() if k != "iterations"},
                 iterations=np.nan_to_num(arrays["iterations"]).astype(int),
             )

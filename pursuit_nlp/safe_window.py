@@ -9,15 +9,17 @@ with one of two ways to keep its plan recoverable (:func:`~pursuit_nlp.safety.me
   carries no weight, so the objective is the window's; a window plan with a tail after it
   stays feasible when moved on a step (the tail's rest state is held once more), which is
   recursive feasibility for any linear model.  Window steps past the run's end are more
-  tail (constrained, free inputs, no weight).  The tail's region is shrunk and its radius
-  grown by :data:`MARGIN`, so that a plan the solver returns passes the exact check.
+  tail (constrained, free inputs, no weight).
 - ``terminal``: the one-step problem with ``slots`` linear rows ``G s_1 <= b`` per pursuer
   on its next state, their coefficients parameters of each solve (the rows of the safe set
   :class:`~pursuit_nlp.box_sets.BoxSet` that this step can reach).
 
-The constraints are built in SX (their Jacobian and Hessian evaluate several times faster
-than MX's over a long tail) and called from the MX graph of the compiled objective.  A
-position map that picks state coordinates becomes bounds on them instead of rows.
+The tail's region is shrunk and its radius grown by :data:`MARGIN` (with IPOPT every step's),
+so that a plan the solver returns, within its tolerance, keeps the exact constraints.  The
+constraints are
+built in SX (their Jacobian and Hessian evaluate several times faster than MX's over a
+long tail) and called from the MX graph of the compiled objective.  A position map that
+picks state coordinates becomes bounds on them instead of rows.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from .scenario import Planner, Scenario
 
 __all__ = ["MARGIN", "SafeWindowProblem", "selection_columns"]
 
-#: How much the braking tail's region is shrunk and its collision radius grown.
+#: How much a step's region is shrunk and its collision radius grown (:meth:`make_bounds`).
 MARGIN = 1e-6
 
 
@@ -152,11 +154,14 @@ class SafeWindowProblem(WindowProblem):
         return nlp, funcs, compiled
 
     def make_bounds(self, active: int) -> tuple[np.ndarray, ...]:
-        """Bounds when the first ``active`` steps are live: those with the exact region and
-        radius, the later ones (past the run's end, and the tail) with :data:`MARGIN`."""
+        """Bounds when the first ``active`` steps are live: the region shrunk and the radius
+        grown by :data:`MARGIN` for the steps past the run's end and the tail, and for IPOPT
+        (whose bounds are relaxed by its tolerance) the live steps too; an active-set QP keeps
+        the live steps' constraints exactly."""
         T, n, d, dyn = self.total, self.n, self.d, self.dynamics
         lo, hi = self.region.lower, self.region.upper
-        margin = np.where(np.arange(T) < active, 0.0, MARGIN)[:, None]
+        live = 0.0 if self._sqp else MARGIN
+        margin = np.where(np.arange(T) < active, live, MARGIN)[:, None]
         s_lo, s_hi = np.full((T, n, d), -np.inf), np.full((T, n, d), np.inf)
         if self.columns is not None:
             s_lo[:, :, self.columns] = (lo + margin)[:, None, :]

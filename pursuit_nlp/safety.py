@@ -28,6 +28,7 @@ import json
 import os
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -37,7 +38,16 @@ from .compiled import cache_dir
 from .scenario import PursuerDynamics, Region
 from .values import fingerprint
 
-__all__ = ["METHODS", "ONE_STEP_SLOTS", "Safety", "analyse", "method", "terminal_slots"]
+__all__ = [
+    "METHODS",
+    "ONE_STEP_SLOTS",
+    "Safety",
+    "analyse",
+    "cache_file",
+    "method",
+    "stored",
+    "terminal_slots",
+]
 
 #: How a window keeps a fleet with inertia safe (:func:`method`).
 METHODS = ("none", "terminal", "tail")
@@ -108,6 +118,17 @@ def _load(path: os.PathLike[str]) -> Safety | None:
         return None
 
 
+def cache_file(dynamics: PursuerDynamics, region: Region) -> Path:
+    """Where the analysis of a model is kept on disk."""
+    return cache_dir() / f"safety_{fingerprint(_VERSION, dynamics, region)[:24]}.npz"
+
+
+def stored(dynamics: PursuerDynamics, region: Region) -> Safety | None:
+    """The analysis of a model as kept on disk, or None (not computed, or unreadable)."""
+    path = cache_file(dynamics, region)
+    return _load(path) if path.exists() else None
+
+
 def analyse(dynamics: PursuerDynamics, region: Region) -> Safety:
     """The :class:`Safety` of a model on a region: from memory, from disk, or computed (and
     kept in both).  A model whose every state can be held is answered without LPs."""
@@ -120,8 +141,8 @@ def analyse(dynamics: PursuerDynamics, region: Region) -> Safety:
     if holds_everywhere(model):  # a single integrator with 0 in U: no LP, nothing changes
         safety = Safety(0, None)
     else:
-        path = cache_dir() / f"safety_{key[:24]}.npz"
-        safety = _load(path) if path.exists() else None
+        path = cache_file(dynamics, region)
+        safety = stored(dynamics, region)
         if safety is None:
             safety = _compute(dynamics, region)
             try:

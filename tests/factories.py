@@ -10,6 +10,8 @@ import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 
@@ -164,6 +166,85 @@ def double_integrator(n: int = 2, steps: int = 6, **planner: Any) -> dict[str, A
     planner = {k: v for k, v in planner.items() if v is not None}
     if planner:
         d["planner"] = planner
+    return d
+
+
+def integrator_dynamics(m: int, dt: float, a: float, drag: float = 0.0) -> dict[str, Any]:
+    """The ``pursuers.dynamics`` of an ``m``-D double integrator with time step ``dt``,
+    accelerations in ``[-a, a]`` and velocity decay ``drag`` (state ``[p, v]``)."""
+    eye, zero = np.eye(m), np.zeros((m, m))
+    A = np.block([[eye, dt * eye], [zero, (1.0 - drag * dt) * eye]])
+    B = np.vstack([0.5 * dt**2 * eye, dt * eye])
+    return {
+        "A": A.tolist(),
+        "B": B.tolist(),
+        "u_lower": [-a] * m,
+        "u_upper": [a] * m,
+        "position": np.hstack([eye, zero]).tolist(),
+    }
+
+
+def inertial(
+    lower: list[float],
+    upper: list[float],
+    starts: list[list[float]],
+    steps: int = 8,
+    dt: float = 0.2,
+    a: float = 2.0,
+    pull: list[float] | None = None,
+    cells: int = 12,
+    radius: float = 0.2,
+    **planner: Any,
+) -> dict[str, Any]:
+    """Double integrators (``starts``: full states ``[p, v]``) on the box ``[lower, upper]``
+    with one fast narrow target per pursuer, starting where the pursuer does and drifting by
+    ``pull`` per unit time (default: out of Q along the first axis), so that the coverage
+    pulls the pursuers against the walls."""
+    m = len(lower)
+    pull = pull if pull is not None else [3.0] + [0.0] * (m - 1)
+    eye = np.eye(m)
+    targets = [{"x0": list(s[:m]), "w_mean": pull, "w_cov": (0.05 * eye).tolist()} for s in starts]
+    d: dict[str, Any] = {
+        "name": "inertial",
+        "region": {"lower": lower, "upper": upper},
+        "steps": steps,
+        "grid": {"cells": [cells] * m},
+        "targets": {"dynamics": {"A": eye.tolist(), "B": (0.1 * eye).tolist()}, "list": targets},
+        "pursuers": {
+            "dynamics": integrator_dynamics(m, dt, a),
+            "sensing": {"lambda": 2.0},
+            "collision_radius": radius,
+            "list": [{"s0": list(s)} for s in starts],
+        },
+    }
+    planner = {k: v for k, v in planner.items() if v is not None}
+    if planner:
+        d["planner"] = planner
+    return d
+
+
+#: The three fleets of the README's inertia examples: a square with one pursuer, a 6 x 3
+#: rectangle with four, a 3-D box with two (the model of docs/scenario.md: dt = 0.1,
+#: |u| <= 1), each chased by targets that leave Q at the right.
+SQUARE = ([0.0, 0.0], [4.0, 4.0], [[1.0, 2.0, 0.0, 0.0]])
+RECTANGLE = (
+    [0.0, 0.0],
+    [6.0, 3.0],
+    [[1.0, 0.5, 0.0, 0.0], [1.0, 1.5, 0.0, 0.0], [1.0, 2.5, 0.0, 0.0], [2.5, 1.5, 0.0, 0.0]],
+)
+BOX = ([0.0, 0.0, 0.0], [3.0, 2.0, 2.0], [[0.5, 1.0, 1.0, 0, 0, 0], [1.0, 0.5, 1.5, 0, 0, 0]])
+
+
+def inertia_example(which: tuple, steps: int = 40, **planner: Any) -> dict[str, Any]:
+    """One of :data:`SQUARE`, :data:`RECTANGLE`, :data:`BOX` with the model of
+    docs/scenario.md (``dt = 0.1``, ``|u| <= 1``) and targets drifting right at 1.5."""
+    lower, upper, starts = which
+    m = len(lower)
+    pull = [1.5] + [0.0] * (m - 1)
+    d = inertial(lower, upper, starts, steps, 0.1, 1.0, pull, 20, **planner)
+    for t in d["targets"]["list"]:
+        t["w_cov"] = (0.2 * np.eye(m)).tolist()
+    d["pursuers"]["sensing"] = {"lambda": 0.25}
     return d
 
 

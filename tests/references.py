@@ -134,6 +134,67 @@ def standing_still(sc: pn.Scenario) -> float:
 
 
 # ---------------------------------------------------------------------------
+# Fleets with inertia, checked from A, B and the controls alone
+
+
+def resimulated(sc: pn.Scenario, controls: np.ndarray) -> np.ndarray:
+    """The states ``(T+1, n, d)`` from the scenario's starts under ``controls`` ``(T, n, r)``,
+    one pursuer, one step and one matrix row at a time (no vectorised shortcut)."""
+    A, B = np.asarray(sc.dynamics.A), np.asarray(sc.dynamics.B)
+    T, n = controls.shape[:2]
+    out = np.empty((T + 1, n, A.shape[0]))
+    out[0] = sc.initial_states
+    for t in range(T):
+        for i in range(n):
+            for row in range(A.shape[0]):
+                out[t + 1, i, row] = A[row] @ out[t, i] + B[row] @ controls[t, i]
+    return out
+
+
+def assert_safe(sc: pn.Scenario, res: pn.RunResult, controls: str = "plan_controls") -> np.ndarray:
+    """The result's states are those its inputs give (re-simulated), its inputs lie in U,
+    its positions in Q and every two pursuers are ``collision_radius`` apart at every step,
+    all to the package's tolerance and without ``pn.verify``; returns the positions."""
+    U = np.asarray(getattr(res, controls))
+    S = resimulated(sc, U)
+    np.testing.assert_allclose(res.states, S, rtol=0, atol=1e-9)
+    dyn = sc.dynamics
+    assert np.all(dyn.u_lower - TOL <= U) and np.all(dyn.u_upper + TOL >= U)
+    P = S @ np.asarray(dyn.C).T
+    outside = np.maximum(sc.region.lower - P, P - sc.region.upper).max()
+    assert outside <= TOL, f"a pursuer is {outside:.3g} outside Q"
+    for i, j in itertools.combinations(range(sc.n_pursuers), 2):
+        gap = np.sqrt(((P[:, i] - P[:, j]) ** 2).sum(axis=-1)).min()
+        assert gap >= sc.collision_radius - TOL, f"pursuers {i}, {j} come {gap:.3g} close"
+    return P
+
+
+def braking_reach(x: float, v: float, a: float, dt: float) -> float:
+    """How far a 1-D double integrator at ``x`` with velocity ``v`` goes before it turns back,
+    braking as hard as ``|u| <= a`` allows (``x+ = x + dt v + dt^2 u / 2``, ``v+ = v + dt u``).
+    No inputs keep it nearer: full braking keeps it the least far at every step."""
+    step = 0.5 * a * dt
+    while v + step < 0 or v - step > 0:
+        u = a if v < 0 else -a
+        x, v = x + dt * v + 0.5 * dt * dt * u, v + dt * u
+    return x
+
+
+def assert_every_state_can_stop(
+    sc: pn.Scenario, states: np.ndarray, dt: float, a: float, tol: float = TOL
+) -> None:
+    """Every state of a double-integrator fleet (``[p, v]`` per axis) can still brake before
+    leaving Q, axis by axis (:func:`braking_reach`): the steps after the last one of a run
+    can stay in Q too."""
+    m = sc.dim
+    lo, hi = sc.region.lower, sc.region.upper
+    for s in states.reshape(-1, 2 * m):
+        for k in range(m):
+            stop = braking_reach(s[k], s[m + k], a, dt)
+            assert lo[k] - tol <= stop <= hi[k] + tol, f"state {s} stops at {stop} on axis {k}"
+
+
+# ---------------------------------------------------------------------------
 # Solvers that fail on purpose
 
 

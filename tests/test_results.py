@@ -19,7 +19,7 @@ from references import ARRAYS, EVERY_PLANNER, PLAN_CHECKS, assert_sound, plain_m
 
 import pursuit_nlp as pn
 from pursuit_nlp.constraints import TOL
-from pursuit_nlp.results import objective_error, read_result, shape_problems
+from pursuit_nlp.results import check_result, objective_error, read_result, shape_problems
 from pursuit_nlp.targets import all_target_moments
 
 
@@ -280,3 +280,47 @@ def test_the_objective_is_recomputed_node_by_node(
     assert objective_error(sc, off) == pytest.approx(0.01 / max(1.0, res.objective.max()), rel=0.5)
     nan = dataclasses.replace(res, objective=np.full_like(res.objective, np.nan))
     assert objective_error(sc, nan) == math.inf
+
+
+# ---------------------------------------------------------------------------
+# A violated constraint is never silent
+
+
+def test_a_solved_result_keeps_its_violations_and_succeeds(
+    small_solved: tuple[pn.Scenario, pn.RunResult],
+) -> None:
+    sc, res = small_solved
+    assert set(res.violations) == set(pn.verify(sc, res)) and res.feasible and res.success
+
+
+def test_a_result_that_leaves_the_region_warns_fails_and_says_so_in_its_files(
+    tmp_path: Path, small_solved: tuple[pn.Scenario, pn.RunResult]
+) -> None:
+    sc, res = small_solved
+    bad = _tampered(res)
+    _outside_region(bad)
+    with pytest.warns(
+        pn.SolverWarning, match=r"violates its constraints by more than 1e-06: .*region"
+    ):
+        check_result(sc, bad)
+    assert bad.violations["region"] > TOL and not bad.feasible and not bad.success
+    bad.to_json(tmp_path / "r.json")
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert data["success"] is False and data["violations"]["region"] > TOL
+    back = read_result(tmp_path / "r.json")
+    assert back.violations == pytest.approx(bad.violations) and not back.success
+    bad.to_npz(tmp_path / "r.npz")
+    assert not read_result(tmp_path / "r.npz").success
+
+
+@pytest.mark.parametrize("value", [[1.0], {"region": "far"}, {"region": True}, "none"])
+def test_a_result_file_with_bad_violations_is_a_result_error(
+    tmp_path: Path, small_solved: tuple[pn.Scenario, pn.RunResult], value: Any
+) -> None:
+    _, res = small_solved
+    res.to_json(tmp_path / "r.json")
+    data = json.loads((tmp_path / "r.json").read_text())
+    data["violations"] = value
+    (tmp_path / "r.json").write_text(json.dumps(data))
+    with pytest.raises(pn.ResultError, match=r"^not a result file: violations is not an object"):
+        read_result(tmp_path / "r.json")

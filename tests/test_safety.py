@@ -1,0 +1,210 @@
+"""What a model with inertia needs to stay safe (braking.py, box_sets.py, safety.py): rest
+states, the braking horizon, the independent parts, the braking sets of boxes, and the
+analysis kept on disk; each against a closed form or a brute-force reference."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from factories import SQUARE, inertia_example, inertial, small_dict
+from references import braking_reach
+
+import pursuit_nlp as pn
+from pursuit_nlp.box_sets import separated
+from pursuit_nlp.braking import (
+    LinearModel,
+    braking_steps,
+    components,
+    holds_everywhere,
+    rest_equations,
+    rest_problem,
+)
+from pursuit_nlp.safety import analyse, cache_file, method, stored, terminal_slots
+
+
+def _axis(dt: float = 0.1, a: float = 1.0, lower: float = 0.0, upper: float = 4.0) -> LinearModel:
+    """One axis of a double integrator: state ``[x, v]``, ``|u| <= a``, ``x`` in the box."""
+    return LinearModel(
+        np.array([[1.0, dt], [0.0, 1.0]]),
+        np.array([[0.5 * dt * dt], [dt]]),
+        np.array([-a]),
+        np.array([a]),
+        np.array([[1.0, 0.0]]),
+        np.array([lower]),
+        np.array([upper]),
+    )
+
+
+def _stopping_steps(v: float, a: float, dt: float) -> int:
+    """Steps full braking takes to stop from speed ``v``."""
+    return math.ceil(v / (a * dt) - 1e-9)
+
+
+# ---------------------------------------------------------------------------
+# Rest states and the braking horizon
+
+
+def test_a_single_integrator_needs_nothing_and_no_lp() -> None:
+    sc = pn.load_scenario(small_dict())
+    model = LinearModel.of(sc.dynamics, sc.region.lower, sc.region.upper)
+    assert holds_everywhere(model) and braking_steps(model) == 0
+    safety = analyse(sc.dynamics, sc.region)
+    assert (safety.steps, safety.boxes, safety.problem) == (0, None, None)
+    assert method(safety, 1) == method(safety, 5) == "none"
+
+
+@pytest.mark.parametrize(("dt", "a", "width"), [(0.1, 1.0, 4.0), (0.2, 2.0, 4.0), (0.1, 1.0, 6.0)])
+def test_braking_horizon_is_the_stopping_time_of_the_fastest_state_that_can_stop(
+    dt: float, a: float, width: float
+) -> None:
+    """The fastest state that can stop inside [0, w] starts at one wall heading for the
+    other; N_b is the steps full braking takes it to stop, within one (bisection on the
+    closed form of :func:`braking_reach`)."""
+    lo, hi = 0.0, 10.0
+    for _ in range(60):
+        v = (lo + hi) / 2
+        lo, hi = (v, hi) if braking_reach(0.0, v, a, dt) <= width else (lo, v)
+    assert abs(braking_steps(_axis(dt, a, 0.0, width)) - _stopping_steps(lo, a, dt)) <= 1
+
+
+def test_drag_shortens_the_braking_horizon() -> None:
+    plain = _axis()
+    drag = LinearModel(np.array([[1.0, 0.1], [0.0, 0.8]]), *list(vars(plain).values())[1:])
+    assert 0 < braking_steps(drag) < braking_steps(plain)
+
+
+@pytest.mark.parametrize(
+    ("A", "B", "lo_u", "hi_u", "lower", "upper", "drift"),
+    [
+        # an unstable axis the inputs are too weak to hold: rest needs |x| <= 0.5
+        ([[1.1]], [[0.05]], [-1.0], [1.0], [1.0], [2.0], 0.05),
+        # a constant push: 0 is not in B U
+        ([[1.0]], [[0.1]], [0.5], [1.0], [-2.0], [2.0], 0.05),
+        # a rotation about the origin, Q far from it
+        (
+            [[0.995, -0.0998], [0.0998, 0.995]],
+            [[0.1, 0.0], [0.0, 0.1]],
+            [-1.0] * 2,
+            [1.0] * 2,
+            [3.0] * 2,
+            [4.0] * 2,
+            None,
+        ),
+    ],
+    ids=["unstable", "push", "rotation"],
+)
+def test_a_model_that_cannot_hold_a_pursuer_at_rest_says_so(
+    A, B, lo_u, hi_u, lower, upper, drift
+) -> None:  # type: ignore[no-untyped-def]
+    model = LinearModel(
+        *(np.array(x, dtype=float) for x in (A, B, lo_u, hi_u, np.eye(len(A)), lower, upper))
+    )
+    why = rest_problem(model)
+    assert why is not None and why.startswith("no input in [u_lower, u_upper] holds any position")
+    if drift is not None:  # the least drift per step, by hand
+        assert f"the least drift per step is {drift:.3g}" in why
+
+
+def test_rest_equations_of_an_observable_model_are_plain_and_hide_an_unseen_clock() -> None:
+    axis = _axis()
+    E = rest_equations(axis.A, axis.B, axis.C)
+    np.testing.assert_array_equal(E, np.hstack([axis.A - np.eye(2), axis.B]))
+    # a clock the position never sees drifts freely: only the position's row remains
+    clock = np.array([[1.0, 0.0], [0.0, 1.0]])
+    E = rest_equations(clock, np.array([[0.1], [0.0]]), np.array([[1.0, 0.0]]))
+    assert E.shape[0] == 1 and abs(E[0, 1]) < 1e-12
+
+
+def test_components_split_a_double_integrator_by_axis_and_keep_a_rotation_whole() -> None:
+    sc = pn.load_scenario(inertia_example(SQUARE))
+    parts = components(sc.dynamics.A, sc.dynamics.B, sc.dynamics.C)
+    assert sorted(p[0] for p in parts) == [[0, 2], [1, 3]]
+    assert sorted(p[2] for p in parts) == [[0], [1]]
+    R = np.array([[0.995, -0.0998], [0.0998, 0.995]])
+    assert len(components(R, 0.1 * np.eye(2), np.eye(2))) == 1
+
+
+# ---------------------------------------------------------------------------
+# Braking sets of boxes
+
+
+@pytest.fixture(scope="module")
+def square() -> tuple[pn.Scenario, object]:
+    sc = pn.load_scenario(inertia_example(SQUARE))
+    return sc, analyse(sc.dynamics, sc.region)
+
+
+def test_the_square_gets_box_rows_and_its_windows_use_them(square) -> None:  # type: ignore[no-untyped-def]
+    _, safety = square
+    assert safety.steps == 29 and safety.boxes is not None
+    assert method(safety, 1) == method(safety, 10) == "terminal"
+    assert terminal_slots(safety, 1) < terminal_slots(safety, 10) == safety.boxes.state_rows.size
+
+
+def test_box_rows_agree_with_the_closed_form_of_braking(square) -> None:  # type: ignore[no-untyped-def]
+    """For random states and boxes on one axis: inside the rows implies that full braking
+    turns back inside the box (the rows are an inner approximation), and a state that turns
+    back 1e-3 inside it within N_b - 2 steps is inside the rows."""
+    _, safety = square
+    sets = safety.boxes
+    rng = np.random.default_rng(0)
+    dt, a, agree = 0.1, 1.0, 0
+    for _ in range(3000):
+        low, up = np.sort(rng.uniform(0.0, 4.0, 2))
+        x, v = rng.uniform(-0.5, 4.5), rng.uniform(-3.0, 3.0)
+        s = np.array([[x, 2.0, v, 0.0]])
+        rhs = sets.rhs(np.array([[low, 0.0]]), np.array([[up, 4.0]]))
+        inside = sets.inside(s, rhs)
+        stop = braking_reach(x, v, a, dt)
+        steps = _stopping_steps(abs(v), a, dt)
+        if inside:
+            assert low - 1e-6 <= x <= up + 1e-6 and low - 1e-6 <= stop <= up + 1e-6
+            assert steps <= safety.steps
+        if min(x, stop) >= low + 1e-3 and max(x, stop) <= up - 1e-3 and steps < safety.steps - 1:
+            assert inside, (x, v, low, up)
+        agree += inside
+    assert agree > 300  # the test saw both sides
+
+
+def test_boxes_found_for_states_certify_them_and_are_apart(square) -> None:  # type: ignore[no-untyped-def]
+    _, safety = square
+    sets = safety.boxes
+    S = np.array([[1.0, 1.0, 0.5, 0.0], [3.0, 1.0, -0.5, 0.0], [2.0, 3.0, 0.0, 1.0]])
+    lo, hi = sets.boxes(S, 0.3)
+    assert separated(lo, hi, 0.3) and sets.certifies(S, lo, hi, 0.3)
+    for i, s in enumerate(S):  # each can stop inside its box
+        for k in range(2):
+            assert lo[i, k] <= braking_reach(s[k], s[2 + k], 1.0, 0.1) <= hi[i, k]
+    # head-on at speed, 0.4 apart: their braking ranges overlap, no boxes
+    assert sets.boxes(np.array([[1.8, 2.0, 1.0, 0.0], [2.2, 2.0, -1.0, 0.0]]), 0.2) is None
+
+
+def test_a_window_from_a_state_inside_keeps_feasible_rows(square) -> None:  # type: ignore[no-untyped-def]
+    """The rows handed to the solver (boxes shrunk as far as the state allows, up to the
+    margin) keep the current state inside: the solve from it is feasible."""
+    _, safety = square
+    sets = safety.boxes
+    lo, hi = np.array([[0.0, 0.0]]), np.array([[4.0, 4.0]])
+    for s in ([[2.0, 2.0, 0.0, 0.0]], [[3.9, 2.0, 0.4, 0.0]], [[4.0, 4.0, 0.0, 0.0]]):
+        S = np.array(s)
+        if sets.inside(S, sets.rhs(lo, hi)):
+            assert sets.inside(S, sets.shrunk(S, lo, hi), 1e-12)
+
+
+# ---------------------------------------------------------------------------
+# The analysis on disk
+
+
+def test_the_analysis_is_kept_on_disk_and_read_back(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    monkeypatch.setenv("PURSUIT_NLP_CACHE", str(tmp_path))
+    sc = pn.load_scenario(inertial([0.0, 0.0], [3.0, 3.0], [[1.0, 1.0, 0.0, 0.0]], a=1.5))
+    path = cache_file(sc.dynamics, sc.region)
+    assert path.parent == tmp_path and path.exists()
+    kept, fresh = stored(sc.dynamics, sc.region), analyse(sc.dynamics, sc.region)
+    assert kept is not None and kept.steps == fresh.steps > 0
+    np.testing.assert_array_equal(kept.boxes.Gs, fresh.boxes.Gs)
+    np.testing.assert_array_equal(kept.boxes.g, fresh.boxes.g)
+    path.write_bytes(b"not an npz file")
+    assert stored(sc.dynamics, sc.region) is None  # a damaged file is computed again

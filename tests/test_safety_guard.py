@@ -1,0 +1,160 @@
+"""How each step of a fleet with inertia is chosen (plans.py, certificates.py,
+safe_window.py, guard.py): plans checked by re-simulation, the braking tail's NLP, and a
+step-advance that stays safe whatever the solver does."""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+
+import numpy as np
+import pytest
+from factories import inertial
+from references import assert_every_state_can_stop, assert_safe, resimulated
+
+import pursuit_nlp as pn
+from pursuit_nlp.braking import LinearModel
+from pursuit_nlp.objective import CoverageObjective
+from pursuit_nlp.planner import window_problem
+from pursuit_nlp.plans import Plan, braking_plan, plan_violation, simulate
+from pursuit_nlp.safe_window import MARGIN, SafeWindowProblem
+from pursuit_nlp.scenario import Planner
+from pursuit_nlp.starts import initial_plan
+from pursuit_nlp.stepping import Stepper
+
+#: Two pursuers heading for the right wall of [-2, 2]^2 with targets pulling them out.
+AT_SPEED = ([-2.0, -2.0], [2.0, 2.0], [[1.0, -1.0, 1.5, 0.0], [1.0, 1.0, 1.5, 0.3]])
+
+
+def _brute_violation(sc: pn.Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:
+    """``plan_violation`` step by step, every held step too, every pair by a loop."""
+    inputs = plan.padded(len(plan.inputs) + hold)
+    P = resimulated_from(sc, s, inputs) @ sc.dynamics.C.T
+    worst = float(np.max(np.maximum(sc.region.lower - P, P - sc.region.upper), initial=0.0))
+    for i, j in itertools.combinations(range(len(s)), 2):
+        gap = np.sqrt(((P[:, i] - P[:, j]) ** 2).sum(axis=-1)).min()
+        worst = max(worst, sc.collision_radius - gap)
+    return worst
+
+
+def resimulated_from(sc: pn.Scenario, s: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+    out, A, B = [], sc.dynamics.A, sc.dynamics.B
+    for u in inputs:
+        s = np.array([A @ si + B @ ui for si, ui in zip(s, u, strict=True)])
+        out.append(s)
+    return np.array(out)
+
+
+def test_a_plan_is_checked_over_its_steps_and_its_hold_as_step_by_step() -> None:
+    """The start's braking plan, and that plan with its inputs or its held input disturbed:
+    accepted exactly when a step-by-step check of every step and every held step finds it
+    inside Q and apart (up to the tolerance)."""
+    sc = pn.load_scenario(inertial(*AT_SPEED))
+    s0, base = sc.initial_states, initial_plan(sc, sc.initial_states)
+    rng = np.random.default_rng(3)
+    seen = set()
+    for scale in (0.0, 1e-9, 1e-4, 1e-2, 0.3, 1.0):
+        for _ in range(4):
+            plan = Plan(
+                base.inputs + scale * rng.normal(size=base.inputs.shape),
+                base.hold + scale * 1e-2 * rng.normal(size=base.hold.shape),
+            ).clipped(sc.dynamics)
+            ok = plan_violation(sc, s0, plan, 60) <= 1e-6
+            slow = _brute_violation(sc, s0, plan, 60)
+            assert ok == (slow <= 1e-6) or abs(slow - 1e-6) < 1e-6, (scale, slow)
+            seen.add(ok)
+    assert seen == {True, False}
+
+
+def test_a_braking_plan_comes_to_rest_inside_its_box() -> None:
+    sc = pn.load_scenario(inertial(*AT_SPEED))
+    lo, hi = np.array([-2.0, -2.0]), np.array([2.0, 0.0])
+    model = LinearModel.of(sc.dynamics, lo, hi)
+    s0 = sc.initial_states[0]
+    plan = braking_plan(model, s0, 20)
+    assert plan is not None and plan.overshoot == 0.0
+    states = simulate(sc.dynamics, s0[None], plan.inputs[:, None])[:, 0]
+    p = states @ sc.dynamics.C.T
+    assert np.all(p >= lo - 1e-7) and np.all(p <= hi + 1e-7)
+    rest = states[-1]
+    np.testing.assert_allclose(sc.dynamics.A @ rest + sc.dynamics.B @ plan.hold, rest, atol=1e-9)
+    assert np.abs(plan.inputs).max() <= 2.0
+
+
+def test_the_braking_tail_ends_at_rest_and_follows_the_dynamics() -> None:
+    """(With IPOPT: sqpmethod's convexification can stop without a status on this start.)"""
+    solver = "ipopt"
+    sc = pn.load_scenario(inertial(*AT_SPEED))
+    objective = CoverageObjective(sc)
+    prob = SafeWindowProblem(
+        sc, Planner("receding", 3, solver), objective, 3, method="tail", steps=10
+    )
+    start = initial_plan(sc, sc.initial_states)
+    inputs = start.padded(prob.total)
+    x0 = prob.pack(simulate(sc.dynamics, sc.initial_states, inputs), inputs, start.hold)
+    sol = prob.solve(sc.initial_states, objective.weights()[1:4], 3, x0, (sc.lambdas, sc.f0s))
+    assert sol.record.status == "optimal" and sol.states.shape == (13, 2, 4)
+    np.testing.assert_allclose(
+        sol.states, simulate(sc.dynamics, sc.initial_states, sol.inputs), atol=1e-7
+    )
+    A, B = sc.dynamics.A, sc.dynamics.B
+    rest = sol.states[-1]
+    np.testing.assert_allclose(rest @ A.T + sol.hold @ B.T, rest, atol=1e-7)
+    p = sol.states[3:] @ sc.dynamics.C.T  # the tail keeps its margin inside Q
+    inside = (p >= sc.region.lower + MARGIN - 1e-7) & (p <= sc.region.upper - MARGIN + 1e-7)
+    assert inside.all()  # (up to IPOPT's bound relaxation)
+
+
+def test_each_model_gets_its_method_and_a_single_integrator_the_old_window() -> None:
+    sc = pn.load_scenario(inertial(*AT_SPEED))
+    objective = CoverageObjective(sc)
+    assert window_problem(sc, sc.planner, objective, 1).method == "terminal"
+    rot = inertial(*AT_SPEED)
+    rot["pursuers"]["dynamics"]["A"][2][3] = 0.05  # couples the axes' velocities
+    rot["pursuers"]["dynamics"]["A"][3][2] = -0.05
+    sc2 = pn.load_scenario(rot)
+    assert window_problem(sc2, sc2.planner, CoverageObjective(sc2), 1).method == "tail"
+    d = inertial(*AT_SPEED)
+    d["pursuers"] = {
+        "dynamics": {"A": np.eye(2).tolist(), "B": (0.1 * np.eye(2)).tolist()}
+        | {"u_lower": [-1.0, -1.0], "u_upper": [1.0, 1.0]},
+        "sensing": {"lambda": 2.0},
+        "list": [{"s0": [0.0, 0.0]}],
+    }
+    single = pn.load_scenario(d)
+    stepper = Stepper(single, window_problem(single, single.planner, CoverageObjective(single), 1))
+    assert stepper.guard is None and not isinstance(stepper.problem, SafeWindowProblem)
+
+
+@pytest.mark.parametrize(
+    ("strategy", "horizon"), [("greedy", None), ("receding", 3), ("full", None)]
+)
+@pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
+def test_a_solver_that_never_converges_never_breaks_safety(
+    strategy: str, horizon: int | None, solver: str
+) -> None:
+    """One iteration per solve: the steps applied are certified iterates or steps of the
+    last certificate; the fleet stays in Q, apart, and able to stop, and says it did not
+    converge.  The applied states are exactly those the inputs give, bit for bit."""
+    d = inertial(*AT_SPEED, strategy=strategy, horizon=horizon, solver=solver, max_iter=1)
+    sc = pn.load_scenario(d)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", pn.SolverWarning)
+        res = pn.solve(sc)
+    assert_safe(sc, res)
+    assert_every_state_can_stop(sc, res.states, 0.2, 2.0)
+    assert not res.success and any("did not converge" in str(w.message) for w in caught)
+    assert "none_feasible" not in res.fallback
+    stepped = np.array(simulate(sc.dynamics, sc.initial_states, res.plan_controls))
+    assert np.array_equal(stepped, res.states[1:])  # (the check's arithmetic, applied)
+    np.testing.assert_allclose(resimulated(sc, res.plan_controls), res.states, atol=1e-12)
+
+
+def test_sqpmethods_regularised_twin_takes_over_where_eigenvalue_clipping_gives_up() -> None:
+    d = inertial(*AT_SPEED, solver="sqpmethod", options={"max_iter_eig": 1})
+    sc = pn.load_scenario(d)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+    assert_safe(sc, res)
+    assert "no_status" not in res.solver_status and "Solve_Succeeded" in res.solver_status
