@@ -8,6 +8,7 @@ one from which the fleet can still stop inside Q without two pursuers coming clo
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -21,12 +22,31 @@ from .values import frozen_array
 __all__ = ["check_start", "pursuers_section"]
 
 
-def _sensing(data: Any, path: str, default: Sensing | None) -> Sensing:
+#: The sharpest sensor: ``lambda`` times the smallest cell width squared.  Beyond it the
+#: footprint ``1/sqrt(lambda)`` is under a hundredth of a cell, which the grid's nodes cannot
+#: resolve (the objective is zero but on the nodes); the second derivatives hold ``lambda**2``.
+MAX_SHARPNESS = 1e4
+#: The largest ``lambda`` whose square (in the objective's Hessian) is a float with room left.
+MAX_LAMBDA = 1e150
+
+
+def _sensing(data: Any, path: str, default: Sensing | None, finest: float) -> Sensing:
     data = mapping(data, path, (), ("lambda", "f0"))
     if "lambda" in data:
         lam = number(data["lambda"], f"{path}.lambda")
         if lam <= 0:
             raise ScenarioError(f"{path}.lambda", f"must be positive, not {lam:g}")
+        if lam > MAX_LAMBDA:
+            raise ScenarioError(
+                f"{path}.lambda", f"must be at most {MAX_LAMBDA:g} (its square must stay finite)"
+            )
+        if math.isfinite(finest) and lam * finest * finest > MAX_SHARPNESS:
+            raise ScenarioError(
+                f"{path}.lambda",
+                f"{lam:g} makes a footprint (1/sqrt(lambda) = {lam**-0.5:.3g}) under a hundredth "
+                f"of the smallest cell ({finest:.3g}), which the grid cannot resolve: "
+                "use more cells or a smaller lambda",
+            )
     elif default is not None:
         lam = default.lam
     else:
@@ -73,12 +93,17 @@ def _pursuer_dynamics(data: Any, m: int) -> PursuerDynamics:
     return PursuerDynamics(A=A, B=B, u_lower=lo, u_upper=hi, C=C)
 
 
-def pursuers_section(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer, ...], float]:
-    """The ``pursuers`` section: the fleet's dynamics, its pursuers and the collision radius."""
+def pursuers_section(
+    data: Any, m: int, finest: float = math.inf
+) -> tuple[PursuerDynamics, tuple[Pursuer, ...], float]:
+    """The ``pursuers`` section: the fleet's dynamics, its pursuers and the collision radius
+    (``finest``: the smallest cell width, which bounds how sharp a sensor may be)."""
     data = mapping(data, "pursuers", ("dynamics", "list"), ("sensing", "collision_radius"))
     dynamics = _pursuer_dynamics(data["dynamics"], m)
     d = dynamics.state_dim
-    default = _sensing(data["sensing"], "pursuers.sensing", None) if "sensing" in data else None
+    default = (
+        _sensing(data["sensing"], "pursuers.sensing", None, finest) if "sensing" in data else None
+    )
     radius = number(data.get("collision_radius", 0.0), "pursuers.collision_radius")
     if radius < 0:
         raise ScenarioError("pursuers.collision_radius", f"must be at least 0, not {radius:g}")
@@ -92,7 +117,7 @@ def pursuers_section(data: Any, m: int) -> tuple[PursuerDynamics, tuple[Pursuer,
         item = mapping(item, path, ("s0",), ("sensing",))
         s0 = vector(item["s0"], f"{path}.s0", d, "the state dimension")
         if "sensing" in item:
-            sensing = _sensing(item["sensing"], f"{path}.sensing", default)
+            sensing = _sensing(item["sensing"], f"{path}.sensing", default, finest)
         elif default is not None:
             sensing = default
         else:

@@ -61,8 +61,17 @@ def _check_region(sc: Scenario) -> None:
         raise ScenarioError("pursuers.collision_radius", "is too large (its square overflows)")
 
 
+def _culprit(values: dict[str, np.ndarray]) -> str:
+    """The field with the largest magnitude among those that overflowed together."""
+    return max(values, key=lambda k: float(np.max(np.abs(values[k]), initial=0.0)))
+
+
 def _check_targets(sc: Scenario) -> None:
-    """Each target's mean and covariance stay finite over the run (Lemma 2's recursion)."""
+    """Each target's mean and covariance stay finite over the run (Lemma 2's recursion).
+
+    A first step that already overflows names the input that is too large (``B`` or
+    ``w_mean``/``w_cov``, else ``x0``); an overflow that takes steps to build up is ``A``'s.
+    """
     for i, tg in enumerate(sc.targets):
         mean, cov, t = tg.x0.copy(), np.zeros((sc.dim, sc.dim)), 0
         with np.errstate(over="ignore", invalid="ignore"):
@@ -73,28 +82,43 @@ def _check_targets(sc: Scenario) -> None:
                 mean = tg.A @ mean + drift
                 cov = tg.A @ cov @ tg.A.T + noise
                 finite = bool(np.isfinite(mean).all() and np.isfinite(cov).all())
-        if not finite:
-            what = (
-                "mean"
-                if not np.isfinite(mean).all() or not np.isfinite(drift).all()
-                else "covariance"
-            )
-            culprits = "x0, A, B or w_mean" if what == "mean" else "A, B or w_cov"
-            raise ScenarioError(
-                f"targets.list[{i}]",
-                f"its {what} overflows by step {t} (beyond 1e308: {culprits} too large)",
-            )
+        if finite:
+            continue
+        path = f"targets.list[{i}]"
+        if not np.isfinite(drift).all():
+            what, field = "mean", _culprit({"B": tg.B, "w_mean": tg.w_mean})
+        elif not np.isfinite(noise).all():
+            what, field = "covariance", _culprit({"B": tg.B, "w_cov": tg.w_cov})
+        else:
+            what = "mean" if not np.isfinite(mean).all() else "covariance"
+            with np.errstate(over="ignore", invalid="ignore"):
+                grows = float(np.max(np.abs(np.linalg.eigvals(tg.A)))) > 1.0
+            field = "A" if grows or what == "covariance" else "x0"
+        raise ScenarioError(
+            f"{path}.{field}",
+            f"is too large: the target's {what} overflows by step {t} (beyond 1e308)",
+        )
 
 
 def _check_pursuers(sc: Scenario) -> None:
-    """The states the pursuers can reach under U stay finite over the run (a bound by norms)."""
+    """The states the pursuers can reach under U stay finite over the run (a bound by norms):
+    an input bound so large that ``B u`` overflows is named, else ``A``, whose growth it is."""
     dyn = sc.dynamics
-    a = float(np.linalg.norm(dyn.A, 2))
-    push = float(np.linalg.norm(dyn.B, 2)) * float(
-        np.linalg.norm(np.maximum(np.abs(dyn.u_lower), np.abs(dyn.u_upper)))
-    )
-    reach = float(np.max(np.linalg.norm(sc.initial_states, axis=1)))
-    with np.errstate(over="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"):
+        bound = np.maximum(np.abs(dyn.u_lower), np.abs(dyn.u_upper))
+        push = float(np.linalg.norm(dyn.B, 2)) * float(np.linalg.norm(bound))
+        if not math.isfinite(push):
+            side = (
+                "u_lower"
+                if np.max(np.abs(dyn.u_lower)) >= np.max(np.abs(dyn.u_upper))
+                else "u_upper"
+            )
+            raise ScenarioError(
+                f"pursuers.dynamics.{side}",
+                "is too large: B u overflows at the input bounds (values beyond 1e308)",
+            )
+        a = float(np.linalg.norm(dyn.A, 2))
+        reach = float(np.max(np.linalg.norm(sc.initial_states, axis=1)))
         for step in range(1, sc.steps + 1):
             reach = a * reach + push
             if not math.isfinite(reach):

@@ -33,7 +33,7 @@ from .fields import (
     vector,
 )
 from .fleet import check_start, pursuers_section
-from .limits import check_limits
+from .limits import MAX_STEPS, check_limits
 from .planner_options import check_options
 from .reading import read_yaml
 from .scenario import (
@@ -132,11 +132,15 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         raise ScenarioError("description", f"must be a string, not {kind(description)}")
     region = _region(data["region"])
     m = region.dim
-    steps = integer(data["steps"], "steps", 1)
+    steps = integer(
+        data["steps"], "steps", 1, MAX_STEPS
+    )  # before the grid's memory, which grows with it
     grid = _grid(data["grid"], m, steps)
     aggregate = choice(data.get("aggregate", "sum"), "aggregate", AGGREGATES)
     targets = _targets(data["targets"], m)
-    dynamics, pursuers, radius = pursuers_section(data["pursuers"], m)
+    with np.errstate(over="ignore"):  # a width that overflows is refused by check_limits
+        finest = float(np.min((region.upper - region.lower) / np.asarray(grid.cells)))
+    dynamics, pursuers, radius = pursuers_section(data["pursuers"], m, finest)
     planner = planner_section(data.get("planner", {}), steps)
     weight = _control(data.get("control", {}), dynamics.input_dim)
     seed = integer(data.get("seed", 0), "seed", 0)

@@ -157,8 +157,11 @@ def test_integers_too_long_for_str() -> None:
         put(small_dict(), "region.lower[0]", 10**5000),
         "region.lower[0]: must be finite, not an integer of 5001 digits",
     )
-    with pytest.raises(pn.ScenarioError, match=r"^grid\.cells: 256 nodes over 1e\+5000 steps"):
-        pn.load_scenario(small_dict(steps=10**5000))
+    fails(
+        small_dict(steps=10**5000), "steps: must be at most 100,000, not an integer of 5001 digits"
+    )
+    with pytest.raises(pn.ScenarioError, match=r"^grid\.cells: 1e\+5001 nodes over 6 steps"):
+        pn.load_scenario(put(small_dict(), "grid.cells", [10**5000, 16]))
 
 
 # ---------------------------------------------------------------------------

@@ -50,19 +50,19 @@ def _with(change: Any) -> dict[str, Any]:
         ),
         (
             lambda d: d["targets"]["list"][0].update(A=[[1e200, 0.0], [0.0, 1.0]]),
-            "targets.list[0]",
+            "targets.list[0].A",
             "mean",
         ),
         (
             lambda d: d["targets"]["list"][0].update(B=[[1e200, 0.0], [0.0, 1.0]]),
-            "targets.list[0]",
+            "targets.list[0].B",
             "covariance",
         ),
         (
             lambda d: d["targets"]["list"][1].update(
                 w_cov=[[1e300, 0.0], [0.0, 1.0]], B=[[1e10, 0], [0, 1]]
             ),
-            "targets.list[1]",
+            "targets.list[1].w_cov",
             "covariance",
         ),
         (
@@ -70,7 +70,38 @@ def _with(change: Any) -> dict[str, Any]:
             "pursuers.dynamics.A",
             "overflow",
         ),
-        (lambda d: d.update(steps=MAX_STEPS + 1), "", "steps"),
+        (
+            lambda d: d["targets"]["list"][0].update(w_mean=[1e300, 0.0], B=[[1e10, 0], [0, 1]]),
+            "targets.list[0].w_mean",
+            "mean",
+        ),
+        (
+            lambda d: d["targets"]["list"][0].update(x0=[1.75e308, 0.0], w_mean=[1e308, 0.0]),
+            "targets.list[0].x0",
+            "mean",
+        ),
+        (
+            lambda d: d["pursuers"]["dynamics"].update(u_upper=[1e300, 1.0]),
+            "pursuers.dynamics.u_upper",
+            "B u overflows",
+        ),
+        (
+            lambda d: d["pursuers"]["dynamics"].update(u_lower=[-1e300] * 2, u_upper=[1e299] * 2),
+            "pursuers.dynamics.u_lower",
+            "B u overflows",
+        ),
+        (lambda d: d.update(steps=MAX_STEPS + 1), "steps", "at most 100,000"),
+        (lambda d: d.update(steps=10**8), "steps", "at most 100,000"),
+        (
+            lambda d: d["pursuers"]["sensing"].update({"lambda": 1e300}),
+            "pursuers.sensing.lambda",
+            r"at most 1e\+150",
+        ),
+        (
+            lambda d: d["pursuers"]["list"][1].update(sensing={"lambda": 1e8}),
+            "pursuers.list[1].sensing.lambda",
+            "footprint .* under a hundredth of the smallest cell \\(0.25\\)",
+        ),
         (
             lambda d: d["pursuers"].update(
                 list=[{"s0": [0.0, 0.0]}] * (MAX_PURSUERS + 1), collision_radius=0.0
@@ -87,17 +118,25 @@ def _with(change: Any) -> dict[str, Any]:
         "target-B",
         "target-w_cov",
         "pursuer-A",
+        "target-w_mean",
+        "target-x0",
+        "u_upper",
+        "u_lower",
         "steps",
+        "steps-with-a-grid",
+        "lambda-squared",
+        "lambda-footprint",
         "pursuers",
     ],
 )
 def test_what_cannot_finish_or_stay_finite_is_refused_naming_the_field(
     change: Any, path: str, needle: str
 ) -> None:
-    with pytest.raises(pn.ScenarioError, match=needle) as exc:
-        pn.load_scenario(_with(change))
-    if path:
-        assert exc.value.path == path
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # refused in one line, no overflow warning on the way
+        with pytest.raises(pn.ScenarioError, match=needle) as exc:
+            pn.load_scenario(_with(change))
+    assert exc.value.path == path
 
 
 def test_too_many_targets_are_refused() -> None:
@@ -136,4 +175,4 @@ def test_limits_hold_for_changed_copies_too() -> None:
     exploding = dataclasses.replace(sc.targets[0], A=np.array([[1e200, 0.0], [0.0, 1.0]]))
     with pytest.raises(pn.ScenarioError, match="mean") as exc:
         with_targets(sc, (exploding,))
-    assert exc.value.path == "targets.list[0]"
+    assert exc.value.path == "targets.list[0].A"

@@ -735,8 +735,9 @@ def test_grid_limit_counts_nodes_and_steps() -> None:
         match=r"^grid\.cells: 16,000,000 nodes over 100 steps need about 12\.6 GiB",
     ):
         pn.load_scenario(d)
+    # steps past their own limit are named as such, not as the grid they would not fit
     with pytest.raises(
-        pn.ScenarioError, match=r"^grid\.cells: 256 nodes over 1e\+99 steps need about 1e\+\d+ GiB"
+        pn.ScenarioError, match=r"^steps: must be at most 100,000, not an integer of 100 digits"
     ):
         pn.load_scenario(small_dict(steps=10**99))
 
