@@ -93,6 +93,25 @@ def test_a_constant_push_is_refused_for_every_strategy() -> None:
         )
 
 
+@pytest.mark.parametrize("fixed", [[1.0, 1.0], [0.0, 0.3], [-0.2, 0.0]])
+def test_inputs_fixed_at_a_push_are_refused_and_at_zero_accepted(fixed: list[float]) -> None:
+    """u_lower = u_upper: a fixed input that pushes drives every pursuer out of Q (a run of
+    enough steps leaves it), so it is refused naming the model, by the least drift 0.1 |u|."""
+    d = put(small_dict(steps=40), "pursuers.dynamics.u_lower", fixed)
+    put(d, "pursuers.dynamics.u_upper", fixed)
+    drift = 0.1 * float(np.linalg.norm(fixed, np.inf))
+    fails(
+        d,
+        "pursuers.dynamics.A: no input in [u_lower, u_upper] holds any position of the region "
+        f"at rest ((A - I) s + B u = 0 has no solution there; the least drift per step is "
+        f"{drift:g}), so no pursuer can be kept inside the region indefinitely",
+    )
+    put(d, "pursuers.dynamics.u_lower", [0.0, 0.0])
+    put(d, "pursuers.dynamics.u_upper", [0.0, 0.0])
+    res = pn.solve(pn.load_scenario(d))  # pursuers that may not move stand still, feasibly
+    assert res.feasible and np.ptp(res.positions, axis=0).max() == 0.0
+
+
 def test_starts_at_rest_on_the_walls_and_single_integrators_are_as_before() -> None:
     at_wall = put(inertia_example(SQUARE), "pursuers.list[0].s0", [4.0, 0.0, 0.0, 0.0])
     assert pn.load_scenario(at_wall).initial_positions.tolist() == [[4.0, 0.0]]
