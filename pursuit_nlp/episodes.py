@@ -23,7 +23,7 @@ import numpy as np
 from .beliefs import Belief, BeliefFilter, simulate_measurements
 from .exceptions import SolverWarning
 from .objective import CoverageObjective
-from .planner import greedy_guess, plan, window_problem
+from .planner import greedy_guess, plan, stepper
 from .scenario import Scenario
 from .stepping import Stepper
 from .targets import sample_target_trajectories
@@ -118,7 +118,7 @@ class EpisodeRunner:
         """The closed loop's step-advance (its NLP built on first use)."""
         if self._stepper is None:
             sc = self.scenario
-            self._stepper = Stepper(sc, window_problem(sc, sc.planner, self.objective, self.window))
+            self._stepper = stepper(sc, sc.planner, self.objective, self.window)
         return self._stepper
 
     def open_loop_states(self) -> np.ndarray:

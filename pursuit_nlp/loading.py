@@ -263,7 +263,7 @@ def planner_section(data: Any, steps: int) -> Planner:
                 f"step{'s' if window > 1 else ''} at a time); remove it or use strategy receding",
             )
         horizon = 1
-    solver = choice(data.get("solver", "ipopt"), "planner.solver", SOLVERS)
+    solver = choice(data.get("solver", "auto"), "planner.solver", SOLVERS)
     max_iter = integer(data.get("max_iter", 200), "planner.max_iter", 1, MAX_ITER)
     options = data.get("options", {})
     if options is None:

@@ -45,6 +45,7 @@ class StepRecord:
     iterations: int
     solve_s: float
     fallback: str | None = None
+    solver: str = ""  # the solver whose answer this is (``auto`` runs two)
 
 
 @dataclass
@@ -108,8 +109,11 @@ class WindowProblem:
         verbose: bool = False,
     ) -> None:
         t0 = time.perf_counter()
+        if planner.solver not in ("ipopt", "sqpmethod"):
+            raise ValueError(f"a window is solved by ipopt or sqpmethod, not {planner.solver!r}")
         dyn = scenario.dynamics
         self.dynamics, self.region, self.radius = dyn, scenario.region, scenario.collision_radius
+        self.solver_name = planner.solver
         self.length = length
         self.verbose = verbose
         self.n, self.d, self.r, self.m = (
@@ -349,7 +353,9 @@ class WindowProblem:
                 stats = {"return_status": "no_status", "success": False}
         elapsed = time.perf_counter() - t0
         status, raw = st.classify(stats)
-        return self.solution(x, StepRecord(status, raw, int(stats.get("iter_count", 0)), elapsed))
+        iterations = int(stats.get("iter_count", 0))
+        record = StepRecord(status, raw, iterations, elapsed, solver=self.solver_name)
+        return self.solution(x, record)
 
     def solution(self, x: np.ndarray, record: StepRecord) -> WindowSolution:
         """The solution of a decision vector ``x``."""

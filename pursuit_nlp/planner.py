@@ -9,15 +9,23 @@ the targets (from coasting, an SQP can stall far away on long windows).
 
 The NLP of a window is built once per problem shape and kept for later runs in the same
 thread (:func:`window_problem`): solving does not change it.
+
+The ``auto`` solver (the default) is sqpmethod, several times faster than IPOPT on these
+windows (a few iterations of small dense QPs), with IPOPT for a window that sqpmethod does
+not converge on (its QP can stall where many constraints are active, or its Hessian's
+convexification fail with many pursuers); which one each applied step came from is
+recorded.  A fleet with inertia is planned by IPOPT alone: sqpmethod's QPs stall on its
+braking windows (:func:`stepper`).
 """
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -26,13 +34,14 @@ from .compiled import compiler
 from .exceptions import SolverWarning
 from .nlp import StepRecord, WindowProblem
 from .objective import CoverageObjective
+from .planner_options import options_of
 from .safe_window import SafeWindowProblem
 from .safety import analyse, method, terminal_slots
 from .scenario import Planner, Scenario
 from .stepping import Stepper
-from .values import fingerprint
+from .values import fingerprint, freeze
 
-__all__ = ["Plan", "build", "greedy_guess", "plan", "window_problem"]
+__all__ = ["Plan", "build", "greedy_guess", "plan", "stepper", "window_problem"]
 
 #: Window problems kept for reuse, per thread (a CasADi solver is not re-entrant), oldest dropped first.
 _PROBLEMS = threading.local()
@@ -70,11 +79,14 @@ def window_problem(
     targets and the sensors are parameters of each solve, so a later run that differs
     only in those reuses the NLP; its ``build_s`` is then the time of the lookup.  A fleet
     with inertia gets a :class:`~pursuit_nlp.safe_window.SafeWindowProblem` (its braking
-    tail or terminal rows, :func:`~pursuit_nlp.safety.method`).
+    tail or terminal rows, :func:`~pursuit_nlp.safety.method`).  ``auto`` builds its first
+    solver's: sqpmethod, or IPOPT for a fleet with inertia.
     """
     t0 = time.perf_counter()
     safety = analyse(scenario.dynamics, scenario.region)
     how = method(safety, length)
+    if planner.solver == "auto":  # its first solver (the backup is :func:`stepper`'s)
+        planner = _solved_by(planner, "sqpmethod" if how == "none" else "ipopt")
     cache: dict[str, WindowProblem] = _PROBLEMS.__dict__.setdefault("cache", {})
     key = fingerprint(
         scenario.dynamics,
@@ -114,19 +126,50 @@ def window_problem(
     return problem
 
 
+def _solved_by(planner: Planner, solver: str) -> Planner:
+    """``planner`` with one solver and the options that are that solver's."""
+    return replace(planner, solver=solver, options=freeze(options_of(solver, planner.options)))
+
+
+def stepper(
+    scenario: Scenario,
+    planner: Planner,
+    objective: CoverageObjective,
+    length: int,
+    verbose: bool = False,
+    *,
+    retry: bool = True,
+) -> Stepper:
+    """The :class:`~pursuit_nlp.stepping.Stepper` of windows of ``length`` steps.
+
+    ``auto``: sqpmethod, with IPOPT (built when first needed) solving a window again when
+    sqpmethod did not converge on it; IPOPT alone for a fleet with inertia.
+    """
+    problem = window_problem(scenario, planner, objective, length, verbose)
+    if planner.solver != "auto" or problem.solver_name == "ipopt":
+        return Stepper(scenario, problem, retry=retry)
+    ipopt = _solved_by(planner, "ipopt")
+    backup = functools.partial(window_problem, scenario, ipopt, objective, length, verbose)
+    return Stepper(scenario, problem, retry=retry, backup=backup)
+
+
 def build(scenario: Scenario, objective: CoverageObjective | None = None) -> WindowProblem:
-    """The window NLP a run of ``scenario`` solves, built as :func:`plan` builds it (and kept).
+    """The window NLP a run of ``scenario`` solves, built as :func:`plan` builds it (and kept;
+    with ``auto`` both solvers' are built).
 
     What ``validate`` does to check the solver options: CasADi refuses an option when the
     solver is built, as a :class:`~pursuit_nlp.exceptions.ScenarioError` naming it.
     """
     objective = objective or CoverageObjective(scenario)
     pl = scenario.planner
-    return window_problem(scenario, pl, objective, pl.window(scenario.steps))
+    made = stepper(scenario, pl, objective, pl.window(scenario.steps))
+    if made.backup is not None:
+        made.backup()
+    return made.problem
 
 
 def _run(
-    stepper: Stepper,
+    advancer: Stepper,
     s0: np.ndarray,
     weights: np.ndarray,
     steps: int,
@@ -134,15 +177,15 @@ def _run(
     progress: Callable[[int], None] | None,
 ) -> tuple[np.ndarray, np.ndarray, list[StepRecord]]:
     """Move the fleet from ``s0`` over ``steps`` steps, window after window."""
-    L = stepper.problem.length
+    L = advancer.problem.length
     states = np.empty((steps + 1, *s0.shape))
-    inputs = np.empty((steps, s0.shape[0], stepper.dynamics.input_dim))
+    inputs = np.empty((steps, s0.shape[0], advancer.dynamics.input_dim))
     states[0] = s0
     records: list[StepRecord] = []
     t = 0
     while t < steps:
         active = min(L, steps - t)
-        for step in stepper.advance(
+        for step in advancer.advance(
             states[t], weights[t + 1 : t + 1 + active], active, apply=active if whole else 1
         ):
             states[t + 1], inputs[t] = step.state, step.inputs
@@ -168,10 +211,10 @@ def greedy_guess(
     without the options meant for the main solver, and its own trouble is not reported.
     """
     greedy = Planner("greedy", 1, "sqpmethod", max_iter)
-    stepper = Stepper(scenario, window_problem(scenario, greedy, objective, 1))
-    stepper.start()
-    states, inputs, records = _run(stepper, s0, weights, steps, False, None)
-    return Plan(states, inputs, records, stepper.problem.build_s, stepper.solve_s)
+    advancer = Stepper(scenario, window_problem(scenario, greedy, objective, 1))
+    advancer.start()
+    states, inputs, records = _run(advancer, s0, weights, steps, False, None)
+    return Plan(states, inputs, records, advancer.build_s, advancer.solve_s)
 
 
 def plan(
@@ -214,15 +257,13 @@ def plan(
     L = pl.window(T)
     whole = pl.strategy == "full"
     s0 = scenario.initial_states
-    stepper = Stepper(
-        scenario, window_problem(scenario, pl, objective, L, verbose), retry=not whole
-    )
+    advancer = stepper(scenario, pl, objective, L, verbose, retry=not whole)
     warm = greedy_guess(scenario, objective, s0, weights, L, pl.max_iter) if L > 1 else None
-    stepper.start(None if warm is None else (warm.states[1:].copy(), warm.inputs.copy()))
-    states, inputs, records = _run(stepper, s0, weights, T, whole, progress)
-    solve_s = stepper.solve_s + (0.0 if warm is None else warm.build_s + warm.solve_s)
-    result = Plan(states, inputs, records, stepper.problem.build_s, solve_s)
-    fell_back = stepper.guard is not None and any(r.fallback for r in records)
+    advancer.start(None if warm is None else (warm.states[1:].copy(), warm.inputs.copy()))
+    states, inputs, records = _run(advancer, s0, weights, T, whole, progress)
+    solve_s = advancer.solve_s + (0.0 if warm is None else warm.build_s + warm.solve_s)
+    result = Plan(states, inputs, records, advancer.build_s, solve_s)
+    fell_back = advancer.guard is not None and any(r.fallback for r in records)
     if whole and warm is not None and (result.failed_steps or fell_back):
         # a full window that did not converge may end below the greedy plan it started
         # from (a stalled SQP, say); that plan is feasible, so the better of the two is kept
@@ -234,10 +275,7 @@ def plan(
             > objective.values(W, states[1:] @ C).sum()
         ):
             result.states, result.inputs = warm.states.copy(), warm.inputs.copy()
-            result.records = [
-                StepRecord(r.status, r.raw_status, r.iterations, r.solve_s, "warm_start")
-                for r in records
-            ]
+            result.records = [replace(r, fallback="warm_start") for r in records]
     failed = result.failed_steps
     if failed:
         shown = ", ".join(map(str, failed[:10])) + (" ..." if len(failed) > 10 else "")

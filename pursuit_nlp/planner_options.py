@@ -16,7 +16,7 @@ from typing import Any
 
 from .exceptions import ScenarioError
 
-__all__ = ["ALLOWED", "check_options", "qpsol_options"]
+__all__ = ["ALLOWED", "check_options", "options_of", "qpsol_options"]
 
 Check = Callable[[Any], Any]
 
@@ -114,6 +114,15 @@ ALLOWED: Mapping[str, Mapping[str, Check]] = {
         "print_status": _flag,
     },
 }
+
+
+#: ``auto`` runs both solvers: each option goes to the one it belongs to (the lists are disjoint).
+ALLOWED = {**ALLOWED, "auto": {**ALLOWED["ipopt"], **ALLOWED["sqpmethod"]}}
+
+
+def options_of(solver: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    """The part of checked ``options`` (of a planner, ``auto`` included) that ``solver`` takes."""
+    return {k: v for k, v in options.items() if k in ALLOWED[solver]}
 
 
 def check_options(solver: str, options: Mapping[str, Any]) -> dict[str, Any]:

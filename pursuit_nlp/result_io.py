@@ -123,8 +123,9 @@ def check_fields(meta: dict[str, Any]) -> None:
     horizon = meta["horizon"]
     if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
         raise _not_a_result("horizon is not a positive integer")
-    for key in _TEXT_LISTS:
-        if not isinstance(meta[key], list) or not all(isinstance(s, str) for s in meta[key]):
+    for key in (*_TEXT_LISTS, "solved_by"):
+        value = meta.get(key, [])  # solved_by: not in files of earlier versions
+        if not isinstance(value, list) or not all(isinstance(s, str) for s in value):
             raise _not_a_result(f"{key} is not a list of text")
     for key, kind in (("timings", (int, float)), ("versions", (str,))):
         value = meta.get(key, {})

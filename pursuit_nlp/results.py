@@ -65,6 +65,9 @@ class RunResult:
         ``""`` when the solver's step was applied, else which feasible fallback was used
         (``iterate_feasible``, ``previous_plan``, ``hold``, ``repair``, ``none_feasible``,
         or ``warm_start``: a ``full`` window kept the greedy plan it started from).
+    solved_by : list of str
+        The solver whose answer each applied step comes from (``ipopt`` or ``sqpmethod``;
+        with ``solver`` ``auto`` either); empty for files of earlier versions.
     iterations : ndarray (T,)
         Solver iterations of each applied step (0 for steps of a ``full`` plan after the first).
     control_residual : float
@@ -107,6 +110,7 @@ class RunResult:
     target_covs: np.ndarray | None = None
     weights: np.ndarray | None = None
     violations: dict[str, float] = field(default_factory=dict)
+    solved_by: list[str] = field(default_factory=list)
 
     @property
     def feasible(self) -> bool:
@@ -146,6 +150,7 @@ class RunResult:
         out["objective_total"] = self.objective_total
         for name in _LISTS:
             out[name] = list(getattr(self, name))
+        out["solved_by"] = list(self.solved_by)
         out.update(
             success=self.success,
             failed_steps=self.failed_steps,
@@ -222,6 +227,7 @@ class RunResult:
                 solver_status=[str(s) for s in meta["solver_status"]],
                 status=[str(s) for s in meta["status"]],
                 fallback=[str(s) for s in meta["fallback"]],
+                solved_by=[str(s) for s in meta.get("solved_by", [])],
                 control_residual=float("inf") if residual is None else float(residual),
                 control_found=bool(meta.get("control_found", True)),
                 timings={k: float(v) for k, v in meta.get("timings", {}).items()},
@@ -291,6 +297,8 @@ def shape_problems(scenario: Scenario, result: RunResult) -> list[str]:
         for name in ("status", "solver_status")
         if len(getattr(result, name)) != T
     ]
+    if result.solved_by and len(result.solved_by) != T:  # empty: a file of an earlier version
+        out.append(f"solved_by has {len(result.solved_by)} entries, the scenario has {T} steps")
     return out
 
 

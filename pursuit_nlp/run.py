@@ -105,6 +105,7 @@ def solve(
         solver_status=[r.raw_status for r in p1.records],
         status=[r.status for r in p1.records],
         fallback=[r.fallback or "" for r in p1.records],
+        solved_by=[r.solver for r in p1.records],
         iterations=np.array([r.iterations for r in p1.records]),
         control_residual=p2.residual,
         control_found=p2.found,

@@ -40,7 +40,8 @@ __all__ = [
 ]
 
 STRATEGIES = ("greedy", "receding", "full")
-SOLVERS = ("ipopt", "sqpmethod")
+#: ``auto``: sqpmethod, with IPOPT for a window it does not converge on (:mod:`~pursuit_nlp.planner`).
+SOLVERS = ("auto", "ipopt", "sqpmethod")
 RULES = ("midpoint", "gauss-legendre")
 AGGREGATES = ("sum", "union")
 #: Belief representations offered by ``tracking.filter``.
@@ -153,7 +154,7 @@ class Planner(Value):
 
     strategy: str = "greedy"
     horizon: int = 1
-    solver: str = "ipopt"
+    solver: str = "auto"
     max_iter: int = 200
     options: Mapping[str, Any] = field(default_factory=FrozenDict)
 

@@ -7,7 +7,8 @@ Open loop (:func:`pursuit_nlp.planner.plan`) and closed loop
 1. solve the window from the current states, starting from the last window's plan moved
    on a step (and, for IPOPT, from its multipliers);
 2. if that did not converge and the start was a plan (not coasting), solve once more from
-   coasting: a warm start can leave an SQP stuck;
+   coasting: a warm start can leave an SQP stuck; if that did not converge either and
+   there is a backup solver (``auto``: IPOPT behind sqpmethod), solve with it;
 3. apply the first step (all of them for a window that is applied whole): the solver's
    step if it converged and is feasible, else the first feasible fallback
    (:class:`~pursuit_nlp.fallbacks.Fallbacks`), recorded by name;
@@ -21,7 +22,8 @@ still brake to rest inside Q after it, else the fleet follows its last braking p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -82,11 +84,24 @@ class Stepper:
     retry
         Whether a solve that did not converge from a plan is tried again from coasting
         (not for a window applied whole, whose caller keeps a fallback plan of its own).
+    backup
+        Makes the window NLP of another solver, which solves a window again when
+        ``problem``'s solver did not converge on it (called when first needed).
     """
 
-    def __init__(self, scenario: Scenario, problem: WindowProblem, *, retry: bool = True) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        problem: WindowProblem,
+        *,
+        retry: bool = True,
+        backup: Callable[[], WindowProblem] | None = None,
+    ) -> None:
         self.dynamics = scenario.dynamics
         self.problem = problem
+        self.backup = backup
+        self._backup: WindowProblem | None = None
+        self._solved_by = problem
         self.fallbacks = Fallbacks(scenario)
         self.sensing = (scenario.lambdas, scenario.f0s)
         self.retry = retry
@@ -108,20 +123,37 @@ class Stepper:
         if self.guard is not None:
             self.guard.start(guess)
 
+    @property
+    def build_s(self) -> float:
+        """Seconds spent building the window NLPs (the backup's too, once it was needed)."""
+        return self.problem.build_s + (0.0 if self._backup is None else self._backup.build_s)
+
     def _solve(self, s_prev: np.ndarray, weights: np.ndarray, active: int) -> WindowSolution:
-        problem = self.problem
+        problem = self._solved_by = self.problem
         if self._guess is None:
             self._guess = coast(self.dynamics, s_prev, problem.length)
-        x0 = problem.pack(*self._guess)
-        sol = problem.solve(s_prev, weights, active, x0, self.sensing, warm=self._multipliers)
+        start = problem.pack(*self._guess)
+        sol = problem.solve(s_prev, weights, active, start, self.sensing, warm=self._multipliers)
         self.solve_s += sol.record.solve_s
-        if sol.record.status in st.CONVERGED or not self.retry or self._coasting:
+        if sol.record.status in st.CONVERGED:
             return sol
-        x0 = problem.pack(*coast(self.dynamics, s_prev, problem.length))
-        again = problem.solve(s_prev, weights, active, x0, self.sensing)
-        self.solve_s += again.record.solve_s
-        again.record.iterations += sol.record.iterations
-        return again if again.record.status in st.CONVERGED else sol
+        if self.retry and not self._coasting:
+            x0 = problem.pack(*coast(self.dynamics, s_prev, problem.length))
+            again = problem.solve(s_prev, weights, active, x0, self.sensing)
+            self.solve_s += again.record.solve_s
+            again.record.iterations += sol.record.iterations
+            if again.record.status in st.CONVERGED:
+                return again
+        if self.backup is None:
+            return sol
+        if self._backup is None:
+            self._backup = self.backup()
+        other = self._backup.solve(s_prev, weights, active, start, self.sensing)
+        self.solve_s += other.record.solve_s
+        if other.record.status not in st.CONVERGED:
+            return sol  # neither converged: the first solver's iterate goes to the fallbacks
+        self._solved_by = self._backup
+        return other
 
     def advance(
         self, s_prev: np.ndarray, weights: np.ndarray, active: int, apply: int = 1
@@ -152,21 +184,13 @@ class Stepper:
                 good = False  # later steps of the window no longer start where it planned
             u_new = np.clip(u_new, self.dynamics.u_lower, self.dynamics.u_upper)
             s = s @ self.dynamics.A.T + u_new @ self.dynamics.B.T
-            rec = sol.record
-            if k > 0:
-                rec = StepRecord(rec.status, rec.raw_status, 0, 0.0)
-            applied.append(
-                AppliedStep(
-                    s,
-                    u_new,
-                    StepRecord(rec.status, rec.raw_status, rec.iterations, rec.solve_s, name),
-                )
-            )
+            rec = sol.record if k == 0 else replace(sol.record, iterations=0, solve_s=0.0)
+            applied.append(AppliedStep(s, u_new, replace(rec, fallback=name)))
         self._guess = shift(sol.states, sol.inputs, self.dynamics)
         self._coasting, self._planned = False, True
         # the multipliers are worth starting from only after a clean solve
         self._multipliers = None
-        if good:
+        if good and self._solved_by is self.problem:  # the backup's are not the first solver's
             lam = self.problem.multipliers()
             self._multipliers = (
                 self.problem.shift_multipliers(*lam) if self.problem.length > 1 else lam

@@ -63,9 +63,13 @@ def solve_summary(
     )
     H = result.objective
     objective = f"total {result.objective_total:.6g} (per step {np.min(H):.4g} .. {np.max(H):.4g})"
+    solver = result.solver
+    if solver == "auto" and result.solved_by:
+        used = Counter(result.solved_by)
+        solver += " (" + ", ".join(f"{s} {count(c, 'step')}" for s, c in used.most_common()) + ")"
     rows = [
         ("scenario", f"{result.scenario}: {size}"),
-        ("planner", f"{result.strategy}{horizon}, {result.solver}"),
+        ("planner", f"{result.strategy}{horizon}, {solver}"),
         ("objective", objective),
         ("statuses", statuses),
         ("feasibility", feas),

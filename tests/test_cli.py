@@ -100,14 +100,16 @@ def test_result_json_has_the_documented_fields_and_shapes(solved):
         "timings",
         "versions",
         "failed_steps",
+        "solved_by",
     ):
         assert key in d, key
     assert (d["scenario"], d["strategy"], d["solver"], d["horizon"]) == (
         "small",
         "greedy",
-        "ipopt",
+        "auto",
         1,
     )
+    assert d["solved_by"] == ["sqpmethod"] * TINY_STEPS  # auto: IPOPT was not needed
     assert np.shape(d["states"]) == (TINY_STEPS + 1, N_PURSUERS, 2)
     assert np.shape(d["positions"]) == (TINY_STEPS + 1, N_PURSUERS, DIM)
     assert np.shape(d["controls"]) == (TINY_STEPS, N_PURSUERS, 2)
@@ -222,7 +224,7 @@ def test_rerun_replaces_outputs_and_removes_stale_figures(tmp_path):
 
 
 def test_non_convergence_exits_1_and_still_writes_the_result(tmp_path):
-    scenario = write_scenario(tmp_path, tiny(planner={"max_iter": 1}))
+    scenario = write_scenario(tmp_path, tiny(planner={"max_iter": 1, "solver": "ipopt"}))
     out = tmp_path / "out"
     proc = run("solve", scenario, "-o", out, "--no-plots")
     assert proc.returncode == 1, proc.stderr

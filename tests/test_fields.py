@@ -187,8 +187,16 @@ def test_integers_too_long_for_str() -> None:
             None,
             "planner.strategy: must be one of greedy, receding, full, not null",
         ),
-        ("planner.solver", "IPOPT", "planner.solver: must be one of ipopt, sqpmethod, not 'IPOPT'"),
-        ("planner.solver", "snopt", "planner.solver: must be one of ipopt, sqpmethod, not 'snopt'"),
+        (
+            "planner.solver",
+            "IPOPT",
+            "planner.solver: must be one of auto, ipopt, sqpmethod, not 'IPOPT'",
+        ),
+        (
+            "planner.solver",
+            "snopt",
+            "planner.solver: must be one of auto, ipopt, sqpmethod, not 'snopt'",
+        ),
         (
             "grid.rule",
             "simpson",

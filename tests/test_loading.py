@@ -60,7 +60,7 @@ def test_defaults_of_optional_keys() -> None:
     sc = pn.load_scenario(d)
     assert sc.name == "scenario"
     assert sc.description == "" and sc.aggregate == "sum" and sc.seed == 0
-    assert sc.planner == Planner("greedy", 1, "ipopt", 200, {})
+    assert sc.planner == Planner("greedy", 1, "auto", 200, {})
     np.testing.assert_array_equal(sc.control_weight, np.eye(2))
     assert sc.collision_radius == 0.0
     np.testing.assert_array_equal(sc.targets[0].A, np.eye(2))
@@ -924,7 +924,8 @@ def test_with_planner_validates(small: pn.Scenario) -> None:
     ):
         with_planner(small, strategy="bogus")
     with pytest.raises(
-        pn.ScenarioError, match=r"^planner\.solver: must be one of ipopt, sqpmethod, not 'knitro'$"
+        pn.ScenarioError,
+        match=r"^planner\.solver: must be one of auto, ipopt, sqpmethod, not 'knitro'$",
     ):
         with_planner(small, solver="knitro")
     with pytest.raises(
@@ -941,7 +942,7 @@ def test_with_planner_validates(small: pn.Scenario) -> None:
 
 def test_with_planner_changes_only_what_is_given(small: pn.Scenario) -> None:
     sc = with_planner(small, strategy="receding", horizon=3, solver=None)
-    assert (sc.planner.strategy, sc.planner.horizon, sc.planner.solver) == ("receding", 3, "ipopt")
+    assert (sc.planner.strategy, sc.planner.horizon, sc.planner.solver) == ("receding", 3, "auto")
     assert small.planner.strategy == "greedy"  # the original is untouched
     assert sc.targets is small.targets
 

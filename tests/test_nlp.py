@@ -19,6 +19,9 @@ from pursuit_nlp.objective import CoverageObjective
 from pursuit_nlp.scenario import Planner, Pursuer, Sensing
 from pursuit_nlp.stepping import coast
 
+#: A window is solved by one solver (``auto`` is the stepper's pair of them).
+IPOPT = Planner("greedy", 1, "ipopt")
+
 
 def _coasting_start(problem: WindowProblem, sc: pn.Scenario, s0: np.ndarray) -> np.ndarray:
     return problem.pack(*coast(sc.dynamics, s0, problem.length))
@@ -32,7 +35,7 @@ def test_ipopt_warm_start_from_multipliers_saves_iterations(
     IPOPT iterations in total warm."""
     obj = CoverageObjective(fig4)
     W = obj.weights()
-    problem = WindowProblem(fig4, fig4.planner, obj, 1)
+    problem = WindowProblem(fig4, IPOPT, obj, 1)
     sensing = (fig4.lambdas, fig4.f0s)
     states = fig4_runs["greedy", "ipopt"].states
     cold_its = warm_its = 0
@@ -87,11 +90,11 @@ def test_the_sensors_are_parameters_of_each_solve() -> None:
     small = pn.load_scenario(d)
     obj = CoverageObjective(small)
     W = obj.weights()
-    shared = WindowProblem(small, small.planner, obj, 1)
+    shared = WindowProblem(small, IPOPT, obj, 1)
     sharp = dataclasses.replace(
         small, pursuers=tuple(Pursuer(p.s0, Sensing(1.5, 0.9)) for p in small.pursuers)
     )
-    own = WindowProblem(sharp, sharp.planner, CoverageObjective(sharp), 1)
+    own = WindowProblem(sharp, IPOPT, CoverageObjective(sharp), 1)
     s0 = small.initial_states
     x0 = _coasting_start(shared, small, s0)
     wide = shared.solve(s0, W[1:2], 1, x0, (small.lambdas, small.f0s))
@@ -110,7 +113,7 @@ def test_steps_past_the_end_coast_and_carry_no_weight() -> None:
     sc = pn.load_scenario(double_integrator(n=2, steps=3))
     obj = CoverageObjective(sc)
     W = obj.weights()
-    problem = WindowProblem(sc, Planner("receding", 3), obj, 3)
+    problem = WindowProblem(sc, Planner("receding", 3, "ipopt"), obj, 3)
     s0 = sc.initial_states
     x0 = problem.pack(*coast(sc.dynamics, s0, 3))
     sol = problem.solve(s0, W[1:4], 1, x0, (sc.lambdas, sc.f0s))
@@ -125,7 +128,7 @@ def test_steps_past_the_end_coast_and_carry_no_weight() -> None:
 
 def test_pack_unpack_and_shift_multipliers(small: pn.Scenario) -> None:
     obj = CoverageObjective(small)
-    problem = WindowProblem(small, Planner("receding", 3), obj, 3)
+    problem = WindowProblem(small, Planner("receding", 3, "ipopt"), obj, 3)
     rng = np.random.default_rng(0)
     states, inputs = rng.normal(size=(3, 2, 2)), rng.normal(size=(3, 2, 2))
     x = problem.pack(states, inputs)
@@ -167,7 +170,7 @@ def test_a_solver_that_throws_leaves_the_start() -> None:
     raw status, and the start as the iterate; an interrupt inside the solver is re-raised
     as what it is."""
     sc = pn.load_scenario(small_dict(steps=2))
-    problem = WindowProblem(sc, sc.planner, CoverageObjective(sc), 1)
+    problem = WindowProblem(sc, IPOPT, CoverageObjective(sc), 1)
     x0 = _coasting_start(problem, sc, sc.initial_states)
     sol = problem.run_solver(FinishedSolver(x0 + 1.0, RuntimeError("Error in Function")), x0)
     assert sol.record.status == st.FAILED

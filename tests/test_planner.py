@@ -173,7 +173,11 @@ def test_window_problems_are_reused_only_for_the_same_shape(small: pn.Scenario) 
     first = window_problem(small, small.planner, obj, 1)
     assert window_problem(small, small.planner, CoverageObjective(small), 1) is first
     assert window_problem(small, small.planner, obj, 2) is not first
-    for changes in ({"solver": "sqpmethod"}, {"options": {"ipopt.tol": 1e-7}}, {"max_iter": 50}):
+    # auto's first solver is sqpmethod: the same NLP, which IPOPT's options do not change
+    for changes in ({"solver": "sqpmethod"}, {"options": {"ipopt.tol": 1e-7}}):
+        sc = with_planner(small, **changes)
+        assert window_problem(sc, sc.planner, CoverageObjective(sc), 1) is first
+    for changes in ({"solver": "ipopt"}, {"options": {"tol_pr": 1e-7}}, {"max_iter": 50}):
         sc = with_planner(small, **changes)
         assert window_problem(sc, sc.planner, CoverageObjective(sc), 1) is not first
     wider = dataclasses.replace(small, collision_radius=0.3)
@@ -187,7 +191,7 @@ def test_window_problems_are_reused_only_for_the_same_shape(small: pn.Scenario) 
     W = obj.weights()
     sensing = (small.lambdas, small.f0s)
     x0 = first.pack(*coast(small.dynamics, small.initial_states, 1))
-    fresh = WindowProblem(small, small.planner, obj, 1).solve(
+    fresh = WindowProblem(small, with_planner(small, solver="sqpmethod").planner, obj, 1).solve(
         small.initial_states, W[1:2], 1, x0, sensing
     )
     for _ in range(2):  # reused twice: no state carried over from one solve to the next

@@ -110,7 +110,10 @@ def test_every_allowed_option_is_one_casadi_knows() -> None:
     """The allow-list names real options: CasADi builds a solver with each of them (at a
     value the check accepts)."""
     x = ca.MX.sym("x")
-    for solver, names in ALLOWED.items():
+    assert ALLOWED["auto"] == {**ALLOWED["ipopt"], **ALLOWED["sqpmethod"]}  # auto runs both
+    assert not set(ALLOWED["ipopt"]) & set(ALLOWED["sqpmethod"])  # each option has one owner
+    for solver in ("ipopt", "sqpmethod"):
+        names = ALLOWED[solver]
         quiet = solver_defaults(solver, 5)
         for name, check in names.items():
             value = next(v for v in map(_accepted(check), SAMPLES) if v is not None)

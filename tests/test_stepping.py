@@ -14,7 +14,7 @@ import pursuit_nlp as pn
 from pursuit_nlp import status as st
 from pursuit_nlp.nlp import WindowProblem, WindowSolution
 from pursuit_nlp.objective import CoverageObjective
-from pursuit_nlp.planner import window_problem
+from pursuit_nlp.planner import stepper, window_problem
 from pursuit_nlp.scenario import PursuerDynamics
 from pursuit_nlp.stepping import Stepper, coast, shift
 
@@ -151,3 +151,52 @@ def test_the_stepper_flies_what_the_planner_flies(solver: str) -> None:
     states, records = _run(stepper, sc, obj.weights())
     assert all(r.status in st.CONVERGED for r in records)
     np.testing.assert_allclose(states, pn.solve(sc).states, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# The auto solver: sqpmethod, and IPOPT where it does not converge
+
+
+def test_auto_solves_a_window_again_with_ipopt_where_sqpmethod_did_not_converge() -> None:
+    """Step 2's sqpmethod solves (from the plan, then from coasting) end without a status:
+    IPOPT solves the window from the plan and its answer is applied, recorded as IPOPT's;
+    the step is the one a converged sqpmethod solve applies (the same local optimum)."""
+    sc = pn.load_scenario(small_dict(steps=4))
+    assert sc.planner.solver == "auto"
+    obj = CoverageObjective(sc)
+    W = obj.weights()
+    advancer = stepper(sc, sc.planner, obj, 1)
+    assert advancer.problem.solver_name == "sqpmethod" and advancer.backup is not None
+    failing = WithoutStatus(advancer.problem, fail={2, 3})
+    advancer.problem = failing  # type: ignore[assignment]
+    advancer.start()
+    states, records = _run(advancer, sc, W)
+    assert [r.solver for r in records] == ["sqpmethod", "ipopt", "sqpmethod", "sqpmethod"]
+    assert all(r.status in st.CONVERGED and r.fallback is None for r in records)
+    assert len(failing.starts) == 5  # steps 1, 3, 4 once; step 2 twice (plan, coasting)
+    plain = Stepper(sc, window_problem(sc, sc.planner, obj, 1))
+    plain.start()
+    reference, _ = _run(plain, sc, W)
+    np.testing.assert_allclose(states, reference, rtol=0, atol=1e-6)
+
+
+def test_auto_keeps_the_first_solvers_iterate_when_neither_converges() -> None:
+    sc = pn.load_scenario(small_dict(steps=2))
+    obj = CoverageObjective(sc)
+    advancer = stepper(sc, sc.planner, obj, 1)
+    advancer.problem = WithoutStatus(advancer.problem)  # type: ignore[assignment]
+    backup = advancer.backup
+    assert backup is not None
+    advancer.backup = lambda: WithoutStatus(backup())  # type: ignore[assignment, return-value]
+    advancer.start()
+    _, records = _run(advancer, sc, obj.weights())
+    assert [r.status for r in records] == [st.FAILED] * 2
+    assert [r.solver for r in records] == ["sqpmethod"] * 2
+    assert [r.fallback for r in records] == ["iterate_feasible"] * 2
+
+
+def test_auto_plans_fleets_with_inertia_with_ipopt_alone() -> None:
+    sc = pn.load_scenario(double_integrator(n=2))
+    obj = CoverageObjective(sc)
+    advancer = stepper(sc, sc.planner, obj, 1)
+    assert advancer.problem.solver_name == "ipopt" and advancer.backup is None

@@ -42,7 +42,6 @@ pursuers:
     - s0: [1.0, 0.0]
 planner:
   strategy: greedy
-  solver: ipopt
   max_iter: 200
 control:
   weight: 1.0
