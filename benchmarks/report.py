@@ -7,13 +7,24 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .campaign import section as campaign_section
 from .harness import RESULTS, load_study
 from .inertia import section as inertia_section
 from .sensors import section as sensors_section
 
 __all__ = ["readme_path", "write_readme"]
 
-ORDER = ("baseline", "profile", "sensors", "inertia", "targets", "pursuers", "horizon", "scale")
+ORDER = (
+    "baseline",
+    "profile",
+    "sensors",
+    "inertia",
+    "campaign",
+    "targets",
+    "pursuers",
+    "horizon",
+    "scale",
+)
 
 
 def readme_path(out: Path) -> Path:
@@ -512,6 +523,8 @@ def write_readme(out: Path) -> Path:
             lines += sensors_section(d, rel)
         elif name == "inertia":
             lines += inertia_section(d, rel)
+        elif name == "campaign":
+            lines += campaign_section(d, rel)
         elif name == "targets":
             lines += _section_counts(
                 d,

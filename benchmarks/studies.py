@@ -8,7 +8,9 @@
 ``scale``     10 pursuers on 100 x 100 cells over 100 steps (greedy), and ``full`` with 10 pursuers;
 ``profile``   where the solve time goes, NLP construction time, peak memory of the CLI;
 ``inertia``   Fig. 4 greedy with double integrators against single ones, and the examples
-              of fleets with inertia (``benchmarks/inertia.py``).
+              of fleets with inertia (``benchmarks/inertia.py``);
+``campaign``  closed-loop episodes against solve(), one worker against two, 1000 episodes
+              (``benchmarks/campaign.py``).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from pursuit_nlp.scenario import SOLVERS, Pursuer, Scenario
 from pursuit_nlp.weights import coverage_weights
 
 from .baseline import slsqp_greedy
+from .campaign import campaign
 from .harness import (
     SCENARIOS,
     SOLVE_METRICS,
@@ -1254,6 +1257,7 @@ def _profile_plot(
 STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
     "baseline": baseline,
     "inertia": inertia,
+    "campaign": campaign,
     "sensors": sensors,
     "profile": profile,
     "targets": targets,
@@ -1265,6 +1269,7 @@ STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
 DEFAULT_REPEATS = {
     "baseline": 5,
     "inertia": 7,
+    "campaign": 3,
     "sensors": 3,
     "profile": 5,
     "targets": 5,
