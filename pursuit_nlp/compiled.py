@@ -20,7 +20,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["FLAGS", "cache_dir", "compile_functions", "compiler"]
+__all__ = ["FLAGS", "build_library", "cache_dir", "compile_functions", "compiler"]
 
 #: Compiler flags of the generated code: the vectoriser gives the speed of -O3 at close to
 #: the compile time of -O1 (``benchmarks/README.md`` has the measurements).
@@ -44,7 +44,7 @@ def compiler() -> str | None:
     return shutil.which(cc) or shutil.which("gcc")
 
 
-def _build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | None:
+def build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | None:
     """The shared library compiled from C source ``code``, kept in :func:`cache_dir`.
 
     The file is keyed by a hash of the code, the flags and CasADi's version, so the same
@@ -96,7 +96,7 @@ def compile_functions(functions: list[ca.Function], prefix: str) -> tuple[list[c
         with tempfile.TemporaryDirectory() as tmp:
             gen.generate(str(tmp) + os.sep)
             code = (Path(tmp) / f"{prefix}.c").read_bytes()
-        lib = _build_library(code, prefix, FLAGS)
+        lib = build_library(code, prefix, FLAGS)
         if lib is None:
             return functions, False
         return [ca.external(f.name(), str(lib)) for f in functions], True

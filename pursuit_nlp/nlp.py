@@ -27,6 +27,7 @@ import numpy as np
 from . import status as st
 from .buffered import BufferedSolver
 from .console import pending
+from .convexify import clipped_options
 from .nlp_functions import derivative_functions, objective_terms
 from .objective import CoverageObjective
 from .scenario import Planner, Scenario
@@ -120,9 +121,21 @@ class WindowProblem:
         )
         self.identity_position = self.d == self.m and np.array_equal(dyn.C, np.eye(self.m))
         n = self.n
-        self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)] if self.radius > 0 else []
+        self.pairs = self.collision_pairs()
         self._nx_states = length * n * self.d
         self.n_weights = objective.quad.size * length
+        self._build(planner, objective)
+        self.build_s = time.perf_counter() - t0
+
+    def collision_pairs(self) -> list[tuple[int, int]]:
+        """The pairs ``i < j`` whose distance is constrained: all of them (when ``r_min > 0``)."""
+        n = self.n
+        return [(i, j) for i in range(n) for j in range(i + 1, n)] if self.radius > 0 else []
+
+    def _build(self, planner: Planner, objective: CoverageObjective) -> None:
+        """Formulate the NLP and build its solvers (and forget the bounds of an earlier one)."""
+        length = self.length
+        self._callbacks: list = []  # Python functions the solvers call: kept alive with them
         nlp, funcs, self.compiled = self._formulate(objective)
         self.solver = self._nlpsol(planner, nlp, funcs, f"p1_window{length}", {})
         self._cold = BufferedSolver(self.solver)
@@ -141,7 +154,6 @@ class WindowProblem:
             self._warm = BufferedSolver(self._nlpsol(planner, nlp, funcs, name, IPOPT_WARM_START))
         self._last = self._cold
         self._bounds_cache: dict[int, tuple[np.ndarray, ...]] = {}
-        self.build_s = time.perf_counter() - t0
 
     def _formulate(
         self, objective: CoverageObjective
@@ -208,6 +220,9 @@ class WindowProblem:
             opts.update(jac_fg=funcs["jac_fg"], hess_lag=funcs["hess"])
         opts.update(extra)
         opts.update(options)
+        if planner.solver == "sqpmethod":
+            opts, keep = clipped_options(opts, opts["hess_lag"])
+            self._callbacks += keep
         try:
             return ca.nlpsol(name, planner.solver, nlp, opts)
         except RuntimeError as exc:
