@@ -280,3 +280,53 @@ def write_text(folder: Path, text: str | bytes, name: str = "case.yaml") -> Path
     else:
         path.write_text(text, encoding="utf-8")
     return path
+
+
+def swarm(n: int = 9, cells: int = 60, steps: int = 4, **planner: Any) -> dict[str, Any]:
+    """``n`` narrow sensors (lambda 1, f0 0.9) on a lattice over a square of ``cells / 10``
+    per side on ``cells x cells`` cells, 3 targets: a fleet whose sensors see a small part
+    of the region each (``planner.coverage: auto`` takes the patches)."""
+    side = cells / 10
+    cols = -(-n // int(n**0.5))
+    rows = -(-n // cols)
+    lattice = [
+        [(i + 0.5) * side / cols, (j + 0.5) * side / rows] for j in range(rows) for i in range(cols)
+    ]
+    return {
+        "name": f"swarm-{n}",
+        "region": {"lower": [0.0, 0.0], "upper": [side, side]},
+        "steps": steps,
+        "grid": {"cells": [cells, cells]},
+        "targets": {
+            "dynamics": {"A": [[1.0, 0.0], [0.0, 1.0]], "B": [[0.3, 0.0], [0.0, 0.3]]},
+            "list": [
+                {
+                    "x0": [0.3 * side, 0.4 * side],
+                    "w_mean": [1.0, 0.5],
+                    "w_cov": [[1.0, 0.2], [0.2, 1.0]],
+                },
+                {
+                    "x0": [0.7 * side, 0.6 * side],
+                    "w_mean": [-0.5, 0.0],
+                    "w_cov": [[2.0, 0.0], [0.0, 1.0]],
+                },
+                {
+                    "x0": [0.5 * side, 0.8 * side],
+                    "w_mean": [0.0, -1.0],
+                    "w_cov": [[0.5, 0.1], [0.1, 0.5]],
+                },
+            ],
+        },
+        "pursuers": {
+            "dynamics": {
+                "A": [[1.0, 0.0], [0.0, 1.0]],
+                "B": [[0.5, 0.0], [0.0, 0.5]],
+                "u_lower": [-1.0, -1.0],
+                "u_upper": [1.0, 1.0],
+            },
+            "sensing": {"lambda": 1.0, "f0": 0.9},
+            "collision_radius": 0.5,
+            "list": [{"s0": p} for p in lattice[:n]],
+        },
+        "planner": {"strategy": "greedy", "solver": "sqpmethod", **planner},
+    }

@@ -1,0 +1,304 @@
+"""The patch coverage: eq. 13 with each sensor cut to its patch, in C, as CasADi functions.
+
+``patch_kernel.c`` computes, in one pass over each pursuer's patch, the value ``H``, its
+gradient and the Hessian's diagonal blocks (``d2H / dp_j dp_j``), and in one pass over the
+overlap of each listed pair's patches the cross blocks (``d2H / dp_j dp_k``): its work grows
+with the pursuers times their patch cells plus the overlaps, not with pursuers x grid.
+Sizes and structure are arguments, so one library serves every grid and fleet; it is
+compiled once per machine (:func:`~pursuit_nlp.compiled.build_library`, cached by the hash
+of its source).  The truncation and its error bound are :mod:`pursuit_nlp.patches`'.
+
+:class:`CoverageCallback` brings the kernel to CasADi: inputs ``(P, W, lam, f0, ranges)``
+(the patches' index ranges are an input, so one NLP serves every step whose pairs it
+holds), a block-sparse Hessian, and zero-copy buffers.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Sequence
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .compiled import build_library
+
+__all__ = ["CoverageCallback", "PatchKernel", "hessian_sparsity", "kernel_available"]
+
+SOURCE = Path(__file__).with_name("patch_kernel.c")
+#: The kernel's loops are plain C over contiguous arrays: -O3 vectorises them.
+FLAGS = ("-O3", "-fno-math-errno")
+
+_dp = ctypes.POINTER(ctypes.c_double)
+_ip = ctypes.POINTER(ctypes.c_int)
+
+
+@cache
+def _library() -> ctypes.CDLL | None:
+    path = build_library(SOURCE.read_bytes(), "patch_coverage", FLAGS)
+    if path is None:
+        return None
+    lib = ctypes.CDLL(str(path))
+    lib.patch_coverage.restype = None
+    lib.patch_coverage.argtypes = [
+        ctypes.c_int,
+        ctypes.c_int,
+        _ip,
+        *[_dp] * 7,
+        _ip,
+        _ip,
+        ctypes.c_int,
+        _ip,
+        *[_dp] * 9,
+        _ip,
+        ctypes.POINTER(ctypes.c_long),
+        _ip,
+    ]
+    return lib
+
+
+def kernel_available() -> bool:
+    """Whether the patch kernel can be used (a C compiler, compiling not switched off)."""
+    from .compiled import compiler
+
+    return compiler() is not None and _library() is not None
+
+
+def _ptr(a: np.ndarray | None, kind: Any = _dp) -> Any:
+    return None if a is None else a.ctypes.data_as(kind)
+
+
+class PatchKernel:
+    """Value, gradient and Hessian blocks of the patch coverage on one tensor grid.
+
+    ``axes``: node coordinates per axis (``m <= 3``, nodes in C order).  Work arrays are
+    allocated once per grid and grown with the patches.
+
+    Raises
+    ------
+    RuntimeError
+        Without a C compiler (see :func:`kernel_available`).
+    """
+
+    def __init__(self, axes: Sequence[np.ndarray]) -> None:
+        lib = _library()
+        if lib is None:
+            raise RuntimeError("the patch coverage needs a C compiler (none found, or disabled)")
+        self.lib = lib
+        self.m = len(axes)
+        pad = 3 - self.m  # the kernel's internal axes: one-node axes first, the real ones last
+        self.shape = np.array([1] * pad + [a.size for a in axes], dtype=np.int32)
+        self.axes = [np.zeros(1)] * pad + [np.ascontiguousarray(a, dtype=float) for a in axes]
+        self.size = int(np.prod(self.shape))
+        self.G, self.Z = np.empty(self.size), np.empty(self.size)
+        self.E = self.D = self.R = np.empty(0)
+        self.off = np.empty(0, dtype=np.int32)
+        self.roff = np.empty(0, dtype=np.int64)
+        self._stage = np.zeros(1, dtype=np.int32)
+        self._H = np.zeros(1)
+        self._key: tuple | None = None
+
+    def _grow(self, first: np.ndarray, last: np.ndarray) -> None:
+        """Work arrays large enough for these patches (grown, never shrunk)."""
+        first, last = first.reshape(-1, 3), last.reshape(-1, 3)
+        need = int(np.sum(last - first))
+        if self.E.size < need:
+            self.E, self.D = np.empty(2 * need), np.empty(2 * need)
+        n = first.shape[0]
+        if self.off.size < 3 * n:
+            self.off = np.empty(3 * n, dtype=np.int32)
+            self.roff = np.empty(n, dtype=np.int64)
+        cells = int(np.sum(np.prod(last - first, axis=1)))
+        if self.R.size < cells:
+            self.R = np.empty(int(1.5 * cells))
+
+    def invalidate(self) -> None:
+        """Forget the kept misses (call when the weights change in place)."""
+        self._key = None
+
+    def evaluate(
+        self,
+        positions: np.ndarray,
+        W: np.ndarray,
+        lams: np.ndarray,
+        f0s: np.ndarray,
+        first: np.ndarray,
+        last: np.ndarray,
+        pairs: np.ndarray | Sequence[tuple[int, int]] = (),
+        hessian: bool = True,
+    ) -> dict[str, Any]:
+        """``H``, its gradient ``(n, m)`` and Hessian blocks at ``positions`` ``(n, m)``.
+
+        Returns a dict with ``H``, ``grad`` (``(n, m)``), ``hdiag`` (``(n, m, m)``) and
+        ``hcross`` (``(p, m, m)``, ``d2H / dp_j dp_k`` of ``pairs[p] = (j, k)``).
+        """
+        P = np.ascontiguousarray(np.asarray(positions, dtype=float).ravel())  # vec of m x n
+        n, m = P.size // self.m, self.m
+        first = np.ascontiguousarray(first, dtype=np.int32)
+        last = np.ascontiguousarray(last, dtype=np.int32)
+        pairs = np.ascontiguousarray(np.asarray(pairs, dtype=np.int32).reshape(-1, 2))
+        H, grad = np.zeros(1), np.zeros(m * n)
+        hdiag = np.zeros((n, m, m)) if hessian else None
+        hcross = np.zeros((len(pairs), m, m)) if hessian else None
+        self.invalidate()
+        args = (np.ascontiguousarray(W, dtype=float), lams, f0s)
+        self.call(P, *(np.ascontiguousarray(a, dtype=float) for a in args), first, last, pairs,
+                  H, grad, hdiag, hcross)  # fmt: skip
+        return {"H": float(H[0]), "grad": grad.reshape(n, m), "hdiag": hdiag, "hcross": hcross}
+
+    def value(
+        self, positions: np.ndarray, W: np.ndarray, lams: np.ndarray, f0s: np.ndarray,
+        first: np.ndarray, last: np.ndarray,
+    ) -> float:  # fmt: skip
+        """``H`` alone at ``positions`` ``(n, m)``."""
+        P = np.ascontiguousarray(np.asarray(positions, dtype=float).ravel())
+        H = np.zeros(1)
+        self.invalidate()
+        self.call(P, np.ascontiguousarray(W, dtype=float), np.asarray(lams, dtype=float),
+                  np.asarray(f0s, dtype=float), np.ascontiguousarray(first, dtype=np.int32),
+                  np.ascontiguousarray(last, dtype=np.int32), np.zeros((0, 2), np.int32),
+                  H, None, None, None)  # fmt: skip
+        return float(H[0])
+
+    def call(
+        self,
+        P: np.ndarray,
+        W: np.ndarray,
+        lams: np.ndarray,
+        f0s: np.ndarray,
+        first: np.ndarray,
+        last: np.ndarray,
+        pairs: np.ndarray,
+        H: np.ndarray | None,
+        grad: np.ndarray | None,
+        hdiag: np.ndarray | None,
+        hcross: np.ndarray | None,
+    ) -> None:
+        """The raw call: every array contiguous (float64; int32 ranges and pairs).
+
+        The misses and odds of the last point are kept: the solvers ask for the value,
+        gradient and Hessian at one point in turn, and each skips the passes already done.
+        """
+        n = P.size // self.m
+        key = (P.tobytes(), first.tobytes(), last.tobytes(), lams.tobytes(), f0s.tobytes(),
+               W.ctypes.data)  # fmt: skip
+        if key != self._key:
+            self._key, self._stage[0] = key, 0
+            self._grow(first, last)
+        self.lib.patch_coverage(
+            self.m, n, _ptr(self.shape, _ip), *[_ptr(a) for a in self.axes],
+            _ptr(W), _ptr(P), _ptr(lams), _ptr(f0s), _ptr(first, _ip), _ptr(last, _ip),
+            len(pairs), _ptr(pairs, _ip),
+            # the value is always taken with the misses (stage 0), as they are kept
+            _ptr(self._H), _ptr(grad), _ptr(hdiag), _ptr(hcross),
+            _ptr(self.G), _ptr(self.Z), _ptr(self.E), _ptr(self.D), _ptr(self.R),
+            _ptr(self.off, _ip), self.roff.ctypes.data_as(ctypes.POINTER(ctypes.c_long)),
+            _ptr(self._stage, _ip),
+        )  # fmt: skip
+        if H is not None:
+            H[0] = self._H[0]
+
+
+def hessian_sparsity(n: int, m: int, pairs: np.ndarray) -> tuple[ca.Sparsity, np.ndarray]:
+    """The Hessian's pattern (diagonal blocks and both triangles of the pairs' blocks) and,
+    per nonzero in CasADi's column-major order, its index in the kernel's ``hdiag, hcross``."""
+    a, b = (v.ravel() for v in np.meshgrid(np.arange(m), np.arange(m), indexing="ij"))
+    j = np.arange(n)[:, None]
+    rows, cols = [(a + m * j).ravel()], [(b + m * j).ravel()]
+    src = [(m * m * j + m * a + b).ravel()]
+    if len(pairs):
+        pj, pk = pairs[:, 0:1], pairs[:, 1:2]
+        s = (n * m * m + m * m * np.arange(len(pairs))[:, None] + m * a + b).ravel()
+        rows += [(a + m * pj).ravel(), (b + m * pk).ravel()]
+        cols += [(b + m * pk).ravel(), (a + m * pj).ravel()]
+        src += [s, s]
+    r, c, s = (np.concatenate(v) for v in (rows, cols, src))
+    order = np.lexsort((r, c))
+    sp = ca.Sparsity.triplet(m * n, m * n, r[order].tolist(), c[order].tolist())
+    return sp, s[order].astype(np.intp)
+
+
+class CoverageCallback(ca.Callback):
+    """``H(P, W, lam, f0, ranges)`` from the kernel, as a CasADi function.
+
+    ``kind``: ``val`` -> ``H``; ``grad`` -> ``(H, dH/dvec(P))``; ``hess`` ->
+    ``d2H/dvec(P)^2`` with the block pattern of ``pairs`` (:func:`hessian_sparsity`).
+    ``ranges``: each pursuer's first and last node index per internal axis (``6 n``
+    numbers: ``first`` then ``last``, C order).  A ``val`` callback given its ``gradient``
+    callback has that as its Jacobian (CasADi's NLP asks for one).
+    """
+
+    def __init__(
+        self,
+        name: str,
+        kernel: PatchKernel,
+        n: int,
+        pairs: np.ndarray,
+        kind: str,
+        gradient: CoverageCallback | None = None,
+    ) -> None:
+        ca.Callback.__init__(self)
+        self.kernel, self.n, self.m, self.kind, self.gradient = kernel, n, kernel.m, kind, gradient
+        self.pairs = np.ascontiguousarray(np.asarray(pairs, dtype=np.int32).reshape(-1, 2))
+        self.sp_hess, self.nz_src = hessian_sparsity(n, self.m, self.pairs)
+        self.H, self.grad = np.zeros(1), np.zeros(self.m * n)
+        self.blocks = np.zeros((n + len(self.pairs)) * self.m * self.m)  # hdiag, then hcross
+        self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return 5
+
+    def get_n_out(self) -> int:
+        return {"val": 1, "grad": 2, "hess": 1}[self.kind]
+
+    def get_name_in(self, i: int) -> str:
+        return ["P", "W", "lam", "f0", "ranges"][i]
+
+    def get_name_out(self, i: int) -> str:
+        return {"val": ["H"], "grad": ["H", "dH"], "hess": ["d2H"]}[self.kind][i]
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        m, n = self.m, self.n
+        shapes = [(m, n), (self.kernel.size, 1), (n, 1), (n, 1), (6 * n, 1)]
+        return ca.Sparsity.dense(*shapes[i])
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        if self.kind == "hess":
+            return self.sp_hess
+        return ca.Sparsity.dense(1, 1) if i == 0 else ca.Sparsity.dense(self.m * self.n, 1)
+
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def has_jacobian(self) -> bool:
+        return self.kind == "val" and self.gradient is not None
+
+    def get_jacobian(self, name: str, inames: list, onames: list, opts: dict) -> ca.Function:
+        """``dH / d inputs`` from the gradient callback (only ``P`` is differentiable)."""
+        if self.gradient is None:  # has_jacobian() said no
+            raise RuntimeError(f"{self.name()}: no gradient to differentiate by")
+        ins = [ca.MX.sym(inames[i], self.get_sparsity_in(i)) for i in range(5)]
+        out = ca.MX.sym(inames[5], 1, 1)  # the inputs' names, then the outputs'
+        zeros = [ca.MX(1, self.get_sparsity_in(i).nnz()) for i in range(1, 5)]
+        dH = self.gradient(*ins)[1].T
+        return ca.Function(name, [*ins, out], [dH, *zeros], list(inames), list(onames), opts)
+
+    def eval_buffer(self, arg: list, res: list) -> int:
+        P, W, lam, f0, rng = (np.frombuffer(a, dtype=float) for a in arg)
+        ranges = rng.astype(np.int32)
+        n, mm = self.n, self.m * self.m
+        first, last = ranges[: 3 * n], ranges[3 * n :]
+        if self.kind == "hess":
+            diag, cross = self.blocks[: n * mm], self.blocks[n * mm :]
+            self.kernel.call(P, W, lam, f0, first, last, self.pairs, None, None, diag, cross)
+            np.take(self.blocks, self.nz_src, out=np.frombuffer(res[0], dtype=float))
+            return 0
+        grad = self.grad if self.kind == "grad" else None
+        self.kernel.call(P, W, lam, f0, first, last, self.pairs, self.H, grad, None, None)
+        np.frombuffer(res[0], dtype=float)[:] = self.H
+        if grad is not None:
+            np.frombuffer(res[1], dtype=float)[:] = grad
+        return 0
