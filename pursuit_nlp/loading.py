@@ -38,6 +38,7 @@ from .planner_options import check_options
 from .reading import read_yaml
 from .scenario import (
     AGGREGATES,
+    COVERAGES,
     DEFAULT_MEASUREMENT_VAR,
     FILTERS,
     MAX_GRID_BYTES,
@@ -243,7 +244,9 @@ def _targets(data: Any, m: int) -> tuple[Target, ...]:
 def planner_section(data: Any, steps: int) -> Planner:
     """The ``planner`` section; a horizon is only for the receding strategy."""
     data = {} if data is None else data  # an empty section means the defaults
-    data = mapping(data, "planner", (), ("strategy", "horizon", "solver", "max_iter", "options"))
+    data = mapping(
+        data, "planner", (), ("strategy", "horizon", "solver", "max_iter", "options", "coverage")
+    )
     strategy = choice(data.get("strategy", "greedy"), "planner.strategy", STRATEGIES)
     horizon = integer(data.get("horizon", 1), "planner.horizon", 1)
     if horizon > steps:
@@ -271,7 +274,9 @@ def planner_section(data: Any, steps: int) -> Planner:
     for key in options:
         if not isinstance(key, str):
             raise ScenarioError("planner.options", f"option names must be strings, not {show(key)}")
-    return Planner(strategy, horizon, solver, max_iter, freeze(check_options(solver, options)))
+    coverage = choice(data.get("coverage", "auto"), "planner.coverage", COVERAGES)
+    options = freeze(check_options(solver, options))
+    return Planner(strategy, horizon, solver, max_iter, options, coverage)
 
 
 def _control(data: Any, r: int) -> np.ndarray:
@@ -317,6 +322,7 @@ def with_planner(scenario: Scenario, **changes: Any) -> Scenario:
         "solver": pl.solver,
         "max_iter": pl.max_iter,
         "options": thaw(pl.options),
+        "coverage": pl.coverage,
     }
     given = {k: v for k, v in changes.items() if v is not None}
     if pl.strategy == "receding" and given.get("strategy", "receding") == "receding":

@@ -23,16 +23,31 @@ import numpy as np
 
 from . import status as st
 from .compiled import compiler
-from .exceptions import SolverWarning
+from .exceptions import ScenarioError, SolverWarning
 from .nlp import StepRecord, WindowProblem
 from .objective import CoverageObjective
+from .patch_coverage import kernel_available
+from .patch_window import PatchWindowProblem
+from .patches import patch_ranges, patch_work, reach_boxes, truncation_radius
 from .safe_window import SafeWindowProblem
 from .safety import analyse, method, terminal_slots
 from .scenario import Planner, Scenario
 from .stepping import Stepper
 from .values import fingerprint
 
-__all__ = ["Plan", "build", "greedy_guess", "plan", "window_problem"]
+__all__ = [
+    "PATCH_SHARE",
+    "Plan",
+    "build",
+    "coverage_form",
+    "greedy_guess",
+    "plan",
+    "window_problem",
+]
+
+#: ``planner.coverage: auto`` takes the patches when they visit at most this share of the
+#: nodes the dense objective visits (:func:`coverage_form`).
+PATCH_SHARE = 0.5
 
 #: Window problems kept for reuse, per thread (a CasADi solver is not re-entrant), oldest dropped first.
 _PROBLEMS = threading.local()
@@ -55,6 +70,51 @@ class Plan:
         return [i + 1 for i, rec in enumerate(self.records) if rec.status not in st.CONVERGED]
 
 
+def coverage_form(
+    scenario: Scenario,
+    planner: Planner,
+    objective: CoverageObjective,
+    length: int,
+    inertia: bool = False,
+) -> str:
+    """How a window's coverage is evaluated: ``dense`` (every node sees every sensor) or
+    ``patches`` (each sensor on its patch, :class:`~pursuit_nlp.patch_window.PatchWindowProblem`).
+
+    ``planner.coverage`` decides when it is not ``auto``.  ``auto`` takes the patches when
+    they save work: the first window's patches (from the initial states), with their
+    overlaps, visit at most :data:`PATCH_SHARE` of the nodes the dense objective visits
+    (:func:`~pursuit_nlp.patches.patch_work`), the fleet has no inertia and a C compiler is
+    at hand.  A sensor that sees much of the region (the paper's fleets) keeps the dense
+    objective.
+
+    Raises
+    ------
+    ScenarioError
+        For ``planner.coverage: patches`` with a fleet with inertia (whose braking tail and
+        terminal rows are built on the dense window), or without a C compiler.
+    """
+    if planner.coverage == "dense":
+        return "dense"
+    if planner.coverage == "patches":
+        if inertia:
+            raise ScenarioError(
+                "planner.coverage",
+                "patches are not offered for a fleet with inertia; use dense or auto",
+            )
+        if not kernel_available():
+            raise ScenarioError("planner.coverage", "patches need a C compiler; use dense or auto")
+        return "patches"
+    if inertia or not kernel_available():
+        return "dense"
+    lo, hi = reach_boxes(scenario.dynamics, scenario.initial_states, scenario.region, length)
+    radius = truncation_radius(scenario.lambdas, scenario.f0s)
+    axes = objective.quad.axes
+    work = sum(patch_work(*patch_ranges(axes, lo[t], hi[t], radius)) for t in range(length))
+    n = scenario.n_pursuers
+    dense = length * objective.quad.size * n * (n + 1) // 2
+    return "patches" if work <= PATCH_SHARE * dense else "dense"
+
+
 def window_problem(
     scenario: Scenario,
     planner: Planner,
@@ -68,13 +128,15 @@ def window_problem(
     The shape is everything the NLP is built from: the dynamics, region, collision radius
     and number of pursuers, the grid, the window's length and the planner's settings.  The
     targets and the sensors are parameters of each solve, so a later run that differs
-    only in those reuses the NLP; its ``build_s`` is then the time of the lookup.  A fleet
-    with inertia gets a :class:`~pursuit_nlp.safe_window.SafeWindowProblem` (its braking
+    only in those reuses the NLP; its ``build_s`` is then the time of the lookup.  A large
+    fleet of narrow sensors gets a :class:`~pursuit_nlp.patch_window.PatchWindowProblem`
+    (:func:`coverage_form`); a fleet with inertia gets a :class:`~pursuit_nlp.safe_window.SafeWindowProblem` (its braking
     tail or terminal rows, :func:`~pursuit_nlp.safety.method`).
     """
     t0 = time.perf_counter()
     safety = analyse(scenario.dynamics, scenario.region)
     how = method(safety, length)
+    form = coverage_form(scenario, planner, objective, length, inertia=how != "none")
     cache: dict[str, WindowProblem] = _PROBLEMS.__dict__.setdefault("cache", {})
     key = fingerprint(
         scenario.dynamics,
@@ -88,10 +150,13 @@ def window_problem(
         compiler(),
         how,
         safety.steps,
+        form,
     )
     problem = cache.pop(key, None)
     if problem is None:
-        if how == "none":
+        if form == "patches":
+            problem = PatchWindowProblem(scenario, planner, objective, length, verbose)
+        elif how == "none":
             problem = WindowProblem(scenario, planner, objective, length, verbose)
         else:
             problem = SafeWindowProblem(

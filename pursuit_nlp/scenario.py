@@ -21,6 +21,7 @@ from .values import FrozenDict, Value, frozen_array
 
 __all__ = [
     "AGGREGATES",
+    "COVERAGES",
     "DEFAULT_MEASUREMENT_VAR",
     "FILTERS",
     "GAUSS_LEGENDRE_ORDER",
@@ -41,6 +42,10 @@ __all__ = [
 
 STRATEGIES = ("greedy", "receding", "full")
 SOLVERS = ("ipopt", "sqpmethod")
+#: How P1's coverage objective is evaluated: chosen by the rule of
+#: :func:`~pursuit_nlp.planner.coverage_form`, every node (eq. 13 as it stands), or each
+#: sensor on its patch (:mod:`pursuit_nlp.patches`).
+COVERAGES = ("auto", "dense", "patches")
 RULES = ("midpoint", "gauss-legendre")
 AGGREGATES = ("sum", "union")
 #: Belief representations offered by ``tracking.filter``.
@@ -156,6 +161,7 @@ class Planner(Value):
     solver: str = "ipopt"
     max_iter: int = 200
     options: Mapping[str, Any] = field(default_factory=FrozenDict)
+    coverage: str = "auto"
 
     def window(self, steps: int) -> int:
         """Steps that one solve plans ahead, for a run of ``steps`` steps.

@@ -254,7 +254,7 @@ def test_file_round_trip(tmp_path: Path) -> None:
         ("pursuers.list[0].x0", "pursuers.list[0].x0: unknown key (valid keys: s0, sensing)"),
         (
             "planner.stratgy",
-            "planner.stratgy: unknown key (did you mean 'strategy'? valid keys: horizon, max_iter, options, solver, strategy)",
+            "planner.stratgy: unknown key (did you mean 'strategy'? valid keys: coverage, horizon, max_iter, options, solver, strategy)",
         ),
         (
             "control.weights",
