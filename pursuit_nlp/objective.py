@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from functools import cached_property
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -267,9 +268,16 @@ def coverage_values(
     K = int(np.prod([a.size for a in axes]))
     out = np.empty(T)
     chunk = max(1, (1 << 20) // max(1, K * n))
+    # a large fleet on a large grid is taken a group of pursuers at a time (its misses
+    # multiplied in), so that the memory stays bounded (~32 MB per group)
+    group = max(1, (1 << 22) // K)
     for t in range(0, T, chunk):
-        f = sensing_on_grid(axes, positions[t : t + chunk], lams, f0s)  # (c, n, K)
-        detect = 1.0 - miss_probability(list(f.transpose(1, 0, 2)))  # (c, K), eq. 8
+        miss: Any = 1.0
+        for j in range(0, n, group):
+            part = slice(j, j + group)
+            f = sensing_on_grid(axes, positions[t : t + chunk, part], lams[part], f0s[part])
+            miss = miss * miss_probability(list(f.transpose(1, 0, 2)))  # (c, K)
+        detect = 1.0 - miss  # eq. 8
         out[t : t + chunk] = np.einsum("ck,ck->c", weights[t : t + chunk], detect)
     return out
 
