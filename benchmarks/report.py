@@ -9,10 +9,11 @@ from typing import Any
 
 from .harness import RESULTS, load_study
 from .sensors import section as sensors_section
+from .swarm import section as swarm_section
 
 __all__ = ["readme_path", "write_readme"]
 
-ORDER = ("baseline", "profile", "sensors", "targets", "pursuers", "horizon", "scale")
+ORDER = ("baseline", "profile", "sensors", "targets", "pursuers", "horizon", "scale", "swarm")
 
 
 def readme_path(out: Path) -> Path:
@@ -464,13 +465,14 @@ python -m benchmarks targets                # Fig. 5: 5 pursuers, 1-10 targets
 python -m benchmarks pursuers               # Fig. 6: 5 targets, 1-10 pursuers
 python -m benchmarks horizon                # receding horizons 1-30 and full
 python -m benchmarks scale                  # 10 pursuers x 100^2 cells x 100 steps; full with 10
+python -m benchmarks swarm                  # 10-300 pursuers on 100^2-1000^2 cells (about 10 min)
 python -m benchmarks report                 # rewrite this README from results/*.json
 python -m benchmarks.solver_floor           # fixed cost of an IPOPT / sqpmethod iteration; the GIL
 python -m benchmarks.accuracy               # coverage weights against fine references; cost of more accuracy
 python -m benchmarks targets --repeats 3 --out /tmp/bench   # fewer repeats, elsewhere
 ```
 
-Default repeats: 5 (3 for `scale`). `--repeats N` sets every study's.
+Default repeats: 5 (3 for `scale` and `swarm`). `--repeats N` sets every study's.
 
 How the numbers are taken:
 
@@ -536,5 +538,7 @@ def write_readme(out: Path) -> Path:
             lines += _section_horizon(d, rel)
         elif name == "scale":
             lines += _section_scale(d, rel)
+        elif name == "swarm":
+            lines += swarm_section(d, rel)
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path

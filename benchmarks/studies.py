@@ -51,6 +51,7 @@ from .harness import (
 )
 from .plotting import COLORS, bars, errorbar, footer, log_axis, plt, save
 from .sensors import sensors
+from .swarm import swarm
 
 __all__ = [
     "EXTRA_PURSUERS",
@@ -1256,6 +1257,7 @@ STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
     "pursuers": pursuers,
     "horizon": horizon,
     "scale": scale,
+    "swarm": swarm,
 }
 #: Repeats used when ``--repeats`` is not given.
 DEFAULT_REPEATS = {
@@ -1266,4 +1268,5 @@ DEFAULT_REPEATS = {
     "pursuers": 5,
     "horizon": 5,
     "scale": 3,
+    "swarm": 3,
 }
