@@ -11,6 +11,7 @@ from .campaign import section as campaign_section
 from .harness import RESULTS, load_study
 from .inertia import section as inertia_section
 from .sensors import section as sensors_section
+from .swarm import section as swarm_section
 
 __all__ = ["readme_path", "write_readme"]
 
@@ -24,6 +25,7 @@ ORDER = (
     "pursuers",
     "horizon",
     "scale",
+    "swarm",
 )
 
 
@@ -476,13 +478,14 @@ python -m benchmarks targets                # Fig. 5: 5 pursuers, 1-10 targets
 python -m benchmarks pursuers               # Fig. 6: 5 targets, 1-10 pursuers
 python -m benchmarks horizon                # receding horizons 1-30 and full
 python -m benchmarks scale                  # 10 pursuers x 100^2 cells x 100 steps; full with 10
+python -m benchmarks swarm                  # 10-300 pursuers on 100^2-1000^2 cells (about 10 min)
 python -m benchmarks report                 # rewrite this README from results/*.json
 python -m benchmarks.solver_floor           # fixed cost of an IPOPT / sqpmethod iteration; the GIL
 python -m benchmarks.accuracy               # coverage weights against fine references; cost of more accuracy
 python -m benchmarks targets --repeats 3 --out /tmp/bench   # fewer repeats, elsewhere
 ```
 
-Default repeats: 5 (3 for `scale`). `--repeats N` sets every study's.
+Default repeats: 5 (3 for `scale` and `swarm`). `--repeats N` sets every study's.
 
 How the numbers are taken:
 
@@ -552,5 +555,7 @@ def write_readme(out: Path) -> Path:
             lines += _section_horizon(d, rel)
         elif name == "scale":
             lines += _section_scale(d, rel)
+        elif name == "swarm":
+            lines += swarm_section(d, rel)
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path

@@ -57,6 +57,7 @@ from .harness import (
 from .inertia import inertia
 from .plotting import COLORS, bars, errorbar, footer, log_axis, plt, save
 from .sensors import sensors
+from .swarm import swarm
 
 __all__ = [
     "EXTRA_PURSUERS",
@@ -1264,6 +1265,7 @@ STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
     "pursuers": pursuers,
     "horizon": horizon,
     "scale": scale,
+    "swarm": swarm,
 }
 #: Repeats used when ``--repeats`` is not given.
 DEFAULT_REPEATS = {
@@ -1276,4 +1278,5 @@ DEFAULT_REPEATS = {
     "pursuers": 5,
     "horizon": 5,
     "scale": 3,
+    "swarm": 3,
 }

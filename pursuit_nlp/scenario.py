@@ -21,6 +21,7 @@ from .values import FrozenDict, Value, frozen_array
 
 __all__ = [
     "AGGREGATES",
+    "COVERAGES",
     "DEFAULT_MEASUREMENT_VAR",
     "FILTERS",
     "GAUSS_LEGENDRE_ORDER",
@@ -42,6 +43,10 @@ __all__ = [
 STRATEGIES = ("greedy", "receding", "full")
 #: ``auto``: sqpmethod, with IPOPT for a window it does not converge on (:mod:`~pursuit_nlp.planner`).
 SOLVERS = ("auto", "ipopt", "sqpmethod")
+#: How P1's coverage objective is evaluated: chosen by the rule of
+#: :func:`~pursuit_nlp.planner.coverage_form`, every node (eq. 13 as it stands), or each
+#: sensor on its patch (:mod:`pursuit_nlp.patches`).
+COVERAGES = ("auto", "dense", "patches")
 RULES = ("midpoint", "gauss-legendre")
 AGGREGATES = ("sum", "union")
 #: Belief representations offered by ``tracking.filter``.
@@ -157,6 +162,7 @@ class Planner(Value):
     solver: str = "auto"
     max_iter: int = 200
     options: Mapping[str, Any] = field(default_factory=FrozenDict)
+    coverage: str = "auto"
 
     def window(self, steps: int) -> int:
         """Steps that one solve plans ahead, for a run of ``steps`` steps.
