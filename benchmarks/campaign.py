@@ -14,6 +14,7 @@ start-up and their NLP builds are in them.
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -52,6 +53,7 @@ def _episode_vs_solve(sc: pn.Scenario, repeats: int) -> list[dict[str, Any]]:
         pn.solve(sc)
         solve = time.perf_counter() - t0
         rows.append({"part": "episode", "repeat": r, "closed_s": closed, "solve_s": solve})
+        print(f"[campaign] closed episode {closed:.3f} s, solve {solve:.3f} s", file=sys.stderr)
     return rows
 
 
@@ -64,6 +66,10 @@ def _workers(sc: pn.Scenario, repeats: int) -> tuple[list[dict[str, Any]], bool]
             c = run_campaign(sc, SHORT, "closed", workers=w)
             timed[w] = (time.perf_counter() - t0, c.detected_fractions.copy())
         same = same and bool(np.array_equal(timed[1][1], timed[2][1]))
+        print(
+            f"[campaign] {SHORT} episodes: 1 worker {timed[1][0]:.1f} s, 2 workers {timed[2][0]:.1f} s",
+            file=sys.stderr,
+        )
         rows.append({"part": "workers", "repeat": r, "one_s": timed[1][0], "two_s": timed[2][0]})
     return rows, same
 
@@ -80,6 +86,7 @@ def campaign(repeats: int, out: Path) -> dict[str, Any]:
         t0 = time.perf_counter()
         long = run_campaign(sc, LONG, "closed", workers=2)
         long_s = time.perf_counter() - t0
+        print(f"[campaign] {LONG} episodes on 2 workers: {long_s:.1f} s", file=sys.stderr)
     ratio = stats(e["closed_s"] / e["solve_s"] for e in episodes)
     speedup = stats(p["one_s"] / p["two_s"] for p in pairs)
     summary = [
@@ -126,26 +133,30 @@ def campaign(repeats: int, out: Path) -> dict[str, Any]:
         ),
         target(f"{LONG} closed-loop episodes on 2 workers [s]", long_s, "<= 60", long_s <= 60),
     ]
-    _plot(summary, machine, out)
+    _plot(summary, machine, repeats, out)
     params = {"scenario": sc.name, "solver": sc.planner.solver, "repeats": repeats}
     extra = {"same_metrics": same}
     return finish(out, "campaign", params, [*episodes, *pairs], summary, machine, extra, tgts)
 
 
-def _plot(summary: list[dict[str, Any]], machine: dict[str, Any], out: Path) -> None:
+def _plot(summary: list[dict[str, Any]], machine: dict[str, Any], repeats: int, out: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6))
     ep, wk = summary[0], summary[1]
     axes[0].bar(
         ["closed episode", "open-loop solve()"],
         [ep["closed_ms"], ep["solve_ms"]],
-        color=[COLORS[0], COLORS[1]],
+        color=[COLORS["auto"], COLORS["slsqp"]],
     )
     axes[0].set_ylabel("median time [ms]")
     axes[0].set_title(f"one episode: ratio {ep['median']:.2f} (target <= 1.2)", fontsize=9)
-    axes[1].bar(["1 worker", "2 workers"], [wk["one_s"], wk["two_s"]], color=[COLORS[0], COLORS[2]])
+    axes[1].bar(
+        ["1 worker", "2 workers"],
+        [wk["one_s"], wk["two_s"]],
+        color=[COLORS["slsqp"], COLORS["auto"]],
+    )
     axes[1].set_ylabel(f"{SHORT} closed episodes [s]")
     axes[1].set_title(f"speed-up {wk['median']:.2f} (target >= 1.7)", fontsize=9)
-    footer(fig, machine)
+    footer(fig, machine, repeats)
     save(fig, out / "campaign.png")
 
 

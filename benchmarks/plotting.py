@@ -19,7 +19,12 @@ from numpy.typing import ArrayLike
 
 __all__ = ["COLORS", "bars", "errorbar", "footer", "log_axis", "plt", "save"]
 
-COLORS = {"ipopt": "tab:blue", "sqpmethod": "tab:orange", "slsqp": "tab:gray"}
+COLORS = {
+    "auto": "tab:green",
+    "ipopt": "tab:blue",
+    "sqpmethod": "tab:orange",
+    "slsqp": "tab:gray",
+}
 
 
 def _triple(
