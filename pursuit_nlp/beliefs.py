@@ -30,7 +30,8 @@ to the node masses of ``N(A q + B mu_w, B Sigma_w B^T)``, computed with
 :func:`~pursuit_nlp.masses.gaussian_masses` (so singular noise is handled the same way
 the planner's weights handle it).  With ``A = I`` on a midpoint grid the kernel is the
 same stencil for every node and prediction is a convolution (by FFT); otherwise a sparse
-``K x K`` matrix is built once per distinct target dynamics.
+``K x K`` matrix is built once per distinct target dynamics
+(:class:`~pursuit_nlp.transition.TransitionKernel`).
 
 Mass outside Q: mass the kernel carries out of Q goes to the outside bin and stays
 there (absorbing: a target that leaves Q is not followed back in).  The outside bin is
@@ -51,15 +52,14 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
-from scipy.fft import irfftn, next_fast_len, rfftn
 
 from .exceptions import InvariantError
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
-from .scenario import Grid, Region, Scenario, Target
+from .scenario import Scenario
 from .sensing import miss_probability, sensing_function, sensing_on_grid
 from .targets import psd_sqrt
+from .transition import TransitionKernel, convolve_stencils, stencil_spectra
 from .values import fingerprint
 from .weights import aggregate_weights
 
@@ -71,9 +71,6 @@ __all__ = [
     "missed_detection_factor",
     "simulate_measurements",
 ]
-
-#: Node masses below this (in absolute value) are dropped from a sparse kernel.
-_SPARSE_TOL = 1e-15
 
 
 def missed_detection_factor(
@@ -105,97 +102,6 @@ class Belief:
 
     def copy(self) -> Belief:
         return Belief(self.masses.copy(), self.outside.copy())
-
-
-class TransitionKernel:
-    """The one-step transition of one target's belief (eq. 1) on a grid.
-
-    Parameters
-    ----------
-    target
-        The target (its ``A``, ``B``, ``w_mean``, ``w_cov``).
-    quad, region, grid
-        The integration grid, the box Q and the grid's settings.
-    """
-
-    def __init__(self, target: Target, quad: Quadrature, region: Region, grid: Grid) -> None:
-        A, B = np.asarray(target.A, dtype=float), np.asarray(target.B, dtype=float)
-        self.quad = quad
-        drift = B @ target.w_mean
-        noise = B @ target.w_cov @ B.T
-        noise = 0.5 * (noise + noise.T)
-        m = quad.dim
-        self.stencil: np.ndarray | None = None
-        self.matrix: sparse.csr_matrix | None = None
-        if np.array_equal(A, np.eye(m)) and grid.rule == "midpoint":
-            h = quad.cell_width
-            sd = np.sqrt(np.clip(np.diag(noise), 0.0, None))
-            r = np.ceil((6.5 * sd + np.abs(drift)) / h).astype(int) + 2
-            local = Region(-(r + 0.5) * h, (r + 0.5) * h)
-            lgrid = Grid(tuple(int(k) for k in 2 * r + 1), "midpoint")
-            lquad = integration_grid(local, lgrid)
-            S = gaussian_masses(lquad, local, drift[None], noise[None])[0]
-            self.stencil = S.reshape(lquad.shape)
-            self.radius = r
-        else:
-            K = quad.size
-            means = quad.nodes @ A.T + drift
-            rows = []
-            chunk = 256
-            for k in range(0, K, chunk):
-                blk = gaussian_masses(
-                    quad,
-                    region,
-                    means[k : k + chunk],
-                    np.broadcast_to(noise, (min(chunk, K - k), m, m)).copy(),
-                )
-                blk[np.abs(blk) < _SPARSE_TOL] = 0.0
-                rows.append(sparse.csr_matrix(blk))
-            self.matrix = sparse.vstack(rows).tocsr()  # (source, destination)
-
-    def predict(self, masses: np.ndarray) -> np.ndarray:
-        """Node masses one step on (mass leaving Q is dropped: the caller books it outside)."""
-        if self.stencil is not None:
-            spectra, fshape = _spectra([self], self.radius)
-            return _convolve(masses[None], self.quad.shape, spectra, fshape, self.radius)[0]
-        assert self.matrix is not None
-        return np.asarray(self.matrix.T @ masses).ravel()
-
-
-def _spectra(
-    kernels: list[TransitionKernel], radius: np.ndarray
-) -> tuple[np.ndarray, tuple[int, ...]]:
-    """The stencils' spectra, each padded into a box of half-width ``radius`` and to the
-    FFT size of the grid plus that box, for :func:`_convolve`."""
-    shape = np.array(kernels[0].quad.shape)
-    # a circular convolution of length L >= n + r agrees with the linear one on the n
-    # cropped nodes (what wraps around lands in the r padding nodes beyond them); of those
-    # lengths, the fast ones (small primes)
-    fshape = tuple(next_fast_len(int(v), real=True) for v in shape + radius)
-    spectra = []
-    for k in kernels:
-        assert k.stencil is not None
-        box = np.zeros(tuple(int(v) for v in 2 * radius + 1))
-        box[
-            tuple(slice(int(a - b), int(a + b) + 1) for a, b in zip(radius, k.radius, strict=True))
-        ] = k.stencil
-        spectra.append(rfftn(box, fshape, axes=tuple(range(box.ndim))))
-    return np.stack(spectra), fshape
-
-
-def _convolve(
-    masses: np.ndarray,
-    shape: tuple[int, ...],
-    spectra: np.ndarray,
-    fshape: tuple[int, ...],
-    radius: np.ndarray,
-) -> np.ndarray:
-    """Node masses ``(b, K)`` convolved with the stencils of ``spectra``, cropped to the grid."""
-    axes = tuple(range(1, len(shape) + 1))
-    grids = masses.reshape((masses.shape[0], *shape))
-    full = irfftn(rfftn(grids, fshape, axes=axes) * spectra, fshape, axes=axes)
-    crop = (slice(None), *(slice(int(r), int(r) + n) for r, n in zip(radius, shape, strict=True)))
-    return full[crop].reshape(masses.shape[0], -1)
 
 
 @dataclass
@@ -243,7 +149,7 @@ class BeliefFilter:
         self._conv = np.array(conv, dtype=np.intp)
         if conv:
             self._R = np.max([self.kernels[i].radius for i in conv], axis=0)
-            self._spectra, self._fshape = _spectra([self.kernels[i] for i in conv], self._R)
+            self._spectra, self._fshape = stencil_spectra([self.kernels[i] for i in conv], self._R)
 
     def predict(self, belief: Belief) -> Belief:
         """Chapman-Kolmogorov step with the targets' dynamics (eq. 1)."""
@@ -252,7 +158,7 @@ class BeliefFilter:
         new = np.empty_like(belief.masses)
         conv = self._conv
         if conv.size:
-            new[conv] = _convolve(
+            new[conv] = convolve_stencils(
                 belief.masses[conv], self.quad.shape, self._spectra, self._fshape, self._R
             )
         for i, (k, b) in enumerate(zip(self.kernels, belief.masses, strict=True)):
