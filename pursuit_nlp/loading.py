@@ -34,6 +34,7 @@ from .fields import (
 )
 from .fleet import check_start, pursuers_section
 from .limits import check_limits
+from .map_files import maps_section
 from .planner_options import check_options
 from .reading import read_yaml
 from .scenario import (
@@ -46,6 +47,7 @@ from .scenario import (
     STRATEGIES,
     Grid,
     Planner,
+    PriorMap,
     Pursuer,
     Region,
     Scenario,
@@ -135,7 +137,8 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
     steps = integer(data["steps"], "steps", 1)
     grid = _grid(data["grid"], m, steps)
     aggregate = choice(data.get("aggregate", "sum"), "aggregate", AGGREGATES)
-    targets = _targets(data["targets"], m)
+    base = Path(source).parent if source is not None else Path(".")
+    targets, maps = _targets(data["targets"], region, base)
     dynamics, pursuers, radius = pursuers_section(data["pursuers"], m)
     planner = planner_section(data.get("planner", {}), steps)
     weight = _control(data.get("control", {}), dynamics.input_dim)
@@ -157,6 +160,7 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         seed=seed,
         source=source,
         tracking=tracking,
+        maps=maps,
     )
     check_limits(sc)
     check_start(sc)
@@ -203,8 +207,16 @@ def _grid(data: Any, m: int, steps: int) -> Grid:
     return grid
 
 
-def _targets(data: Any, m: int) -> tuple[Target, ...]:
-    data = mapping(data, "targets", ("list",), ("dynamics",))
+def _targets(
+    data: Any, region: Region, base: Path
+) -> tuple[tuple[Target, ...], tuple[PriorMap, ...]]:
+    """The Gaussian targets of ``targets.list`` and the prior maps of ``targets.maps``
+    (their files relative to ``base``); ``list`` may be empty or left out when there are maps."""
+    data = mapping(data, "targets", (), ("list", "dynamics", "maps"))
+    if "list" not in data and "maps" not in data:
+        raise ScenarioError("targets.list", "is required")
+    m = region.dim
+    maps = maps_section(data["maps"], region, base) if "maps" in data else ()
     default_A: np.ndarray = frozen_array(np.eye(m))
     default_B: np.ndarray | None = None
     if "dynamics" in data:
@@ -213,8 +225,8 @@ def _targets(data: Any, m: int) -> tuple[Target, ...]:
             default_A = matrix(dyn["A"], "targets.dynamics.A", (m, m), "the region's dimension")
         if "B" in dyn:
             default_B = matrix(dyn["B"], "targets.dynamics.B", (m, None), "the region's dimension")
-    items = data["list"]
-    if not isinstance(items, list) or not items:
+    items = data.get("list", [])
+    if not isinstance(items, list) or not (items or maps):
         got = "an empty list" if isinstance(items, list) else kind(items)
         raise ScenarioError("targets.list", f"must be a non-empty list of targets, not {got}")
     targets = []
@@ -237,7 +249,7 @@ def _targets(data: Any, m: int) -> tuple[Target, ...]:
         w_mean = vector(item["w_mean"], f"{path}.w_mean", p, "the columns of B")
         w_cov = psd(item["w_cov"], f"{path}.w_cov", p, "the columns of B")
         targets.append(Target(x0=x0, w_mean=w_mean, w_cov=w_cov, A=A, B=B))
-    return tuple(targets)
+    return tuple(targets), maps
 
 
 def planner_section(data: Any, steps: int) -> Planner:
@@ -326,8 +338,8 @@ def with_planner(scenario: Scenario, **changes: Any) -> Scenario:
 
 
 def with_targets(scenario: Scenario, targets: tuple[Target, ...]) -> Scenario:
-    """A copy with another list of targets."""
-    if not targets:
+    """A copy with another list of targets (which may be empty when the scenario has maps)."""
+    if not targets and not scenario.maps:
         raise ScenarioError("targets.list", "must hold at least one target")
     sc = replace(scenario, targets=tuple(targets))
     check_limits(sc)

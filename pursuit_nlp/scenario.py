@@ -30,6 +30,7 @@ __all__ = [
     "STRATEGIES",
     "Grid",
     "Planner",
+    "PriorMap",
     "Pursuer",
     "PursuerDynamics",
     "Region",
@@ -99,6 +100,46 @@ class Target(Value):
     w_cov: np.ndarray
     A: np.ndarray
     B: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class PriorMap(Value):
+    """A prior heat map (``targets.maps``): ``expected`` targets whose initial position is
+    distributed by a piecewise-constant density over the box ``region``.
+
+    Attributes
+    ----------
+    file
+        The raster's file as the scenario names it (for messages and figures).
+    masses
+        Each pixel's probability (they sum to 1), one array axis per coordinate axis,
+        index 0 at ``region.lower`` (``masses[i, j]`` is the pixel ``i``-th along x and
+        ``j``-th along y), whatever the file's own orientation.
+    region
+        The box the raster covers (inside the scenario's region).
+    expected
+        The expected number of targets the map stands for (``> 0``).
+    diffusion_cov
+        ``D`` (``m x m``, symmetric PSD): each step, a target of the map moves by eq. 1 with
+        ``A = I``, ``B = I``, ``w ~ N(0, D)``.
+    """
+
+    file: str
+    masses: np.ndarray
+    region: Region
+    expected: float
+    diffusion_cov: np.ndarray
+
+    @property
+    def pixel_width(self) -> np.ndarray:
+        """Width of one pixel along each axis."""
+        return (self.region.upper - self.region.lower) / np.asarray(self.masses.shape)
+
+    @property
+    def density(self) -> np.ndarray:
+        """The expected number of targets per unit area, per pixel (``expected * masses /
+        pixel area``)."""
+        return self.expected * self.masses / float(np.prod(self.pixel_width))
 
 
 @dataclass(frozen=True, eq=False)
@@ -207,6 +248,7 @@ class Scenario(Value):
     description: str = ""
     source: str | None = field(default=None, compare=False)
     tracking: Tracking | None = None
+    maps: tuple[PriorMap, ...] = ()
 
     @property
     def dim(self) -> int:

@@ -80,8 +80,12 @@ def lemma2_moments(target: Target, t: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def all_target_moments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """Moments of every target at every step: shapes ``(T+1, N, m)`` and ``(T+1, N, m, m)``."""
+    """Moments of every target at every step: shapes ``(T+1, N, m)`` and ``(T+1, N, m, m)``
+    (``N`` may be 0: a scenario of prior maps only)."""
     tgts = scenario.targets
+    if not tgts:
+        T1, m = scenario.steps + 1, scenario.dim
+        return np.zeros((T1, 0, m)), np.zeros((T1, 0, m, m))
     return _recursion(
         np.stack([tg.A for tg in tgts]),
         np.stack([tg.B @ tg.w_mean for tg in tgts]),
@@ -102,6 +106,8 @@ def target_moments(scenario: Scenario, t: int) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(t, bool) or not isinstance(t, (int, np.integer)) or t < 0:
         raise ValueError(f"t: must be an integer >= 0, not {t!r}")
     pairs = [reach_moments(tg, int(t)) for tg in scenario.targets]
+    if not pairs:
+        return np.zeros((0, scenario.dim)), np.zeros((0, scenario.dim, scenario.dim))
     return np.stack([mu[-1] for mu, _ in pairs]), np.stack([cv[-1] for _, cv in pairs])
 
 

@@ -242,7 +242,7 @@ def test_file_round_trip(tmp_path: Path) -> None:
             "targets.list[1].x_0",
             "targets.list[1].x_0: unknown key (did you mean 'x0'? valid keys: A, B, w_cov, w_mean, x0)",
         ),
-        ("targets.mean", "targets.mean: unknown key (valid keys: dynamics, list)"),
+        ("targets.mean", "targets.mean: unknown key (valid keys: dynamics, list, maps)"),
         (
             "pursuers.radius",
             "pursuers.radius: unknown key (valid keys: collision_radius, dynamics, list, sensing)",
