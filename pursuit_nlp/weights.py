@@ -4,6 +4,11 @@ The weights of step ``t`` combine every target's node masses at ``t``
 (:mod:`pursuit_nlp.masses`) by the scenario's ``aggregate``: Boole's sum (eqs. 11-12) or
 the union, the probability that at least one target lies at the node.  They are the
 only place where targets enter the objective.
+
+A prior heat map (:mod:`pursuit_nlp.heat_maps`) stands for ``expected`` targets whose
+node masses are the map's, diffused to step ``t``: it adds ``expected * m`` to Boole's
+sum, and multiplies the union's probability of no target by ``(1 - m)^expected`` (for a
+whole number of targets drawn independently from the map, exactly that probability).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .exceptions import InvariantError
+from .heat_maps import map_masses
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
 from .scenario import Scenario
@@ -49,7 +55,8 @@ def aggregate_weights(masses: np.ndarray, aggregate: str) -> np.ndarray:
 def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:
     """Coverage weights ``W_{t,k}`` of one step ``t``, shape ``(K,)``."""
     means, covs = target_moments(scenario, t)
-    return _folded(scenario, quad, means[None], covs[None])[0]
+    W = _folded(scenario, quad, means[None], covs[None])
+    return _with_maps(scenario, W, map_masses(scenario, quad, t)[t : t + 1])[0]
 
 
 def coverage_weights(
@@ -59,7 +66,21 @@ def coverage_weights(
     most ``block`` node masses are held at once."""
     quad = quad or integration_grid(scenario.region, scenario.grid)
     means, covs = all_target_moments(scenario)  # (T+1, N, m), (T+1, N, m, m)
-    return _folded(scenario, quad, means, covs, block)
+    W = _folded(scenario, quad, means, covs, block)
+    return _with_maps(scenario, W, map_masses(scenario, quad)) if scenario.maps else W
+
+
+def _with_maps(scenario: Scenario, weights: np.ndarray, masses: np.ndarray) -> np.ndarray:
+    """The weights ``(S, K)`` of the Gaussian targets with the maps' node masses
+    ``(S, M, K)`` folded in, each map standing for its ``expected`` targets."""
+    if not scenario.maps:
+        return weights
+    expected = np.array([p.expected for p in scenario.maps])[None, :, None]
+    if scenario.aggregate == "sum":
+        return weights + np.sum(expected * masses, axis=1)
+    _check_union(masses)
+    misses = np.prod(np.power(1.0 - masses, expected), axis=1)
+    return 1.0 - (1.0 - weights) * misses
 
 
 def _folded(
