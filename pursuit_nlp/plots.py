@@ -25,6 +25,7 @@ from .plotting import (
     colour,
     density_image,
     draw_footprints,
+    draw_prior_maps,
     draw_region,
     legend_below,
     need_2d,
@@ -101,7 +102,8 @@ def _draw_targets(
                     zorder=2,
                 )
             )
-    ax.plot(means[:, 0], means[:, 1], "k*", markersize=9, label="target means", zorder=5)
+    if len(means):
+        ax.plot(means[:, 0], means[:, 1], "k*", markersize=9, label="target means", zorder=5)
 
 
 def plot_snapshot(
@@ -109,14 +111,16 @@ def plot_snapshot(
 ) -> Axes:
     """The fleet and the targets at step ``t`` (one panel of Fig. 4).
 
-    Draws the region box, the targets' means (black ``*``) with their 1- and 2-sigma
-    covariance ellipses at ``t``, each pursuer's path up to ``t`` (squares, one line
-    labelled ``pursuer i`` per pursuer) and the circle where its sensing falls to 0.5.
+    Draws the region box, the scenario's prior heat maps at ``t = 0`` as an underlay, the
+    targets' means (black ``*``) with their 1- and 2-sigma covariance ellipses at ``t``,
+    each pursuer's path up to ``t`` (squares, one line labelled ``pursuer i`` per pursuer)
+    and the circle where its sensing falls to 0.5.
     """
     need_2d(scenario)
     t = check_step(t, scenario.steps)
     ax = new_axes(ax, region_size(scenario, 5.0))
     draw_region(ax, scenario, result.positions)
+    draw_prior_maps(ax, scenario)
     means, covs = result_moments(result)
     _draw_targets(ax, means[t], covs[t])
     pos = result.positions
@@ -206,7 +210,7 @@ def plot_aggregate_density(
     if np.ptp(Z) > 0:
         ax.contour(x, y, Z, levels=6, colors="white", linewidths=0.6, alpha=0.7, zorder=1)
     draw_region(ax, scenario, positions)
-    if means is not None:
+    if means is not None and len(means):
         ax.plot(
             means[:, 0],
             means[:, 1],

@@ -185,6 +185,27 @@ def draw_footprints(ax: Axes, scenario: Scenario, positions: np.ndarray) -> list
     return circles
 
 
+def draw_prior_maps(ax: Axes, scenario: Scenario, cmap: str = "Oranges") -> list[Any]:
+    """The scenario's prior heat maps (``targets.maps``) as an underlay: each raster over its
+    region as the file holds it, in expected targets per unit area on one colour scale;
+    returns what was drawn (nothing when there are no maps)."""
+    if not scenario.maps:
+        return []
+    top = max(float(p.density.max()) for p in scenario.maps)
+    drawn = []
+    for prior in scenario.maps:
+        lo, hi = prior.region.lower, prior.region.upper
+        xs, ys = (np.linspace(lo[a], hi[a], prior.masses.shape[a] + 1) for a in range(2))
+        drawn.append(
+            ax.pcolormesh(
+                xs, ys, prior.density.T, cmap=cmap, vmin=0.0, vmax=top, alpha=0.75, zorder=0
+            )
+        )
+    # a swatch for the legend (a mesh has none)
+    drawn += ax.fill([], [], color=drawn[0].cmap(0.6), alpha=0.75, label="prior map (t = 0)")
+    return drawn
+
+
 def density_image(quad: Quadrature, weights: np.ndarray) -> np.ndarray:
     """One step's coverage weights ``(K,)`` as a density on the grid, shape ``(ny, nx)``
     (each weight divided by its node's share of the area; negative weights shown as 0)."""
