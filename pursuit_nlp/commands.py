@@ -83,7 +83,12 @@ def validate(args: argparse.Namespace) -> int:
     cells = " x ".join(map(str, sc.grid.cells))
     size = ", ".join(
         count(k, what)
-        for k, what in ((sc.steps, "step"), (sc.n_pursuers, "pursuer"), (sc.n_targets, "target"))
+        for k, what in (
+            (sc.steps, "step"),
+            (sc.n_pursuers, "pursuer"),
+            (sc.n_targets, "target"),
+            *(((len(sc.maps), "prior map"),) if sc.maps else ()),
+        )
     )
     print(
         f"ok: {args.scenario}: {sc.name}: {sc.dim}-D, {size}, grid {cells} ({sc.grid.rule}), "

@@ -59,7 +59,12 @@ def solve_summary(
     horizon = f", horizon {result.horizon}" if result.strategy == "receding" else ""
     size = ", ".join(
         count(k, what)
-        for k, what in ((sc.n_pursuers, "pursuer"), (sc.n_targets, "target"), (sc.steps, "step"))
+        for k, what in (
+            (sc.n_pursuers, "pursuer"),
+            (sc.n_targets, "target"),
+            *(((len(sc.maps), "prior map"),) if sc.maps else ()),
+            (sc.steps, "step"),
+        )
     )
     H = result.objective
     objective = f"total {result.objective_total:.6g} (per step {np.min(H):.4g} .. {np.max(H):.4g})"
