@@ -14,8 +14,9 @@ from pathlib import Path
 import yaml
 
 from .files import write_file
+from .map_files import MAP_SUFFIXES
 
-__all__ = ["copy_examples", "example_path", "examples", "scenario_path"]
+__all__ = ["copy_examples", "data_files", "example_path", "examples", "scenario_path"]
 
 
 def examples() -> dict[str, str]:
@@ -61,8 +62,17 @@ def scenario_path(given: str | os.PathLike[str]) -> Path:
         return path
 
 
+def data_files() -> list[Path]:
+    """The files the shipped scenarios read beside them (their prior heat maps)."""
+    folder = resources.files("pursuit_nlp").joinpath("scenarios")
+    return sorted(
+        Path(str(entry)) for entry in folder.iterdir() if entry.name.endswith(MAP_SUFFIXES)
+    )
+
+
 def copy_examples(folder: str | os.PathLike[str]) -> list[Path]:
-    """Copy every shipped scenario into ``folder`` (created if missing); returns the files.
+    """Copy every shipped scenario, and the files they read, into ``folder`` (created if
+    missing); returns the files.
 
     Raises
     ------
@@ -71,6 +81,7 @@ def copy_examples(folder: str | os.PathLike[str]) -> list[Path]:
     """
     out = Path(folder)
     targets = [(out / f"{name}.yaml", example_path(name)) for name in examples()]
+    targets += [(out / path.name, path) for path in data_files()]
     for dest, _ in targets:
         if dest.exists():
             raise FileExistsError(17, "exists already", str(dest))

@@ -746,9 +746,13 @@ def test_examples_lists_and_copies_the_shipped_scenarios(tmp_path: Path) -> None
     folder = tmp_path / "mine"
     proc = run("examples", folder)
     assert proc.returncode == 0, proc.stderr
-    assert files_in(folder) == sorted(f"{n}.yaml" for n in names)
-    for n in names:
-        assert (folder / f"{n}.yaml").read_bytes() == (SCENARIOS / f"{n}.yaml").read_bytes()
+    data = sorted(p.name for p in SCENARIOS.iterdir() if p.suffix in (".npy", ".csv", ".png"))
+    assert data, "the heat-map scenario's raster is shipped"
+    assert files_in(folder) == sorted([*(f"{n}.yaml" for n in names), *data])
+    for name in [*(f"{n}.yaml" for n in names), *data]:
+        assert (folder / name).read_bytes() == (SCENARIOS / name).read_bytes()
+    copied = pn.load_scenario(folder / "heat_map.yaml")  # its map is found beside it
+    assert copied.maps == pn.load_scenario(SCENARIOS / "heat_map.yaml").maps
     (folder / "paper_fig4.yaml").write_text("mine")
     proc = run("examples", folder)
     assert proc.returncode == 2 and proc.stderr.startswith("error: ")
@@ -1147,7 +1151,8 @@ def test_the_package_metadata_names_its_licence_and_ships_the_scenarios() -> Non
     shipped = sorted(p.name for p in SCENARIOS.glob("*.yaml"))
     assert shipped
     patterns = project["tool"]["setuptools"]["package-data"]["pursuit_nlp"]
-    for name in shipped:
+    rasters = sorted(p.name for p in SCENARIOS.iterdir() if p.suffix in (".npy", ".csv", ".png"))
+    for name in shipped + rasters:
         assert any(fnmatch.fnmatch(f"scenarios/{name}", p) for p in patterns), (name, patterns)
     installed = importlib.resources.files("pursuit_nlp").joinpath("scenarios")
     assert sorted(p.name for p in installed.iterdir() if p.name.endswith(".yaml")) == shipped
