@@ -172,8 +172,8 @@ def _read_bytes(file: Path, fail: Any) -> bytes:
 def _npy(raw: bytes, fail: Any) -> np.ndarray:
     try:
         a = np.load(io.BytesIO(raw), allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise fail(f"is not a readable .npy array ({_first_line(exc)})") from None
+    except (ValueError, OSError, EOFError):
+        raise fail("is not a readable .npy array") from None
     if isinstance(a, Mapping) or not isinstance(a, np.ndarray):
         raise fail("is not a single .npy array")
     if not (np.issubdtype(a.dtype, np.number) or a.dtype == bool) or np.iscomplexobj(a):
@@ -214,17 +214,12 @@ def _png(raw: bytes, fail: Any) -> np.ndarray:
         with Image.open(io.BytesIO(raw)) as image:
             fmt, mode = image.format, image.mode
             a = np.asarray(image, dtype=float)
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
-        raise fail(f"is not a readable PNG image ({_first_line(exc)})") from None
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
+        raise fail("is not a readable PNG image") from None
     if fmt != "PNG":
         raise fail(f"is not a PNG image (it is {fmt})")
     if mode == "RGB" and np.all(a == a[..., :1]):
         return a[..., 0]  # grey saved as colour: the three channels agree
     if mode not in _GREY_MODES:
-        raise fail(f"is a {mode} image with colour or transparency; a map must be greyscale")
+        raise fail(f"is an image of mode {mode} (colour or transparency); a map must be greyscale")
     return a
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return " ".join(text.splitlines()[0].split()) if text else type(exc).__name__
