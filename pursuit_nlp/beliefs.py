@@ -54,11 +54,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from .exceptions import InvariantError
+from .heat_maps import diffusion_target, map_node_masses
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
 from .scenario import Scenario
 from .sensing import miss_probability, sensing_function, sensing_on_grid
-from .targets import psd_sqrt
+from .targets import map_target_counts, psd_sqrt
 from .transition import TransitionKernel, convolve_stencils, stencil_spectra
 from .values import fingerprint
 from .weights import aggregate_weights
@@ -130,17 +131,27 @@ class BeliefFilter:
         self.R_inv = np.linalg.pinv(self.R)
         cache: dict[str, TransitionKernel] = {}
         self.kernels: list[TransitionKernel] = []
-        for tg in scenario.targets:
+        # the Gaussian targets, then each map's targets (sample_target_trajectories' order)
+        moving = list(scenario.targets)
+        for prior, count in zip(scenario.maps, map_target_counts(scenario), strict=True):
+            moving += [diffusion_target(prior)] * count
+        for tg in moving:
             key = fingerprint(tg.A, tg.B, tg.w_mean, tg.w_cov)  # the kernel does not depend on x0
             if key not in cache:
                 cache[key] = TransitionKernel(tg, self.quad, scenario.region, scenario.grid)
             self.kernels.append(cache[key])
 
     def initial(self) -> Belief:
-        """The beliefs at ``t = 0``: each target's known ``x_0`` (a point mass, deposited on nodes)."""
+        """The beliefs at ``t = 0``: each target's known ``x_0`` (a point mass, deposited on
+        nodes), and for each target of a prior map, the map's node masses."""
         sc = self.scenario
-        x0 = np.array([tg.x0 for tg in sc.targets], dtype=float)
+        x0 = np.array([tg.x0 for tg in sc.targets], dtype=float).reshape(-1, sc.dim)
         masses = gaussian_masses(self.quad, sc.region, x0, np.zeros((sc.n_targets, sc.dim, sc.dim)))
+        rows = [masses]
+        for prior, count in zip(sc.maps, map_target_counts(sc), strict=True):
+            m = map_node_masses(prior, self.quad, sc.region, sc.grid)
+            rows.append(np.broadcast_to(m, (count, m.size)))
+        masses = np.concatenate(rows) if sc.maps else masses
         return Belief(masses, np.maximum(1.0 - masses.sum(axis=1), 0.0))
 
     def _batch(self) -> None:

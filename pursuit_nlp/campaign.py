@@ -43,7 +43,7 @@ MAX_CAMPAIGN_BYTES = 2 * 1024**3
 
 def max_runs(scenario: Scenario) -> int:
     """The most episodes one campaign of ``scenario`` may run (:data:`MAX_CAMPAIGN_BYTES`)."""
-    T1, N, n, m = scenario.steps + 1, scenario.n_targets, scenario.n_pursuers, scenario.dim
+    T1, N, n, m = scenario.steps + 1, scenario.n_tracked, scenario.n_pursuers, scenario.dim
     per_episode = 8 * T1 * (n * m + N * (2 * m + 4)) + 1024  # arrays of an Episode, and its object
     return max(1, MAX_CAMPAIGN_BYTES // per_episode)
 

@@ -47,7 +47,7 @@ def _draw(scenario: Scenario, seed: int, episode: int) -> _Noise:
     """All the randomness of one episode, drawn up front."""
     rng = episode_rng(seed, episode)
     truth = sample_target_trajectories(scenario, 1, rng)[0]
-    T, N, n, m = scenario.steps, scenario.n_targets, scenario.n_pursuers, scenario.dim
+    T, N, n, m = scenario.steps, scenario.n_tracked, scenario.n_pursuers, scenario.dim
     return _Noise(truth, rng.random((T, N, n)), rng.standard_normal((T, N, n, m)))
 
 
@@ -149,7 +149,7 @@ class EpisodeRunner:
         t_start = time.perf_counter()
         sc = self.scenario
         noise = _draw(sc, sc.seed if seed is None else seed, episode)
-        T, N, m = sc.steps, sc.n_targets, sc.dim
+        T, N, m = sc.steps, sc.n_tracked, sc.dim
         flt = self.filter
         belief = flt.initial()
         states = np.empty((T + 1, sc.n_pursuers, sc.dynamics.state_dim))

@@ -17,6 +17,12 @@ transition kernel as a tracked target's belief (:class:`~pursuit_nlp.transition.
 on the grid extended beyond Q (midpoint rule), so that mass may leave Q and come back, as
 a Gaussian target's may; the weights take the masses of the nodes in Q.  A map enters the objective only through the coverage weights
 (:mod:`pursuit_nlp.weights`), as ``expected`` targets of these node masses.
+
+In a simulated episode a map stands for exactly ``expected`` targets (a whole number,
+:func:`~pursuit_nlp.targets.map_target_counts`), independent of each other: each starts at
+a point drawn from the map (a pixel by its mass, then uniformly within it) and moves by its
+own random walk (:func:`~pursuit_nlp.targets.sample_map_trajectories`); the tracking
+filter's initial belief of each is the map's node masses.
 """
 
 from __future__ import annotations

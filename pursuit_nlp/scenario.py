@@ -266,6 +266,13 @@ class Scenario(Value):
         return len(self.targets)
 
     @property
+    def n_tracked(self) -> int:
+        """Number of targets of a simulated episode: the Gaussian targets and each map's
+        ``expected`` (a whole number there, checked by
+        :func:`~pursuit_nlp.targets.map_target_counts`)."""
+        return self.n_targets + sum(round(p.expected) for p in self.maps)
+
+    @property
     def lambdas(self) -> np.ndarray:
         """Sensing decay rates, one per pursuer."""
         return np.array([p.sensing.lam for p in self.pursuers])

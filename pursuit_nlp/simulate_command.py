@@ -14,10 +14,11 @@ from .campaign import max_runs, run_campaign
 from .campaign_files import write_campaign
 from .commands import check_outdir, load_checked
 from .console import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, print_error
-from .exceptions import SolverWarning
+from .exceptions import ScenarioError, SolverWarning
 from .metrics import campaign_metrics, paired_difference
 from .scenario import Scenario
 from .summary import simulate_summary
+from .targets import map_target_counts
 
 __all__ = ["simulate"]
 
@@ -65,6 +66,11 @@ def _simulate_input(args: argparse.Namespace) -> tuple[Scenario, Path] | None:
         return None
     sc = load_checked(args.scenario)
     if sc is None:
+        return None
+    try:
+        map_target_counts(sc)  # an episode draws each map's expected number of targets
+    except ScenarioError as exc:
+        print_error(exc.message, args.scenario, exc.path)
         return None
     if args.runs > max_runs(sc):
         print_error(

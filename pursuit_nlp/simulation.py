@@ -77,7 +77,7 @@ def evaluate(
         )
     seed = scenario.seed if seed is None else seed
     x = sample_target_trajectories(scenario, runs, rng=seed)  # (runs, T+1, N, m)
-    prob = np.empty((runs, T, scenario.n_targets))
+    prob = np.empty((runs, T, scenario.n_tracked))
     for t in range(1, T + 1):
         prob[:, t - 1] = joint_detection_at(
             x[:, t], result.positions[t], scenario.lambdas, scenario.f0s

@@ -13,19 +13,26 @@ i.i.d. and a known ``x_0``.  Its position at step ``t`` is Gaussian (eqs. 14-16)
 ``mu_{t+1} = A mu_t + B mu_w``, ``Sigma_{t+1} = A Sigma_t A^T + B Sigma_w B^T``;
 :func:`lemma2_moments` writes the closed form out, as a reference.
 ``Sigma_t`` may be singular; that is valid.
+
+A prior heat map's targets (``targets.maps``) are realised here too
+(:func:`sample_map_trajectories`); their densities on the grid are
+:mod:`pursuit_nlp.heat_maps`'.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .scenario import Scenario, Target
+from .exceptions import ScenarioError
+from .scenario import PriorMap, Scenario, Target
 
 __all__ = [
     "all_target_moments",
     "lemma2_moments",
+    "map_target_counts",
     "psd_sqrt",
     "reach_moments",
+    "sample_map_trajectories",
     "sample_target_trajectories",
     "target_moments",
 ]
@@ -134,6 +141,14 @@ def sample_target_trajectories(
     Returns
     -------
     ndarray, shape (runs, T + 1, N, m)
+        ``N`` is :attr:`~pursuit_nlp.scenario.Scenario.n_tracked`: the Gaussian targets,
+        then each map's ``expected`` targets (:func:`sample_map_trajectories`), whose draws
+        come after the Gaussian targets' (a scenario without maps draws as it always has).
+
+    Raises
+    ------
+    ScenarioError
+        If a map's ``expected`` is not a whole number (:func:`map_target_counts`).
     """
     gen = (
         rng
@@ -141,7 +156,8 @@ def sample_target_trajectories(
         else np.random.default_rng(scenario.seed if rng is None else rng)
     )
     T, m = scenario.steps, scenario.dim
-    out = np.empty((runs, T + 1, scenario.n_targets, m))
+    counts = map_target_counts(scenario)
+    out = np.empty((runs, T + 1, scenario.n_targets + sum(counts), m))
     for i, tg in enumerate(scenario.targets):
         L = psd_sqrt(tg.w_cov)
         z = gen.standard_normal((runs, T, L.shape[1]))
@@ -152,4 +168,49 @@ def sample_target_trajectories(
         for t in range(T):
             x = x @ tg.A.T + bw[:, t]
             out[:, t + 1, i] = x
+    first = scenario.n_targets
+    for prior, count in zip(scenario.maps, counts, strict=True):
+        out[:, :, first : first + count] = sample_map_trajectories(prior, runs, count, T, gen)
+        first += count
+    return out
+
+
+def map_target_counts(scenario: Scenario) -> tuple[int, ...]:
+    """How many targets each map stands for in a simulated episode: its ``expected``.
+
+    Raises
+    ------
+    ScenarioError
+        For ``targets.maps[j].expected`` when it is not a whole number (a planning run
+        takes any positive number; an episode draws that many targets).
+    """
+    counts = []
+    for j, prior in enumerate(scenario.maps):
+        n = round(prior.expected)
+        if abs(prior.expected - n) > 1e-9 * max(1.0, prior.expected):
+            raise ScenarioError(
+                f"targets.maps[{j}].expected",
+                f"a simulated episode draws this many targets from the map, so it must be a "
+                f"whole number, not {prior.expected:g}",
+            )
+        counts.append(int(n))
+    return tuple(counts)
+
+
+def sample_map_trajectories(
+    prior: PriorMap, runs: int, count: int, steps: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Trajectories of ``count`` targets of one map, ``(runs, steps + 1, count, m)``: starts
+    drawn from the map (a pixel by its mass, a point uniformly within it), then eq. 1 with
+    ``A = I``, ``B = I``, ``w ~ N(0, diffusion_cov)``."""
+    m = prior.region.dim
+    pixel = rng.choice(prior.masses.size, size=runs * count, p=prior.masses.ravel())
+    # unravelled flat: NumPy 2.4 unravels a 2-D array of more than 8192 indices wrongly
+    index = np.stack(np.unravel_index(pixel, prior.masses.shape), axis=-1).reshape(runs, count, m)
+    start = prior.region.lower + (index + rng.random((runs, count, m))) * prior.pixel_width
+    L = psd_sqrt(prior.diffusion_cov)
+    steps_w = rng.standard_normal((runs, steps, count, m)) @ L.T
+    out = np.empty((runs, steps + 1, count, m))
+    out[:, 0] = start
+    out[:, 1:] = start[:, None] + np.cumsum(steps_w, axis=1)
     return out
