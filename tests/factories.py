@@ -280,3 +280,19 @@ def write_text(folder: Path, text: str | bytes, name: str = "case.yaml") -> Path
     else:
         path.write_text(text, encoding="utf-8")
     return path
+
+
+def with_lost_person(expected: float = 2.0, steps: int = 6, **changes: Any) -> dict[str, Any]:
+    """``small_dict`` with the shipped lost-person map (a 6 x 3 raster) laid over
+    [-2, 2] x [-1, 1], standing for ``expected`` targets, diffusing by 0.01 I per step, mixed
+    with the two Gaussian targets."""
+    d = small_dict(steps=steps, **changes)
+    d["targets"]["maps"] = [
+        {
+            "file": str(SCENARIOS / "lost_person.npy"),
+            "region": {"lower": [-2.0, -1.0], "upper": [2.0, 1.0]},
+            "expected": expected,
+            "diffusion_cov": [[0.01, 0.0], [0.0, 0.01]],
+        }
+    ]
+    return d

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from factories import lone_target, small_dict
+from factories import lone_target, small_dict, with_lost_person
 from scipy.signal import convolve2d
 from scipy.stats import multivariate_normal
 
@@ -21,6 +21,7 @@ from pursuit_nlp.beliefs import (
     missed_detection_factor,
     simulate_measurements,
 )
+from pursuit_nlp.heat_maps import map_masses, map_node_masses
 from pursuit_nlp.targets import lemma2_moments
 
 NO_DETECTION = Measurements(np.zeros((1, 1), dtype=bool), np.full((1, 1, 2), np.nan))
@@ -292,3 +293,22 @@ def test_one_kernel_per_distinct_target_dynamics(small: pn.Scenario) -> None:
     assert isinstance(same.kernels[0], TransitionKernel)
     other = BeliefFilter(small)
     assert other.kernels[0] is not other.kernels[1]
+
+
+def test_the_beliefs_of_a_maps_targets_start_as_the_map_and_diffuse_by_its_kernel() -> None:
+    sc = pn.load_scenario(with_lost_person(expected=2.0, steps=3))
+    flt = BeliefFilter(sc)
+    b = flt.initial()
+    assert b.masses.shape == (sc.n_tracked, flt.quad.size) == (4, 256)
+    m0 = map_node_masses(sc.maps[0], flt.quad, sc.region, sc.grid)
+    np.testing.assert_array_equal(b.masses[2], m0)
+    np.testing.assert_array_equal(b.masses[3], m0)
+    assert np.all(b.outside[2:] <= 1e-15)  # all the map's mass lies in Q
+    flt.check(b, flt.means(b))
+    # one step on, the filter's prediction is the map's own diffusion (no mass has come
+    # back into Q yet)
+    prior = flt.predict(b)
+    inner = map_masses(sc, flt.quad, 1)[1, 0]
+    np.testing.assert_allclose(prior.masses[2], inner, rtol=0, atol=1e-15)
+    # and the weights of the beliefs are the open loop's at t = 0 (two targets of the map)
+    np.testing.assert_allclose(flt.weights(b)[None], pn.coverage_weights(sc)[:1], atol=1e-12)

@@ -5,11 +5,14 @@ the same targets (common random numbers)."""
 from __future__ import annotations
 
 import copy
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from factories import small_dict
+import yaml
+from factories import small_dict, with_lost_person
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -174,3 +177,44 @@ def test_the_campaign_refuses_to_write_a_broken_episode(tmp_path: Path) -> None:
         with pytest.raises(InvariantError, match=r"closed episode 1: .*step 2, target 0"):
             write_campaign(tmp_path / "out", [bad], plots=False)
         assert list(tmp_path.iterdir()) == []
+
+
+def test_episodes_of_a_scenario_with_a_prior_map(tmp_path: Path) -> None:
+    """The map's two targets are tracked like the Gaussian ones: their truth drawn from the
+    map, their beliefs started from it (the run checks every belief is a distribution)."""
+    sc = pn.load_scenario(with_lost_person(expected=2.0, steps=5))
+    runner = EpisodeRunner(sc)
+    for mode in ("open", "closed"):
+        e = runner.run(1, mode)
+        assert e.truth.shape == (6, 4, 2) and e.detected.shape == (5, 4)
+        assert np.all(np.isfinite(e.belief_mean[:, 2:]))
+    prior = sc.maps[0]
+    assert np.all((e.truth[0, 2:] >= prior.region.lower) & (e.truth[0, 2:] <= prior.region.upper))
+    campaign = run_campaign(sc, 3, "closed")
+    assert all(not episode_problems(ep, sc.region) for ep in campaign.episodes)
+    write_campaign(tmp_path / "out", [campaign], plots=False)
+    assert len(list((tmp_path / "out" / "episodes").glob("closed_*.csv"))) == 3
+
+
+def test_simulate_refuses_a_map_of_a_fractional_number_of_targets(tmp_path: Path) -> None:
+    (tmp_path / "case.yaml").write_text(yaml.safe_dump(with_lost_person(expected=0.5)))
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pursuit_nlp",
+            "simulate",
+            str(tmp_path / "case.yaml"),
+            "--runs",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == [
+        f"error: {tmp_path / 'case.yaml'}: targets.maps[0].expected: a simulated episode draws "
+        "this many targets from the map, so it must be a whole number, not 0.5"
+    ]

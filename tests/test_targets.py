@@ -5,10 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from factories import skewed_target, small_dict
+from factories import skewed_target, small_dict, with_lost_person
 
 import pursuit_nlp as pn
-from pursuit_nlp.targets import all_target_moments, lemma2_moments, psd_sqrt, reach_moments
+from pursuit_nlp.targets import (
+    all_target_moments,
+    lemma2_moments,
+    psd_sqrt,
+    reach_moments,
+    sample_map_trajectories,
+)
 
 
 def _skewed_scenario() -> pn.Scenario:
@@ -117,3 +123,44 @@ def test_trajectories_are_seeded(small: pn.Scenario) -> None:
     np.testing.assert_array_equal(
         a[:, 0], np.broadcast_to([tg.x0 for tg in small.targets], (5, 2, 2))
     )
+
+
+# ---------------------------------------------------------------------------
+# The targets of prior heat maps
+
+
+def test_a_maps_targets_start_as_the_map_says_and_walk_by_its_diffusion() -> None:
+    sc = pn.load_scenario(with_lost_person(expected=1.0, steps=3))
+    prior = sc.maps[0]
+    runs = 200_000
+    x = sample_map_trajectories(prior, runs, 1, 3, np.random.default_rng(5))[:, :, 0]
+    assert x.shape == (runs, 4, 2)
+    # the starts' pixels are drawn by the map's masses (within five standard errors)
+    index = np.floor((x[:, 0] - prior.region.lower) / prior.pixel_width).astype(int)
+    counts = np.zeros(prior.masses.shape)
+    np.add.at(counts, (index[:, 0], index[:, 1]), 1.0)
+    block = counts.reshape(12, 10, 6, 10).sum(axis=(1, 3)) / runs  # blocks of 10 x 10 pixels
+    p = prior.masses.reshape(12, 10, 6, 10).sum(axis=(1, 3))
+    assert np.all(np.abs(block - p) <= 5 * np.sqrt(p * (1 - p) / runs) + 1e-12)
+    assert np.all(counts[prior.masses == 0] == 0)  # never in the lake
+    # the walk: independent N(0, D) increments
+    steps = np.diff(x, axis=1).reshape(-1, 2)
+    np.testing.assert_allclose(steps.mean(axis=0), 0.0, atol=5 * 0.1 / np.sqrt(steps.shape[0]))
+    np.testing.assert_allclose(np.cov(steps.T), prior.diffusion_cov, rtol=0.02, atol=2e-4)
+
+
+def test_the_gaussian_targets_draw_as_they_did_without_maps() -> None:
+    plain = pn.load_scenario(small_dict(steps=6))
+    mixed = pn.load_scenario(with_lost_person(expected=2.0, steps=6))
+    a = pn.sample_target_trajectories(plain, 5, rng=3)
+    b = pn.sample_target_trajectories(mixed, 5, rng=3)
+    assert b.shape == (5, 7, plain.n_targets + 2, 2) and mixed.n_tracked == 4
+    np.testing.assert_array_equal(b[:, :, : plain.n_targets], a)
+
+
+def test_an_episode_needs_a_whole_number_of_targets_per_map() -> None:
+    sc = pn.load_scenario(with_lost_person(expected=1.5))
+    with pytest.raises(
+        pn.ScenarioError, match=r"^targets\.maps\[0\]\.expected: a simulated episode"
+    ):
+        pn.sample_target_trajectories(sc, 1)
