@@ -158,8 +158,8 @@ def test_a_sampled_gaussian_map_agrees_with_its_target_to_order_h_squared(tmp_pa
     """The target at step 1 is ``N(x0, D)``: the map of that density at ``t = 0`` gives the
     same weights and objective up to the grid's discretisation, O(h^2): a map's masses are
     the cells' integrals, each at its node (short of the cell's own spread, ``h^2 / 12`` of
-    variance per axis), where a Gaussian's node masses keep its variance.  Measured: the
-    objective differs by 0.046 h^2, the weights by 0.32 h^2 (in sum of absolute values)."""
+    variance per axis), where a Gaussian's node masses keep its variance (the constants are
+    measured by ``python -m benchmarks.heat_maps``)."""
     mean, D = np.array([0.3, -0.2]), np.array([[0.3, 0.1], [0.1, 0.2]])
     pos, lams, f0s = np.array([[0.0, 0.0], [1.0, -0.5]]), np.array([1.0, 1.0]), np.ones(2)
     errors = []
@@ -182,10 +182,10 @@ def test_a_diffused_map_follows_the_gaussian_target_out_of_q_and_back(tmp_path: 
     """Sampled from the target's density at step 2 and diffused by the target's noise, the
     map at ``t`` is the target at ``t + 2``: its mass in Q is the Gaussian's, though 7% of
     it is beyond the face at x = 2 by then (diffused on Q alone, mass that left would be
-    lost, and none would come back).  Measured on 32 and 64 cells: mass within 9e-5 of the
-    box probability (the raster over Q leaves out what lies beyond at step 2), objective
-    within 0.07 h^2 (near the face, the two are different but equally valid node masses:
-    a Gaussian's keep its moments there, a map's are the cells' integrals)."""
+    lost, and none would come back).  On 32 and 64 cells: the mass within 1.5e-4 of the box
+    probability (the raster over Q leaves out what lies beyond at step 2), the objective
+    within 0.1 h^2 (near the face, the two are different but equally valid node masses: a
+    Gaussian's keep its moments there, a map's are the cells' integrals)."""
     D = np.array([[0.04, 0.01], [0.01, 0.03]])
     mean = np.array([1.0, 0.0])
     pos, lams, f0s = np.array([[1.5, 0.0], [1.9, 0.5]]), np.array([1.0, 1.0]), np.ones(2)
