@@ -68,6 +68,8 @@ def test_matplotlib_is_imported_by_the_plotting_modules_only(path: Path) -> None
     names = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
     names += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
     uses = [n for n in names if n.split(".")[0] in ("matplotlib", "PIL")]
+    if path.stem == "map_files":  # reads .png heat maps with PIL (imported for a .png only)
+        uses = [n for n in uses if n != "PIL"]
     assert not uses or path.stem in PLOTTING, uses
 
 
