@@ -32,6 +32,7 @@ import numpy as np
 
 from .exceptions import ScenarioError
 from .fields import join, kind, mapping, number, psd, show, vector
+from .limits import MAX_TARGETS
 from .scenario import PriorMap, Region
 from .values import frozen_array
 
@@ -59,8 +60,11 @@ def _prior_map(data: Any, path: str, region: Region, base: Path) -> PriorMap:
     m = region.dim
     box = _map_region(data["region"], join(path, "region"), region)
     expected = number(data["expected"], join(path, "expected"))
-    if not expected > 0:
-        raise ScenarioError(join(path, "expected"), f"must be greater than 0, not {expected:g}")
+    if not 0 < expected <= MAX_TARGETS:
+        raise ScenarioError(
+            join(path, "expected"),
+            f"must be greater than 0 and at most {MAX_TARGETS:,} (targets), not {expected:g}",
+        )
     if "diffusion_cov" in data:
         D = psd(data["diffusion_cov"], join(path, "diffusion_cov"), m, "the region's dimension")
     else:
@@ -94,7 +98,10 @@ def _map_region(data: Any, path: str, region: Region) -> Region:
             f"does not fit in the scenario's region: along axis {a} it covers "
             f"[{lower[a]:g}, {upper[a]:g}], the region [{region.lower[a]:g}, {region.upper[a]:g}]",
         )
-    return Region(lower, upper)
+    # within the slack, on Q's faces: a map's mass lies in Q exactly
+    return Region(
+        frozen_array(np.maximum(lower, region.lower)), frozen_array(np.minimum(upper, region.upper))
+    )
 
 
 def read_raster(file: Path, path: str, dim: int, name: str | None = None) -> np.ndarray:

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from factories import ROOT, small_dict
+from factories import ROOT, one_dimensional, small_dict
 from PIL import Image
 from references import fails
 
@@ -191,7 +191,11 @@ def test_a_bad_image_pixel_is_named_by_row_and_column(tmp_path: Path) -> None:
             {"lower": [-1], "upper": [1, 1]},
             "targets.maps[0].region.lower: must have length 2 (the region's dimension), not 1",
         ),
-        ("expected", 0, "targets.maps[0].expected: must be greater than 0, not 0"),
+        (
+            "expected",
+            0,
+            "targets.maps[0].expected: must be greater than 0 and at most 100,000 (targets), not 0",
+        ),
         (
             "expected",
             "1",
@@ -242,3 +246,29 @@ def test_the_command_line_prints_a_bad_map_in_one_line_and_exits_2(tmp_path: Pat
             "error: case.yaml: targets.maps[0].file: 'm.npy': has negative values "
             "(-1, first at index [0, 0])"
         ]
+
+
+def test_a_map_a_rounding_beyond_the_region_lies_on_its_face(tmp_path: Path) -> None:
+    np.save(tmp_path / "m.npy", np.ones((4, 3)))
+    d = with_map(tmp_path, "m.npy", region={"lower": [-2 - 1e-12, -1], "upper": [2, 2 + 1e-12]})
+    sc = pn.load_scenario(d)
+    np.testing.assert_array_equal(sc.maps[0].region.lower, [-2, -1])
+    np.testing.assert_array_equal(sc.maps[0].region.upper, [2, 2])
+    assert abs(pn.coverage_weights(sc)[0].sum() - 1.0) <= 1e-12
+
+
+def test_a_one_dimensional_map(tmp_path: Path) -> None:
+    np.save(tmp_path / "m.npy", np.array([0.0, 1.0, 3.0, 0.0]))
+    d = one_dimensional()
+    d["targets"]["maps"] = [
+        {"file": "m.npy", "region": {"lower": [-1.0], "upper": [1.0]}, "expected": 1.0}
+    ]
+    sc = pn.load_scenario(d)
+    W = pn.coverage_weights(sc)
+    assert W.min() >= 0 and abs(W[0].sum() - (1.0 + sc.n_targets)) <= 1e-9
+    np.testing.assert_allclose(sc.maps[0].masses, [0.0, 0.25, 0.75, 0.0])
+    write_csv(tmp_path / "m.csv", np.ones((2, 2)))
+    d["targets"]["maps"][0]["file"] = "m.csv"
+    fails(
+        d, "targets.maps[0].file: 'm.csv': a .csv map is 2-D, the region is 1-D (use an .npy array)"
+    )
