@@ -37,6 +37,7 @@ from .transition import TransitionKernel
 from .values import frozen_array
 
 __all__ = [
+    "diffused_masses",
     "diffusion_target",
     "element_edges",
     "element_fractions",
@@ -96,7 +97,17 @@ def diffusion_target(prior: PriorMap) -> Target:
 
 def map_masses(scenario: Scenario, quad: Quadrature, last: int | None = None) -> np.ndarray:
     """Node masses of every map at ``t = 0 .. last`` (default: the scenario's steps), shape
-    ``(last + 1, M, K)``: the map at ``t = 0``, then one step of its diffusion after another.
+    ``(last + 1, M, K)`` (:func:`diffused_masses` of each map)."""
+    last = scenario.steps if last is None else int(last)
+    out = np.empty((last + 1, len(scenario.maps), quad.size))
+    for j, prior in enumerate(scenario.maps):
+        out[:, j] = diffused_masses(scenario, prior, quad, last)
+    return out
+
+
+def diffused_masses(scenario: Scenario, prior: PriorMap, quad: Quadrature, last: int) -> np.ndarray:
+    """Node masses of one map of ``scenario`` at ``t = 0 .. last``, shape ``(last + 1, K)``:
+    the map at ``t = 0``, then one step of its diffusion after another.
 
     The map's targets move freely, as Gaussian targets do (eq. 1 knows no region): mass
     that leaves Q may come back.  So on the midpoint lattice the diffusion runs on the grid
@@ -106,22 +117,20 @@ def map_masses(scenario: Scenario, quad: Quadrature, last: int | None = None) ->
     sparse matrix whose cost grows with the square of the nodes, and the diffusion stays
     on Q's own grid: mass that leaves Q is dropped there (as the tracking filter drops it).
     """
-    last = scenario.steps if last is None else int(last)
-    out = np.empty((last + 1, len(scenario.maps), quad.size))
-    for j, prior in enumerate(scenario.maps):
-        if last == 0 or not np.any(prior.diffusion_cov != 0.0):
-            out[:, j] = map_node_masses(prior, quad, scenario.region, scenario.grid)
-            continue
-        pad = scenario.grid.rule == "midpoint"
-        big, crop = _padded(scenario, prior.diffusion_cov, last if pad else 0)
-        bquad = integration_grid(big.region, big.grid)
-        masses = map_node_masses(prior, bquad, big.region, big.grid)
-        kernel = TransitionKernel(diffusion_target(prior), bquad, big.region, big.grid)
-        out[0, j] = masses.reshape(bquad.shape)[crop].ravel()
-        for t in range(1, last + 1):
-            # a convolution of nonnegative masses dips below zero only by the FFT's round-off
-            masses = np.maximum(kernel.predict(masses), 0.0)
-            out[t, j] = masses.reshape(bquad.shape)[crop].ravel()
+    if last == 0 or not np.any(prior.diffusion_cov != 0.0):
+        m0 = map_node_masses(prior, quad, scenario.region, scenario.grid)
+        return np.broadcast_to(m0, (last + 1, quad.size)).copy()
+    pad = scenario.grid.rule == "midpoint"
+    big, crop = _padded(scenario, prior.diffusion_cov, last if pad else 0)
+    bquad = integration_grid(big.region, big.grid)
+    masses = map_node_masses(prior, bquad, big.region, big.grid)
+    kernel = TransitionKernel(diffusion_target(prior), bquad, big.region, big.grid)
+    out = np.empty((last + 1, quad.size))
+    out[0] = masses.reshape(bquad.shape)[crop].ravel()
+    for t in range(1, last + 1):
+        # a convolution of nonnegative masses dips below zero only by the FFT's round-off
+        masses = np.maximum(kernel.predict(masses), 0.0)
+        out[t] = masses.reshape(bquad.shape)[crop].ravel()
     return out
 
 

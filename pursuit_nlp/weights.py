@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .exceptions import InvariantError
-from .heat_maps import map_masses
+from .heat_maps import diffused_masses
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
 from .scenario import Scenario
@@ -56,7 +56,7 @@ def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:
     """Coverage weights ``W_{t,k}`` of one step ``t``, shape ``(K,)``."""
     means, covs = target_moments(scenario, t)
     W = _folded(scenario, quad, means[None], covs[None])
-    return _with_maps(scenario, W, map_masses(scenario, quad, t)[t : t + 1])[0]
+    return _with_maps(scenario, quad, W, t)[0]
 
 
 def coverage_weights(
@@ -67,20 +67,24 @@ def coverage_weights(
     quad = quad or integration_grid(scenario.region, scenario.grid)
     means, covs = all_target_moments(scenario)  # (T+1, N, m), (T+1, N, m, m)
     W = _folded(scenario, quad, means, covs, block)
-    return _with_maps(scenario, W, map_masses(scenario, quad)) if scenario.maps else W
+    return _with_maps(scenario, quad, W, 0)
 
 
-def _with_maps(scenario: Scenario, weights: np.ndarray, masses: np.ndarray) -> np.ndarray:
-    """The weights ``(S, K)`` of the Gaussian targets with the maps' node masses
-    ``(S, M, K)`` folded in, each map standing for its ``expected`` targets."""
+def _with_maps(scenario: Scenario, quad: Quadrature, weights: np.ndarray, first: int) -> np.ndarray:
+    """The weights ``(S, K)`` of steps ``first ..`` of the Gaussian targets with the maps
+    folded in, one map at a time, each standing for its ``expected`` targets."""
     if not scenario.maps:
         return weights
-    expected = np.array([p.expected for p in scenario.maps])[None, :, None]
-    if scenario.aggregate == "sum":
-        return weights + np.sum(expected * masses, axis=1)
-    _check_union(masses)
-    misses = np.prod(np.power(1.0 - masses, expected), axis=1)
-    return 1.0 - (1.0 - weights) * misses
+    last = first + weights.shape[0] - 1
+    misses = 1.0 - weights
+    for prior in scenario.maps:
+        masses = diffused_masses(scenario, prior, quad, last)[first:]
+        if scenario.aggregate == "sum":
+            weights = weights + prior.expected * masses
+        else:
+            _check_union(masses)
+            misses = misses * np.power(1.0 - masses, prior.expected)
+    return weights if scenario.aggregate == "sum" else 1.0 - misses
 
 
 def _folded(

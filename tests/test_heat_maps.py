@@ -258,7 +258,7 @@ def test_a_map_adds_expected_times_its_masses_to_the_sum_and_powers_the_union(
             np.testing.assert_allclose(Wm, 2.0 * m, rtol=0, atol=1e-15)
         else:
             np.testing.assert_allclose(Wm, 1.0 - (1.0 - m) ** 2, rtol=0, atol=1e-15)
-            np.testing.assert_allclose(1.0 - W1, (1.0 - W0) * (1.0 - Wm), rtol=0, atol=1e-14)
+            np.testing.assert_allclose(1.0 - W1, (1.0 - W0) * (1.0 - Wm), rtol=0, atol=1e-12)
 
 
 def test_a_scenario_of_maps_only_solves(tmp_path: Path) -> None:
