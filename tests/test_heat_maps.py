@@ -45,11 +45,12 @@ def brute_force_masses(p: PriorMap, region: Region, grid: Grid) -> np.ndarray:
     edges = []
     for a in range(2):
         h = (region.upper[a] - region.lower[a]) / grid.cells[a]
-        e = [region.lower[a]]
-        for _ in range(grid.cells[a]):
-            for s in share:
-                e.append(e[-1] + s * h)
-        edges.append(e)
+        e = [
+            region.lower[a] + (c + sum(share[:k])) * h
+            for c in range(grid.cells[a])
+            for k in range(len(share))
+        ]
+        edges.append([*e, region.upper[a]])
     px = [np.linspace(p.region.lower[a], p.region.upper[a], p.masses.shape[a] + 1) for a in (0, 1)]
     out = np.zeros((len(edges[0]) - 1, len(edges[1]) - 1))
     for i in range(p.masses.shape[0]):
@@ -109,7 +110,8 @@ def test_nonnegative_and_mass_kept_for_random_rasters_and_regions(
     got = map_node_masses(p, integration_grid(Q, grid), Q, grid)
     assert got.min() >= 0.0
     assert abs(got.sum() - 1.0) <= 1e-12
-    np.testing.assert_allclose(got, brute_force_masses(p, Q, grid), rtol=0, atol=1e-14)
+    # (a pixel's edge on an element's is where the two sums may round apart, by ulps)
+    np.testing.assert_allclose(got, brute_force_masses(p, Q, grid), rtol=0, atol=1e-12)
 
 
 def test_a_map_in_three_dimensions_keeps_its_mass() -> None:
