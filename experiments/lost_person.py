@@ -4,7 +4,7 @@ Writes ``pursuit_nlp/scenarios/lost_person.npy``: a 120 x 60 raster over the 6 x
 rectangle ``[0, 6] x [0, 3]`` (pixels of 0.05), in the package's ``.npy`` axis order
 (``a[i, j]`` is the pixel ``i``-th along x, ``j``-th along y, index 0 at the lower
 bound).  The prior follows the usual shape of lost-person statistics: the distance from
-the last known point (a trailhead at ``(1.0, 2.3)``) has a mode about 1.2 away and a
+the last known point (a trailhead at ``(1.0, 2.3)``) has a mode 0.6 away and a
 long tail; people drift to linear features, so a trail to the south-east and a stream
 along the valley floor carry extra mass; a lake holds none.  The numbers are a plausible
 illustration, not fitted to data.
