@@ -454,3 +454,33 @@ def test_a_non_square_region_gives_panels_of_its_shape_and_a_close_colour_bar(sh
     assert mesh.colorbar is not None
     gap = mesh.colorbar.ax.get_position().x0 - ax.get_position().x1
     assert 0 <= gap < 0.05, gap
+
+
+def test_the_snapshots_draw_the_prior_map_under_the_fleet(tmp_path: Path) -> None:
+    """The map as the file holds it: one mesh over the map's region with the raster's
+    pixels (expected targets per unit area), behind everything else, and a legend entry;
+    a scenario of maps only has no stars."""
+    raster = np.arange(12.0).reshape(4, 3)
+    np.save(tmp_path / "m.npy", raster)
+    d = tiny()
+    d["targets"] = {
+        "maps": [
+            {
+                "file": str(tmp_path / "m.npy"),
+                "region": {"lower": [-1.0, -2.0], "upper": [2.0, 1.0]},
+                "expected": 2.0,
+            }
+        ]
+    }
+    sc = pn.load_scenario(d)
+    res = pn.solve(sc)
+    ax = plots.plot_snapshot(res, sc, TINY_STEPS)
+    (mesh,) = [c for c in ax.collections if isinstance(c, QuadMesh)]
+    density = 2.0 * raster / raster.sum() / (0.75 * 1.0)  # pixels of 0.75 x 1
+    np.testing.assert_allclose(np.asarray(mesh.get_array()).reshape(3, 4), density.T)
+    assert mesh.get_zorder() == 0
+    labels = ax.get_legend_handles_labels()[1]
+    assert "prior map (t = 0)" in labels and "target means" not in labels
+    (tmp_path / "out").mkdir()
+    path = plots.save_figures(res, sc, tmp_path / "out")[0]
+    assert path.name == "trajectories.png" and Image.open(path).size[0] > 0
