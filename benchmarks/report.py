@@ -482,6 +482,7 @@ python -m benchmarks swarm                  # 10-300 pursuers on 100^2-1000^2 ce
 python -m benchmarks report                 # rewrite this README from results/*.json
 python -m benchmarks.solver_floor           # fixed cost of an IPOPT / sqpmethod iteration; the GIL
 python -m benchmarks.accuracy               # coverage weights against fine references; cost of more accuracy
+python -m benchmarks.heat_maps              # prior heat maps against exact and Gaussian references; cost
 python -m benchmarks targets --repeats 3 --out /tmp/bench   # fewer repeats, elsewhere
 ```
 
