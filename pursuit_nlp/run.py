@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import platform
 import time
 import warnings
@@ -24,7 +25,12 @@ __all__ = ["solve", "versions"]
 
 
 def versions() -> dict[str, str]:
-    """Versions of the software that produced a result."""
+    """Versions of the software that produced a result (a copy: the result may keep it)."""
+    return dict(_versions())
+
+
+@functools.cache  # the installed packages do not change while the process runs
+def _versions() -> dict[str, str]:
     return {
         "pursuit_nlp": __version__,
         "casadi": str(getattr(ca, "__version__", "?")),
