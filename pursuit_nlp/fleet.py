@@ -18,6 +18,7 @@ from .fields import kind, mapping, matrix, number, vector
 from .scenario import Pursuer, PursuerDynamics, Scenario, Sensing
 from .starts import check_safe_start
 from .values import frozen_array
+from .zones import signed_distance
 
 __all__ = ["check_start", "pursuers_section"]
 
@@ -127,7 +128,7 @@ def pursuers_section(
 
 
 def check_start(sc: Scenario) -> None:
-    """Initial positions must lie in Q and keep the collision radius (a planned
+    """Initial positions must lie in Q, keep out of its zones and keep the collision radius (a planned
     trajectory could not otherwise satisfy the constraints from the start); a fleet with
     inertia must also be able to brake to rest from its starts without breaking them."""
     with np.errstate(
@@ -140,6 +141,20 @@ def check_start(sc: Scenario) -> None:
             raise ScenarioError(
                 f"pursuers.list[{i}].s0", f"starts outside the region (position {shown})"
             )
+    for i, p in enumerate(pos):
+        for k, zone in enumerate(sc.region.keep_out):
+            gap = float(signed_distance(zone, p))
+            if gap < zone.margin - 1e-12:
+                shown = ", ".join(f"{x:g}" for x in p)
+                where = (
+                    "inside"
+                    if gap <= 0
+                    else f"{gap:.3g} from (closer than its margin {zone.margin:g})"
+                )
+                raise ScenarioError(
+                    f"pursuers.list[{i}].s0",
+                    f"starts {where} region.keep_out[{k}] (position {shown})",
+                )
     r = sc.collision_radius
     for i in range(len(pos)):
         for j in range(i):

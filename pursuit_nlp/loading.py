@@ -33,6 +33,7 @@ from .fields import (
     vector,
 )
 from .fleet import check_start, pursuers_section
+from .keep_out import keep_out_section
 from .limits import MAX_STEPS, check_limits
 from .planner_options import check_options
 from .reading import read_yaml
@@ -168,7 +169,7 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
 
 
 def _region(data: Any) -> Region:
-    data = mapping(data, "region", ("lower", "upper"), ())
+    data = mapping(data, "region", ("lower", "upper"), ("keep_out",))
     lower = vector(data["lower"], "region.lower")
     if lower.size > 3:
         raise ScenarioError("region.lower", f"the region has dimension 1, 2 or 3, not {lower.size}")
@@ -179,7 +180,7 @@ def _region(data: Any) -> Region:
         raise ScenarioError(
             f"region.upper[{i}]", f"must exceed region.lower[{i}] ({upper[i]:g} <= {lower[i]:g})"
         )
-    return Region(lower, upper)
+    return Region(lower, upper, keep_out_section(data.get("keep_out"), lower.size))
 
 
 def _grid(data: Any, m: int, steps: int) -> Grid:

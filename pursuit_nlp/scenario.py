@@ -28,7 +28,9 @@ __all__ = [
     "RULES",
     "SOLVERS",
     "STRATEGIES",
+    "ZONE_SHAPES",
     "Grid",
+    "KeepOut",
     "Planner",
     "Pursuer",
     "PursuerDynamics",
@@ -54,12 +56,35 @@ MAX_GRID_BYTES = 2 * 1024**3
 DEFAULT_MEASUREMENT_VAR = 0.01
 
 
+#: The shapes a keep-out zone may have.
+ZONE_SHAPES = ("disc", "box", "polygon")
+
+
+@dataclass(frozen=True, eq=False)
+class KeepOut(Value):
+    """A convex zone no pursuer position may enter, nor come within ``margin`` of.
+
+    ``points``: a disc's (ball's) centre ``(1, m)``, a box's lower and upper corners
+    ``(2, m)``, or a polygon's vertices counter-clockwise ``(k, 2)``; ``radius``: a disc's.
+    ``blocks_view``: the grid's nodes inside count for no coverage.  The geometry is in
+    :mod:`pursuit_nlp.zones`.
+    """
+
+    shape: str
+    points: np.ndarray
+    radius: float = 0.0
+    margin: float = 0.0
+    blocks_view: bool = False
+
+
 @dataclass(frozen=True, eq=False)
 class Region(Value):
-    """The box ``Q = [lower, upper]`` of dimension ``m`` (1, 2 or 3)."""
+    """The box ``Q = [lower, upper]`` of dimension ``m`` (1, 2 or 3), and the zones inside
+    it that pursuers keep out of."""
 
     lower: np.ndarray
     upper: np.ndarray
+    keep_out: tuple[KeepOut, ...] = ()
 
     @property
     def dim(self) -> int:

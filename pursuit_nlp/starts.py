@@ -234,5 +234,12 @@ def check_safe_start(sc: Scenario) -> None:
     safety = analyse(sc.dynamics, sc.region)
     if safety.problem is not None:
         raise ScenarioError("pursuers.dynamics.A", safety.problem)
+    if safety.steps > 0 and sc.region.keep_out:
+        # the braking plans and certificates know Q and the other pursuers, not the zones
+        raise ScenarioError(
+            "region.keep_out",
+            "is not supported for pursuers with inertia (a model that cannot hold every "
+            "state still): use a single integrator with 0 in [u_lower, u_upper], or no zones",
+        )
     if safety.steps > 0:
         initial_plan(sc, sc.initial_states)

@@ -234,7 +234,7 @@ def test_file_round_trip(tmp_path: Path) -> None:
         ),
         (
             "region.lowr",
-            "region.lowr: unknown key (did you mean 'lower'? valid keys: lower, upper)",
+            "region.lowr: unknown key (did you mean 'lower'? valid keys: keep_out, lower, upper)",
         ),
         ("grid.rules", "grid.rules: unknown key (did you mean 'rule'? valid keys: cells, rule)"),
         ("targets.dynamics.C", "targets.dynamics.C: unknown key (valid keys: A, B)"),
