@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from .scenario import Scenario
+from .zones import clearance_violation
 
 __all__ = ["TOL", "pairs", "step_violation", "trajectory_violations"]
 
@@ -35,11 +36,13 @@ def step_violation(
     -------
     dict
         ``dynamics``, ``input``, ``region`` and ``collision``: the largest violation of
-        each (0 when satisfied); collision in distance units.
+        each (0 when satisfied); collision in distance units; and ``keep_out`` when the
+        region has zones: how far a position comes inside a zone grown by its margin.
     """
     dyn = scenario.dynamics
+    zones = scenario.region.keep_out
     if not (np.isfinite(s).all() and np.isfinite(u).all()):
-        return dict.fromkeys(("dynamics", "input", "region", "collision"), float("inf"))
+        return dict.fromkeys(_names(scenario), float("inf"))
     p = s @ dyn.C.T
     lo, hi = scenario.region.lower, scenario.region.upper
     out = {
@@ -48,6 +51,8 @@ def step_violation(
         "region": float(np.maximum(lo - p, p - hi).max(initial=0.0)),
         "collision": 0.0,
     }
+    if zones:
+        out["keep_out"] = clearance_violation(zones, p)
     r = scenario.collision_radius
     n = p.shape[0]
     if r > 0 and n > 1:
@@ -55,6 +60,12 @@ def step_violation(
         gaps = p[i] - p[j]
         out["collision"] = max(r - math.sqrt(float((gaps * gaps).sum(axis=1).min())), 0.0)
     return out
+
+
+def _names(scenario: Scenario) -> tuple[str, ...]:
+    """The constraints :func:`step_violation` checks for a scenario."""
+    zones = ("keep_out",) if scenario.region.keep_out else ()
+    return ("dynamics", "input", "region", "collision", *zones)
 
 
 @functools.lru_cache(maxsize=16)
@@ -71,7 +82,7 @@ def trajectory_violations(
     ``states`` has shape ``(T+1, n, d)`` (row 0 the initial states), ``controls``
     ``(T, n, r)``.  The initial states must equal the scenario's.
     """
-    worst = {"dynamics": 0.0, "input": 0.0, "region": 0.0, "collision": 0.0}
+    worst = dict.fromkeys(_names(scenario), 0.0)
     worst["initial"] = float(np.max(np.abs(states[0] - scenario.initial_states)))
     for t in range(controls.shape[0]):
         v = step_violation(scenario, states[t], states[t + 1], controls[t])
