@@ -5,7 +5,8 @@ A step is applied only if it satisfies every constraint of P1 (checked in NumPy 
 :meth:`Fallbacks.step` takes the first feasible of the candidates it is offered (the
 solver's iterate, the previous plan's next step), else holding still (the coasting
 input), else the closest feasible step to where the solver wanted to go (a small repair
-NLP with the same constraints).  The name of what was applied is recorded in the result.
+NLP with the same constraints; keep-out zones by the half-planes of
+:mod:`pursuit_nlp.zones` made where the pursuers are).  The name of what was applied is recorded in the result.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 
 from .constraints import TOL, step_violation
 from .scenario import Scenario
+from .zones import half_planes
 
 __all__ = ["Fallbacks"]
 
@@ -36,9 +38,11 @@ class Fallbacks:
         sc = self.scenario
         dyn = sc.dynamics
         n, d, r, m = sc.n_pursuers, dyn.state_dim, dyn.input_dim, sc.dim
+        z = len(sc.region.keep_out)
         u = ca.MX.sym("u", n * r)
         sp = ca.MX.sym("sp", n * d)
         tgt = ca.MX.sym("tgt", n * m)
+        zone_a, zone_b = ca.MX.sym("zone_a", m, n * z), ca.MX.sym("zone_b", n * z)
         A, B, C = ca.DM(dyn.A), ca.DM(dyn.B), ca.DM(dyn.C)
         s = [
             ca.mtimes(A, sp[i * d : (i + 1) * d]) + ca.mtimes(B, u[i * r : (i + 1) * r])
@@ -49,7 +53,12 @@ class Fallbacks:
             u
         )
         g = pos + [ca.sumsqr(pos[i] - pos[j]) for i in range(n) for j in range(i + 1, n)]
-        nlp = {"x": u, "p": ca.vertcat(sp, tgt), "f": f, "g": ca.vertcat(*g)}
+        g += [
+            ca.mtimes(zone_a[:, i * z : (i + 1) * z].T, pos[i]) - zone_b[i * z : (i + 1) * z]
+            for i in range(n if z else 0)
+        ]
+        p = ca.vertcat(sp, tgt, ca.vec(zone_a), zone_b)
+        nlp = {"x": u, "p": p, "f": f, "g": ca.vertcat(*g)}
         opts = {
             "print_time": False,
             "ipopt.print_level": 0,
@@ -68,12 +77,19 @@ class Fallbacks:
         if self._nlp is None:
             self._nlp = self._repair_nlp()
         npairs = n * (n - 1) // 2
-        lbg = np.concatenate([np.tile(sc.region.lower, n), np.full(npairs, sc.collision_radius**2)])
-        ubg = np.concatenate([np.tile(sc.region.upper, n), np.full(npairs, np.inf)])
+        zones = sc.region.keep_out
+        rows = n * len(zones)
+        lbg = np.concatenate(
+            [np.tile(sc.region.lower, n), np.full(npairs, sc.collision_radius**2), np.zeros(rows)]
+        )
+        ubg = np.concatenate(
+            [np.tile(sc.region.upper, n), np.full(npairs, np.inf), np.full(rows, np.inf)]
+        )
         lbx, ubx = np.tile(dyn.u_lower, n), np.tile(dyn.u_upper, n)
+        a, b = half_planes(zones, s_prev @ dyn.C.T)  # where the pursuers are: they keep out
         sol = self._nlp(
             x0=np.clip(0.0, lbx, ubx),
-            p=np.concatenate([s_prev.ravel(), target.ravel()]),
+            p=np.concatenate([s_prev.ravel(), target.ravel(), a.ravel(), b.ravel()]),
             lbx=lbx,
             ubx=ubx,
             lbg=lbg,

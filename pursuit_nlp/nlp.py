@@ -3,8 +3,10 @@
 Over a window of ``L`` steps the decision variables are every pursuer's states and
 inputs; the constraints are the dynamics ``s_{t+1} = A s_t + B u_t`` with
 ``u in [u_lower, u_upper]`` (the one-step reach set of eq. 5), positions ``C s`` inside
-Q, and ``||p_i - p_j||^2 >= r_min^2`` for every pair and step.  The objective is
-``-sum_t H_t(C s_t)`` (eq. 13).
+Q, ``||p_i - p_j||^2 >= r_min^2`` for every pair and step and, when the region has
+keep-out zones, one row ``a . p_i >= b`` per pursuer, step and zone whose coefficients are
+parameters, made before each solve from its start (:mod:`pursuit_nlp.zones`).  The
+objective is ``-sum_t H_t(C s_t)`` (eq. 13).
 
 The current states, the coverage weights of the window, the sensing constants and the
 warm start change from solve to solve as parameters and initial guesses, never by
@@ -32,6 +34,7 @@ from .objective import CoverageObjective
 from .scenario import Planner, Scenario
 from .solver_options import IPOPT_WARM_START, option_error, solver_defaults
 from .values import thaw
+from .zones import half_planes, references
 
 __all__ = ["StepRecord", "WindowProblem", "WindowSolution"]
 
@@ -123,6 +126,7 @@ class WindowProblem:
             scenario.dim,
         )
         self.identity_position = self.d == self.m and np.array_equal(dyn.C, np.eye(self.m))
+        self.zones = scenario.region.keep_out
         n = self.n
         self.pairs = [(i, j) for i in range(n) for j in range(i + 1, n)] if self.radius > 0 else []
         self._nx_states = length * n * self.d
@@ -157,12 +161,14 @@ class WindowProblem:
         s_prev = ca.MX.sym("s_prev", n * d)
         W = ca.MX.sym("W", objective.quad.size, L)
         lam, f0 = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
+        rows = L * n * len(self.zones)  # zone rows: step, pursuer, zone
+        zone_a, zone_b = ca.MX.sym("zone_a", self.m, rows), ca.MX.sym("zone_b", rows)
         x = ca.vertcat(
             *[S[t][i] for t in range(L) for i in range(n)],
             *[U[t][i] for t in range(L) for i in range(n)],
         )
-        p = ca.vertcat(s_prev, ca.vec(W), lam, f0)
-        g, positions = self._constraints(S, U, s_prev)
+        p = ca.vertcat(s_prev, ca.vec(W), lam, f0, ca.vec(zone_a), zone_b)
+        g, positions = self._constraints(S, U, s_prev, (zone_a, zone_b))
         terms, compiled = objective_terms(objective, x, positions, W, lam, f0)
         lam_g = ca.MX.sym("lam_g", g.numel())
         hess_g = ca.hessian(ca.dot(lam_g, g), x)[0]
@@ -170,11 +176,16 @@ class WindowProblem:
         return nlp, funcs, compiled
 
     def _constraints(
-        self, S: list[list[ca.MX]], U: list[list[ca.MX]], s_prev: ca.MX
+        self,
+        S: list[list[ca.MX]],
+        U: list[list[ca.MX]],
+        s_prev: ca.MX,
+        zone_rows: tuple[ca.MX, ca.MX],
     ) -> tuple[ca.MX, list[list[ca.MX]]]:
-        """Dynamics, positions (when not the state itself) and collision constraints, step by
-        step, and each step's position expressions."""
-        n, d = self.n, self.d
+        """Dynamics, positions (when not the state itself), collision and keep-out
+        constraints, step by step, and each step's position expressions."""
+        n, d, z = self.n, self.d, len(self.zones)
+        zone_a, zone_b = zone_rows
         A, B, C = ca.DM(self.dynamics.A), ca.DM(self.dynamics.B), ca.DM(self.dynamics.C)
         g_parts, positions = [], []
         for t in range(self.length):
@@ -184,6 +195,9 @@ class WindowProblem:
             if not self.identity_position:
                 g_parts += pos
             g_parts += [ca.sumsqr(pos[i] - pos[j]) for i, j in self.pairs]
+            for i in range(n if z else 0):
+                k = (t * n + i) * z
+                g_parts.append(ca.mtimes(zone_a[:, k : k + z].T, pos[i]) - zone_b[k : k + z])
             positions.append(pos)
         return ca.vertcat(*g_parts), positions
 
@@ -274,6 +288,8 @@ class WindowProblem:
                 ubg.append(np.tile(hi, n) if on else np.full(n * self.m, np.inf))
             lbg.append(np.full(len(self.pairs), self.radius**2 if on else -np.inf))
             ubg.append(np.full(len(self.pairs), np.inf))
+            lbg.append(np.full(n * len(self.zones), 0.0 if on else -np.inf))
+            ubg.append(np.full(n * len(self.zones), np.inf))
         return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
 
     def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
@@ -319,11 +335,22 @@ class WindowProblem:
         x0 = io["x0"].copy()
         for name, value in zip(("lbx", "ubx", "lbg", "ubg"), (lbx, ubx, lbg, ubg), strict=True):
             io[name][:] = value
+        if self.zones:
+            self._zone_parameters(io["p"][ns + nw + 2 * n :], s_prev, x0)
         self.fill_parameters(io)
         if warm is not None and solver is self._warm:
             io["lam_x0"][:], io["lam_g0"][:] = warm
         self._last = solver
         return self.run_solver(solver, x0)
+
+    def _zone_parameters(self, out: np.ndarray, s_prev: np.ndarray, x0: np.ndarray) -> None:
+        """Write the keep-out rows' coefficients ``a`` then ``b`` into ``out``, made at the
+        positions of the start ``x0`` (those that keep out; :func:`~pursuit_nlp.zones.references`)."""
+        C = self.dynamics.C
+        guess = self.unpack(x0)[0] @ C.T
+        a, b = half_planes(self.zones, references(self.zones, guess, s_prev @ C.T))
+        out[: a.size] = a.ravel()
+        out[a.size :] = b.ravel()
 
     def run_solver(self, solver: BufferedSolver, x0: np.ndarray) -> WindowSolution:
         """Call ``solver`` on its prepared buffers; its iterate and record.
