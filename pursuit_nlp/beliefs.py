@@ -62,6 +62,7 @@ from .sensing import miss_probability, sensing_function, sensing_on_grid
 from .targets import psd_sqrt
 from .values import fingerprint
 from .weights import aggregate_weights
+from .zones import blind_nodes
 
 __all__ = [
     "Belief",
@@ -222,6 +223,7 @@ class BeliefFilter:
         self.quad = quad or integration_grid(scenario.region, scenario.grid)
         self.R = scenario.measurement_cov
         self.R_inv = np.linalg.pinv(self.R)
+        self._hidden = blind_nodes(scenario.region, self.quad.nodes)
         cache: dict[str, TransitionKernel] = {}
         self.kernels: list[TransitionKernel] = []
         for tg in scenario.targets:
@@ -364,8 +366,13 @@ class BeliefFilter:
             raise InvariantError(f"target {i}: the belief mean {mean[i]} is not inside Q")
 
     def weights(self, belief: Belief) -> np.ndarray:
-        """Coverage weights ``(K,)`` of one step from the beliefs (the scenario's ``aggregate``)."""
-        return aggregate_weights(belief.masses, self.scenario.aggregate)
+        """Coverage weights ``(K,)`` of one step from the beliefs (the scenario's ``aggregate``;
+        zero inside the keep-out zones that block the view, as in
+        :func:`~pursuit_nlp.weights.coverage_weights`)."""
+        weights = aggregate_weights(belief.masses, self.scenario.aggregate)
+        if self._hidden is not None:
+            weights[self._hidden] = 0.0
+        return weights
 
 
 @functools.lru_cache(maxsize=8)

@@ -3,7 +3,8 @@
 The weights of step ``t`` combine every target's node masses at ``t``
 (:mod:`pursuit_nlp.masses`) by the scenario's ``aggregate``: Boole's sum (eqs. 11-12) or
 the union, the probability that at least one target lies at the node.  They are the
-only place where targets enter the objective.
+only place where targets enter the objective.  A node inside a keep-out zone that
+``blocks_view`` has weight zero: no sensor sees into the zone, so it counts for no coverage.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
 from .scenario import Scenario
 from .targets import all_target_moments, target_moments
+from .zones import blind_nodes
 
 __all__ = ["aggregate_weights", "coverage_weights", "step_weights"]
 
@@ -91,4 +93,8 @@ def _folded(
                 out[t : t + s] *= np.prod(1.0 - block, axis=1)
             else:
                 out[t : t + s] += block.sum(axis=1)
-    return 1.0 - out if union else out
+    weights = 1.0 - out if union else out
+    hidden = blind_nodes(scenario.region, quad.nodes)
+    if hidden is not None:
+        weights[:, hidden] = 0.0
+    return weights
