@@ -19,13 +19,14 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure, FigureBase
-from matplotlib.patches import Circle, Rectangle
+from matplotlib.patches import Circle, Patch, Polygon, Rectangle
 
 from .files import write_file
 from .quadrature import Quadrature
 from .results import RunResult
 from .scenario import Scenario
 from .sensing import footprint_radius
+from .zones import signed_distance
 
 __all__ = [
     "PURSUER_COLOURS",
@@ -34,6 +35,7 @@ __all__ = [
     "density_image",
     "draw_footprints",
     "draw_region",
+    "draw_zones",
     "legend_below",
     "need_2d",
     "new_axes",
@@ -148,6 +150,7 @@ def draw_region(ax: Axes, scenario: Scenario, points: np.ndarray | None = None) 
         zorder=1,
     )
     ax.add_patch(box)
+    draw_zones(ax, scenario)
     shown_lo, shown_hi = lo, hi
     if points is not None:
         p = np.asarray(points, dtype=float).reshape(-1, lo.size)
@@ -161,6 +164,46 @@ def draw_region(ax: Axes, scenario: Scenario, points: np.ndarray | None = None) 
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     return box
+
+
+def draw_zones(ax: Axes, scenario: Scenario) -> list[Patch]:
+    """Draw the region's keep-out zones (2-D): hatched grey, solid grey where they block
+    the view, with a dotted outline at their margin; return the zones' patches."""
+    patches: list[Patch] = []
+    labels = {False: "keep-out zone", True: "keep-out zone (blocks view)"}
+    for zone in scenario.region.keep_out if scenario.dim == 2 else ():
+        style: dict[str, Any] = {
+            "facecolor": "0.55" if zone.blocks_view else "0.85",
+            "edgecolor": "0.3",
+            "hatch": None if zone.blocks_view else "///",
+            "linewidth": 0.8,
+            "zorder": 1.5,
+            "label": labels.pop(zone.blocks_view, None),
+        }
+        if zone.shape == "disc":
+            patch: Patch = Circle(tuple(zone.points[0]), zone.radius, **style)
+        elif zone.shape == "box":
+            lo, hi = zone.points
+            patch = Rectangle(tuple(lo), *(hi - lo), **style)
+        else:
+            patch = Polygon(zone.points, closed=True, **style)
+        patches.append(ax.add_patch(patch))
+        if zone.margin > 0:  # the grown zone: where the distance is the margin
+            lo = zone.points.min(axis=0) - zone.radius - 2 * zone.margin
+            hi = zone.points.max(axis=0) + zone.radius + 2 * zone.margin
+            x, y = np.meshgrid(np.linspace(lo[0], hi[0], 200), np.linspace(lo[1], hi[1], 200))
+            dist = signed_distance(zone, np.stack([x, y], axis=-1))
+            ax.contour(
+                x,
+                y,
+                dist,
+                levels=[zone.margin],
+                colors="0.3",
+                linewidths=0.6,
+                linestyles=":",
+                zorder=1.5,
+            )
+    return patches
 
 
 def draw_footprints(ax: Axes, scenario: Scenario, positions: np.ndarray) -> list[Circle]:
