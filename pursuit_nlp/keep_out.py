@@ -9,7 +9,6 @@ counter-clockwise), with an optional ``margin`` (extra clearance, default 0) and
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -75,26 +74,25 @@ def _zone(data: Any, path: str, m: int) -> KeepOut:
 
 
 def _polygon(data: Any, path: str, m: int) -> np.ndarray:
-    """A convex polygon's vertices, counter-clockwise."""
+    """A convex polygon's vertices, counter-clockwise (they may be given in any order: they
+    are sorted by their angle about their centroid, which lies inside a convex polygon)."""
     if m != 2:
         raise ScenarioError(path, f"is for 2-D regions only (this one has dimension {m})")
     if not isinstance(data, list) or len(data) < 3:
         got = f"{len(data)} vertices" if isinstance(data, list) else kind(data)
         raise ScenarioError(path, f"must be a list of at least 3 vertices [x, y], not {got}")
     v = np.array(matrix(data, path, (None, 2), "a vertex is [x, y]"))
+    gap = v - v.mean(axis=0)
+    v = v[np.argsort(np.arctan2(gap[:, 1], gap[:, 0]), kind="stable")]
     edge, turn = _turns(v)
-    if np.sum(turn) < 0:  # clockwise: reverse
-        v = v[::-1].copy()
-        edge, turn = _turns(v)
     scale = float(np.max(np.sum(edge * edge, axis=1)))
     flat = np.flatnonzero(turn <= _TURN_TOL * scale)
     if flat.size:
-        i = (int(flat[0]) + 1) % len(v)
-        why = "three vertices on a line" if abs(turn[flat[0]]) <= _TURN_TOL * scale else "a dent"
+        k = int(flat[0])
+        i = (k + 1) % len(v)
+        line = abs(turn[k]) <= _TURN_TOL * scale
+        why = "three vertices on a line (or one repeated)" if line else "a dent"
         raise ScenarioError(path, f"must be a convex polygon: {why} at the vertex {_shown(v[i])}")
-    winding = float(np.sum(np.arctan2(turn, np.sum(edge * np.roll(edge, -1, axis=0), axis=1))))
-    if not math.isclose(winding, 2 * math.pi, rel_tol=1e-6):
-        raise ScenarioError(path, "must be a convex polygon: its edges cross each other")
     return frozen_array(v)
 
 

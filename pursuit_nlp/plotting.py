@@ -178,7 +178,7 @@ def draw_zones(ax: Axes, scenario: Scenario) -> list[Patch]:
             "hatch": None if zone.blocks_view else "///",
             "linewidth": 0.8,
             "zorder": 1.5,
-            "label": labels.pop(zone.blocks_view, None),
+            "label": labels.pop(zone.blocks_view, "_nolegend_"),
         }
         if zone.shape == "disc":
             patch: Patch = Circle(tuple(zone.points[0]), zone.radius, **style)
