@@ -361,3 +361,26 @@ def write_text(folder: Path, text: str | bytes, name: str = "case.yaml") -> Path
     else:
         path.write_text(text, encoding="utf-8")
     return path
+
+
+#: The zones of :func:`zoned`: a disc with a margin, a box and a triangle, on [0, 6] x [0, 3].
+ZONES = [
+    {"disc": {"center": [2.0, 1.5], "radius": 0.5}, "margin": 0.05},
+    {"box": {"lower": [4.0, 0.0], "upper": [4.5, 1.0]}},
+    {"polygon": [[1.0, 2.0], [1.5, 2.8], [0.5, 2.6]]},
+]
+
+
+def zoned(steps: int = 8, **changes: Any) -> dict[str, Any]:
+    """Three pursuers on [0, 6] x [0, 3] with the keep-out zones :data:`ZONES` in the way
+    of targets that drift east through them (24 x 12 cells)."""
+    d = small_dict(steps=steps, grid={"cells": [24, 12]}, **changes)
+    d["name"] = "zoned"
+    d["region"] = {"lower": [0.0, 0.0], "upper": [6.0, 3.0], "keep_out": copy.deepcopy(ZONES)}
+    d["targets"]["list"] = [
+        {"x0": [2.6, 1.4], "w_mean": [1.0, 0.0], "w_cov": [[1.0, 0.0], [0.0, 0.5]]},
+        {"x0": [4.0, 1.5], "w_mean": [1.0, -1.0], "w_cov": [[0.8, 0.2], [0.2, 0.6]]},
+    ]
+    d["pursuers"]["sensing"]["lambda"] = 1.0
+    d["pursuers"]["list"] = [{"s0": [1.3, 1.5]}, {"s0": [3.6, 0.5]}, {"s0": [1.2, 2.9]}]
+    return d
