@@ -10,6 +10,7 @@ from typing import Any
 from .campaign import section as campaign_section
 from .harness import RESULTS, load_study
 from .inertia import section as inertia_section
+from .keep_out import section as keep_out_section
 from .sensors import section as sensors_section
 
 __all__ = ["readme_path", "write_readme"]
@@ -19,6 +20,7 @@ ORDER = (
     "profile",
     "sensors",
     "inertia",
+    "keep_out",
     "campaign",
     "targets",
     "pursuers",
@@ -523,6 +525,8 @@ def write_readme(out: Path) -> Path:
             lines += sensors_section(d, rel)
         elif name == "inertia":
             lines += inertia_section(d, rel)
+        elif name == "keep_out":
+            lines += keep_out_section(d, rel)
         elif name == "campaign":
             lines += campaign_section(d, rel)
         elif name == "targets":

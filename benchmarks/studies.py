@@ -9,6 +9,7 @@
 ``profile``   where the solve time goes, NLP construction time, peak memory of the CLI;
 ``inertia``   Fig. 4 greedy with double integrators against single ones, and the examples
               of fleets with inertia (``benchmarks/inertia.py``);
+``keep_out``  Fig. 4 greedy with three keep-out zones against none (``benchmarks/keep_out.py``);
 ``campaign``  closed-loop episodes against solve(), one worker against two, 1000 episodes
               (``benchmarks/campaign.py``).
 """
@@ -55,6 +56,7 @@ from .harness import (
     write_csv,
 )
 from .inertia import inertia
+from .keep_out import keep_out
 from .plotting import COLORS, bars, errorbar, footer, log_axis, plt, save
 from .sensors import sensors
 
@@ -1257,6 +1259,7 @@ def _profile_plot(
 STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
     "baseline": baseline,
     "inertia": inertia,
+    "keep_out": keep_out,
     "campaign": campaign,
     "sensors": sensors,
     "profile": profile,
@@ -1269,6 +1272,7 @@ STUDIES: dict[str, Callable[..., dict[str, Any]]] = {
 DEFAULT_REPEATS = {
     "baseline": 5,
     "inertia": 7,
+    "keep_out": 7,
     "campaign": 3,
     "sensors": 3,
     "profile": 5,
