@@ -3,7 +3,8 @@
 The weights of step ``t`` combine every target's node masses at ``t``
 (:mod:`pursuit_nlp.masses`) by the scenario's ``aggregate``: Boole's sum (eqs. 11-12) or
 the union, the probability that at least one target lies at the node.  They are the
-only place where targets enter the objective.
+only place where targets enter the objective.  A node inside a keep-out zone that
+``blocks_view`` has weight zero: no sensor sees into the zone, so it counts for no coverage.
 
 A prior heat map (:mod:`pursuit_nlp.heat_maps`) stands for ``expected`` targets whose
 node masses are the map's, diffused to step ``t``: it adds ``expected * m`` to Boole's
@@ -21,6 +22,7 @@ from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
 from .scenario import Scenario
 from .targets import all_target_moments, target_moments
+from .zones import blind_nodes
 
 __all__ = ["aggregate_weights", "coverage_weights", "step_weights"]
 
@@ -56,7 +58,7 @@ def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:
     """Coverage weights ``W_{t,k}`` of one step ``t``, shape ``(K,)``."""
     means, covs = target_moments(scenario, t)
     W = _folded(scenario, quad, means[None], covs[None])
-    return _with_maps(scenario, quad, W, t)[0]
+    return _seen(scenario, quad, _with_maps(scenario, quad, W, t))[0]
 
 
 def coverage_weights(
@@ -67,7 +69,16 @@ def coverage_weights(
     quad = quad or integration_grid(scenario.region, scenario.grid)
     means, covs = all_target_moments(scenario)  # (T+1, N, m), (T+1, N, m, m)
     W = _folded(scenario, quad, means, covs, block)
-    return _with_maps(scenario, quad, W, 0)
+    return _seen(scenario, quad, _with_maps(scenario, quad, W, 0))
+
+
+def _seen(scenario: Scenario, quad: Quadrature, weights: np.ndarray) -> np.ndarray:
+    """The weights with the nodes no sensor can see (in zones that block the view) at zero,
+    whatever the density there (Gaussian targets and maps alike)."""
+    hidden = blind_nodes(scenario.region, quad.nodes)
+    if hidden is not None:
+        weights[:, hidden] = 0.0
+    return weights
 
 
 def _with_maps(scenario: Scenario, quad: Quadrature, weights: np.ndarray, first: int) -> np.ndarray:
