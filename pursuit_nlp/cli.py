@@ -12,6 +12,8 @@ This module holds the parser only and imports the method when a command runs
 from __future__ import annotations
 
 import argparse
+import atexit
+import contextlib
 import importlib
 import os
 import signal
@@ -279,6 +281,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupted(name: str, status: int, final: bool) -> int:
+    """Say that a signal stopped the run; the process's own command line then ends at once.
+
+    The run has unwound (staged outputs removed, workers stopped).  A solve cut short can
+    leave CasADi objects whose destruction at interpreter exit prints through Python without
+    holding the GIL, which aborts the process (rc -6) after the clean stop was reported.
+    So the exit handlers run (multiprocessing releases its semaphores there) and the
+    process ends without tearing the modules down, which has nothing left to do.
+    """
+    print_error(f"interrupted ({name}); nothing was written")
+    if not final:
+        return status
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(status)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
@@ -307,13 +328,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 128 + signal.SIGPIPE
     except KeyboardInterrupt as exc:
         name = getattr(exc, "args", ("SIGINT",))[0] if getattr(exc, "signum", None) else "SIGINT"
-        print_error(f"interrupted ({name}); nothing was written")
-        return exit_status(exc)
+        return _interrupted(name, exit_status(exc), argv is None)
     except Exception as exc:  # a bug: one line, and the traceback on request
         interrupt = pending()
         if interrupt is not None:  # a library turned the signal into an error of its own
-            print_error(f"interrupted ({interrupt.args[0]}); nothing was written")
-            return exit_status(interrupt)
+            return _interrupted(interrupt.args[0], exit_status(interrupt), argv is None)
         if os.environ.get("PURSUIT_NLP_TRACEBACK"):
             raise
         reason = " ".join(str(exc).split())[:200]
