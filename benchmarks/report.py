@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,20 +15,6 @@ from .sensors import section as sensors_section
 from .swarm import section as swarm_section
 
 __all__ = ["readme_path", "write_readme"]
-
-ORDER = (
-    "baseline",
-    "profile",
-    "sensors",
-    "inertia",
-    "keep_out",
-    "campaign",
-    "targets",
-    "pursuers",
-    "horizon",
-    "scale",
-    "swarm",
-)
 
 
 def readme_path(out: Path) -> Path:
@@ -505,6 +491,51 @@ How the numbers are taken:
 """
 
 
+def _section_targets(d: dict[str, Any], rel: str) -> list[str]:
+    return _section_counts(
+        d,
+        rel,
+        "targets",
+        "## Number of targets vs runtime, Fig. 5 (`targets`)",
+        f"Scenario `{d['params']['scenario']}`: {d['params']['pursuers']} pursuers, "
+        "greedy, the first k targets of Table I. The targets enter only the "
+        "coverage weights, so the NLPs are the same size for any k.",
+    )
+
+
+def _section_pursuers(d: dict[str, Any], rel: str) -> list[str]:
+    pts = ", ".join(f"({p[0]:g}, {p[1]:g})" for p in d["params"]["extra_pursuers"])
+    return _section_counts(
+        d,
+        rel,
+        "pursuers",
+        "## Number of pursuers vs runtime, Fig. 6 (`pursuers`)",
+        f"Scenario `{d['params']['scenario']}` with the first "
+        f"{d['params']['targets']} targets of Table I, greedy, the first n "
+        "pursuers: 1–5 are those of `paper_table1.yaml`, 6–10 start at "
+        f"{pts} (chosen here, spread over Q, at least 0.7 apart and from "
+        "pursuers 1–5; the collision radius is 0.2).",
+    )
+
+
+#: Each study's README section, from its JSON data and the figures' relative folder.
+SECTIONS: dict[str, Callable[[dict[str, Any], str], list[str]]] = {
+    "baseline": _section_baseline,
+    "profile": _section_profile,
+    "sensors": sensors_section,
+    "inertia": inertia_section,
+    "keep_out": keep_out_section,
+    "campaign": campaign_section,
+    "targets": _section_targets,
+    "pursuers": _section_pursuers,
+    "horizon": _section_horizon,
+    "scale": _section_scale,
+    "swarm": swarm_section,
+}
+#: The studies in the order the README shows them.
+ORDER = tuple(SECTIONS)
+
+
 def write_readme(out: Path) -> Path:
     """Write the README for the studies found in ``out``; returns its path."""
     studies = {n: d for n in ORDER if (d := load_study(out, n)) is not None}
@@ -519,48 +550,7 @@ def write_readme(out: Path) -> Path:
     lines += _problems(studies)
     for name in ORDER:
         d = studies.get(name)
-        if d is None:
-            continue
-        if name == "baseline":
-            lines += _section_baseline(d, rel)
-        elif name == "profile":
-            lines += _section_profile(d, rel)
-        elif name == "sensors":
-            lines += sensors_section(d, rel)
-        elif name == "inertia":
-            lines += inertia_section(d, rel)
-        elif name == "keep_out":
-            lines += keep_out_section(d, rel)
-        elif name == "campaign":
-            lines += campaign_section(d, rel)
-        elif name == "targets":
-            lines += _section_counts(
-                d,
-                rel,
-                "targets",
-                "## Number of targets vs runtime, Fig. 5 (`targets`)",
-                f"Scenario `{d['params']['scenario']}`: {d['params']['pursuers']} pursuers, "
-                "greedy, the first k targets of Table I. The targets enter only the "
-                "coverage weights, so the NLPs are the same size for any k.",
-            )
-        elif name == "pursuers":
-            pts = ", ".join(f"({p[0]:g}, {p[1]:g})" for p in d["params"]["extra_pursuers"])
-            lines += _section_counts(
-                d,
-                rel,
-                "pursuers",
-                "## Number of pursuers vs runtime, Fig. 6 (`pursuers`)",
-                f"Scenario `{d['params']['scenario']}` with the first "
-                f"{d['params']['targets']} targets of Table I, greedy, the first n "
-                "pursuers: 1–5 are those of `paper_table1.yaml`, 6–10 start at "
-                f"{pts} (chosen here, spread over Q, at least 0.7 apart and from "
-                "pursuers 1–5; the collision radius is 0.2).",
-            )
-        elif name == "horizon":
-            lines += _section_horizon(d, rel)
-        elif name == "scale":
-            lines += _section_scale(d, rel)
-        elif name == "swarm":
-            lines += swarm_section(d, rel)
+        if d is not None:
+            lines += SECTIONS[name](d, rel)
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path
