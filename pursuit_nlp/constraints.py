@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from .homes import homes_of
 from .scenario import Scenario
 from .zones import clearance_violation
 
@@ -21,7 +22,7 @@ TOL = 1e-6
 
 
 def step_violation(
-    scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray
+    scenario: Scenario, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray, step: int | None = None
 ) -> dict[str, float]:
     """Largest violation of each constraint for one step of the fleet.
 
@@ -31,13 +32,20 @@ def step_violation(
         States before and after the step, shape ``(n, d)``.
     u
         Inputs of the step, shape ``(n, r)``.
+    step
+        The run's step of ``s`` (``s_prev`` is at ``step - 1``); given, and when pursuers
+        have homes, the positions are checked against their boxes
+        (:meth:`~pursuit_nlp.homes.Homes.bounds`).
 
     Returns
     -------
     dict
         ``dynamics``, ``input``, ``region`` and ``collision``: the largest violation of
         each (0 when satisfied); collision in distance units; and ``keep_out`` when the
-        region has zones: how far a position comes inside a zone grown by its margin.
+        region has zones: how far a position comes inside a zone grown by its margin;
+        ``home`` (with ``step``, when pursuers have homes): how far a position is outside
+        the box from which its home is still reachable by ``return_by`` (after it: the box
+        of ``home_tolerance`` around home).
     """
     dyn = scenario.dynamics
     zones = scenario.region.keep_out
@@ -53,6 +61,9 @@ def step_violation(
     }
     if zones:
         out["keep_out"] = clearance_violation(zones, p)
+    homes = homes_of(scenario)
+    if homes and step is not None:
+        out["home"] = homes.violation(step, p)
     r = scenario.collision_radius
     n = p.shape[0]
     if r > 0 and n > 1:
@@ -65,7 +76,8 @@ def step_violation(
 def _names(scenario: Scenario) -> tuple[str, ...]:
     """The constraints :func:`step_violation` checks for a scenario."""
     zones = ("keep_out",) if scenario.region.keep_out else ()
-    return ("dynamics", "input", "region", "collision", *zones)
+    homes = ("home",) if homes_of(scenario) else ()
+    return ("dynamics", "input", "region", "collision", *zones, *homes)
 
 
 @functools.lru_cache(maxsize=16)
@@ -85,7 +97,7 @@ def trajectory_violations(
     worst = dict.fromkeys(_names(scenario), 0.0)
     worst["initial"] = float(np.max(np.abs(states[0] - scenario.initial_states)))
     for t in range(controls.shape[0]):
-        v = step_violation(scenario, states[t], states[t + 1], controls[t])
+        v = step_violation(scenario, states[t], states[t + 1], controls[t], t + 1)
         for k, x in v.items():
             worst[k] = max(worst[k], x)
     return worst

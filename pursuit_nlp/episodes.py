@@ -169,7 +169,7 @@ class EpisodeRunner:
                 W = self._window_weights(prior, active)
                 if t == 0:
                     self._start(states[0], W)
-                (step,) = self.stepper.advance(states[t], W, active)
+                (step,) = self.stepper.advance(states[t], W, active, step=t)
                 statuses.append(step.record.status)
                 fallbacks += step.record.fallback is not None
                 states[t + 1] = step.state

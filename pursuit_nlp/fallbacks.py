@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .constraints import TOL, step_violation
+from .homes import homes_of
 from .scenario import Scenario
 from .zones import half_planes
 
@@ -30,9 +31,12 @@ class Fallbacks:
         self.scenario = scenario
         self._nlp: Any = None
 
-    def feasible(self, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray) -> bool:
-        """Whether the step ``s_prev -> s`` with inputs ``u`` satisfies P1's constraints."""
-        return max(step_violation(self.scenario, s_prev, s, u).values()) <= TOL
+    def feasible(
+        self, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray, step: int | None = None
+    ) -> bool:
+        """Whether the step ``s_prev -> s`` with inputs ``u`` satisfies P1's constraints
+        (``step``: the run's step of ``s``, for the boxes of the homes)."""
+        return max(step_violation(self.scenario, s_prev, s, u, step).values()) <= TOL
 
     def _repair_nlp(self) -> Any:
         sc = self.scenario
@@ -68,9 +72,10 @@ class Fallbacks:
         return ca.nlpsol("p1_repair", "ipopt", nlp, opts)
 
     def least_motion(
-        self, s_prev: np.ndarray, target: np.ndarray
+        self, s_prev: np.ndarray, target: np.ndarray, step: int | None = None
     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The closest feasible step to ``target`` positions, or None when none is found."""
+        """The closest feasible step to ``target`` positions, or None when none is found
+        (``step``: the run's step it reaches, whose home boxes bound the positions too)."""
         sc = self.scenario
         dyn = sc.dynamics
         n, r = sc.n_pursuers, dyn.input_dim
@@ -79,12 +84,15 @@ class Fallbacks:
         npairs = n * (n - 1) // 2
         zones = sc.region.keep_out
         rows = n * len(zones)
+        p_lo, p_hi = np.tile(sc.region.lower, (n, 1)), np.tile(sc.region.upper, (n, 1))
+        homes = homes_of(sc)
+        if homes and step is not None:
+            h_lo, h_hi = homes.bounds(step)
+            p_lo, p_hi = np.maximum(p_lo, h_lo), np.minimum(p_hi, h_hi)
         lbg = np.concatenate(
-            [np.tile(sc.region.lower, n), np.full(npairs, sc.collision_radius**2), np.zeros(rows)]
+            [p_lo.ravel(), np.full(npairs, sc.collision_radius**2), np.zeros(rows)]
         )
-        ubg = np.concatenate(
-            [np.tile(sc.region.upper, n), np.full(npairs, np.inf), np.full(rows, np.inf)]
-        )
+        ubg = np.concatenate([p_hi.ravel(), np.full(npairs, np.inf), np.full(rows, np.inf)])
         lbx, ubx = np.tile(dyn.u_lower, n), np.tile(dyn.u_upper, n)
         a, b = half_planes(zones, s_prev @ dyn.C.T)  # where the pursuers are: they keep out
         sol = self._nlp(
@@ -97,26 +105,28 @@ class Fallbacks:
         )
         u_opt = np.asarray(sol["x"]).ravel().reshape(n, r)
         s_new = s_prev @ dyn.A.T + u_opt @ dyn.B.T
-        return (s_new, u_opt) if self.feasible(s_prev, s_new, u_opt) else None
+        return (s_new, u_opt) if self.feasible(s_prev, s_new, u_opt, step) else None
 
     def step(
         self,
         s_prev: np.ndarray,
         candidates: list[tuple[str, np.ndarray, np.ndarray]],
         target: np.ndarray,
+        step: int | None = None,
     ) -> tuple[str, np.ndarray, np.ndarray]:
         """The first feasible candidate ``(name, states, inputs)``, else holding still, else
         the closest feasible step to ``target``; ``none_feasible`` (the first candidate)
-        when there is none."""
+        when there is none.  ``step``: the run's step the fleet reaches (for the homes'
+        boxes, which holding still keeps only while a home is in reach)."""
         dyn = self.scenario.dynamics
         for name, s, u in candidates:
-            if self.feasible(s_prev, s, u):
+            if self.feasible(s_prev, s, u, step):
                 return name, s, u
         u0 = np.broadcast_to(dyn.coast_input, (s_prev.shape[0], dyn.input_dim)).copy()
         s0 = s_prev @ dyn.A.T + u0 @ dyn.B.T
-        if self.feasible(s_prev, s0, u0):
+        if self.feasible(s_prev, s0, u0, step):
             return "hold", s0, u0
-        fixed = self.least_motion(s_prev, target)
+        fixed = self.least_motion(s_prev, target, step)
         if fixed is not None:
             return "repair", fixed[0], fixed[1]
         name, s, u = candidates[0]

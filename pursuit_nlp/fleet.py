@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from .exceptions import ScenarioError
-from .fields import kind, mapping, matrix, number, vector
+from .fields import integer, kind, mapping, matrix, number, vector
+from .homes import DEFAULT_TOLERANCE, check_homes
 from .scenario import Pursuer, PursuerDynamics, Scenario, Sensing
 from .starts import check_safe_start
 from .values import frozen_array
@@ -94,6 +95,23 @@ def _pursuer_dynamics(data: Any, m: int) -> PursuerDynamics:
     return PursuerDynamics(A=A, B=B, u_lower=lo, u_upper=hi, C=C)
 
 
+def _home(item: dict[str, Any], path: str, m: int) -> tuple[np.ndarray | None, int | None, float]:
+    """A pursuer's ``home``, ``return_by`` (None: the run's last step) and ``home_tolerance``."""
+    if "home" not in item:
+        for key in ("return_by", "home_tolerance"):
+            if key in item:
+                raise ScenarioError(f"{path}.{key}", "needs a home (pursuers.list[i].home)")
+        return None, None, DEFAULT_TOLERANCE
+    home = vector(item["home"], f"{path}.home", m, "the region's dimension")
+    back = integer(item["return_by"], f"{path}.return_by", 1) if "return_by" in item else None
+    tol = DEFAULT_TOLERANCE
+    if "home_tolerance" in item:
+        tol = number(item["home_tolerance"], f"{path}.home_tolerance")
+        if tol < 0:
+            raise ScenarioError(f"{path}.home_tolerance", f"must be at least 0, not {tol:g}")
+    return home, back, tol
+
+
 def pursuers_section(
     data: Any, m: int, finest: float = math.inf
 ) -> tuple[PursuerDynamics, tuple[Pursuer, ...], float]:
@@ -115,7 +133,7 @@ def pursuers_section(
     pursuers = []
     for i, item in enumerate(items):
         path = f"pursuers.list[{i}]"
-        item = mapping(item, path, ("s0",), ("sensing",))
+        item = mapping(item, path, ("s0",), ("sensing", "home", "return_by", "home_tolerance"))
         s0 = vector(item["s0"], f"{path}.s0", d, "the state dimension")
         if "sensing" in item:
             sensing = _sensing(item["sensing"], f"{path}.sensing", default, finest)
@@ -123,14 +141,15 @@ def pursuers_section(
             sensing = default
         else:
             raise ScenarioError(f"{path}.sensing", "is required when pursuers.sensing is not given")
-        pursuers.append(Pursuer(s0=s0, sensing=sensing))
+        pursuers.append(Pursuer(s0, sensing, *_home(item, path, m)))
     return dynamics, tuple(pursuers), radius
 
 
 def check_start(sc: Scenario) -> None:
     """Initial positions must lie in Q, keep out of its zones and keep the collision radius (a planned
     trajectory could not otherwise satisfy the constraints from the start); a fleet with
-    inertia must also be able to brake to rest from its starts without breaking them."""
+    inertia must also be able to brake to rest from its starts without breaking them; homes
+    must be reachable in time (:func:`~pursuit_nlp.homes.check_homes`)."""
     with np.errstate(
         over="ignore", invalid="ignore"
     ):  # huge finite entries give inf or nan: outside
@@ -166,3 +185,4 @@ def check_start(sc: Scenario) -> None:
                     f"starts {dist:.3g} from pursuer {j}, closer than collision_radius {r:g}",
                 )
     check_safe_start(sc)
+    check_homes(sc)

@@ -168,6 +168,7 @@ class PatchWindowProblem(WindowProblem):
         x0: np.ndarray,
         sensing: tuple[np.ndarray, np.ndarray],
         warm: tuple[np.ndarray, np.ndarray] | None = None,
+        positions: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> WindowSolution:
         """As :meth:`WindowProblem.solve`, rebuilt first if the window needs pairs this NLP
         lacks (and then without ``warm``: its multipliers are of the old constraints)."""
@@ -180,4 +181,4 @@ class PatchWindowProblem(WindowProblem):
             self.rebuilds += 1
             warm = None
         self.kernel.invalidate()  # the weights are written in place
-        return super().solve(s_prev, weights, active, x0, sensing, warm)
+        return super().solve(s_prev, weights, active, x0, sensing, warm, positions)

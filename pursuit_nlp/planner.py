@@ -253,7 +253,7 @@ def _run(
     while t < steps:
         active = min(L, steps - t)
         for step in advancer.advance(
-            states[t], weights[t + 1 : t + 1 + active], active, apply=active if whole else 1
+            states[t], weights[t + 1 : t + 1 + active], active, active if whole else 1, t
         ):
             states[t + 1], inputs[t] = step.state, step.inputs
             records.append(step.record)

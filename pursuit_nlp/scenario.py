@@ -209,10 +209,18 @@ class PursuerDynamics(Value):
 
 @dataclass(frozen=True, eq=False)
 class Pursuer(Value):
-    """One pursuer: its initial state and its sensor."""
+    """One pursuer: its initial state, its sensor and, optionally, its home.
+
+    ``home``: the position ``(m,)`` it must be at, within ``home_tolerance`` along each
+    axis, from step ``return_by`` (None: the run's last step) to the end of the run
+    (:mod:`pursuit_nlp.homes`); None: it has none.
+    """
 
     s0: np.ndarray
     sensing: Sensing
+    home: np.ndarray | None = None
+    return_by: int | None = None
+    home_tolerance: float = 1e-3
 
 
 @dataclass(frozen=True, eq=False)

@@ -30,6 +30,7 @@ import numpy as np
 from . import status as st
 from .fallbacks import Fallbacks
 from .guard import Guard
+from .homes import homes_of
 from .nlp import StepRecord, WindowProblem, WindowSolution
 from .safe_window import SafeWindowProblem
 from .scenario import PursuerDynamics, Scenario
@@ -103,6 +104,7 @@ class Stepper:
         self._backup: WindowProblem | None = None
         self._solved_by = problem
         self.fallbacks = Fallbacks(scenario)
+        self.homes = homes_of(scenario)
         self.sensing = (scenario.lambdas, scenario.f0s)
         self.retry = retry
         self.solve_s = 0.0
@@ -128,18 +130,28 @@ class Stepper:
         """Seconds spent building the window NLPs (the backup's too, once it was needed)."""
         return self.problem.build_s + (0.0 if self._backup is None else self._backup.build_s)
 
-    def _solve(self, s_prev: np.ndarray, weights: np.ndarray, active: int) -> WindowSolution:
+    def _solve(
+        self, s_prev: np.ndarray, weights: np.ndarray, active: int, step: int
+    ) -> WindowSolution:
         problem = self._solved_by = self.problem
         if self._guess is None:
             self._guess = coast(self.dynamics, s_prev, problem.length)
         start = problem.pack(*self._guess)
-        sol = problem.solve(s_prev, weights, active, start, self.sensing, warm=self._multipliers)
+        # the homes' boxes at the window's steps bound its positions (passed only when any)
+        boxes = (
+            {"positions": self.homes.bounds(step + 1 + np.arange(problem.length))}
+            if self.homes
+            else {}
+        )
+        sol = problem.solve(
+            s_prev, weights, active, start, self.sensing, warm=self._multipliers, **boxes
+        )
         self.solve_s += sol.record.solve_s
         if sol.record.status in st.CONVERGED:
             return sol
         if self.retry and not self._coasting:
             x0 = problem.pack(*coast(self.dynamics, s_prev, problem.length))
-            again = problem.solve(s_prev, weights, active, x0, self.sensing)
+            again = problem.solve(s_prev, weights, active, x0, self.sensing, **boxes)
             self.solve_s += again.record.solve_s
             again.record.iterations += sol.record.iterations
             if again.record.status in st.CONVERGED:
@@ -148,7 +160,7 @@ class Stepper:
             return sol
         if self._backup is None:
             self._backup = self.backup()
-        other = self._backup.solve(s_prev, weights, active, start, self.sensing)
+        other = self._backup.solve(s_prev, weights, active, start, self.sensing, **boxes)
         self.solve_s += other.record.solve_s
         if other.record.status not in st.CONVERGED:
             return sol  # neither converged: the first solver's iterate goes to the fallbacks
@@ -156,15 +168,16 @@ class Stepper:
         return other
 
     def advance(
-        self, s_prev: np.ndarray, weights: np.ndarray, active: int, apply: int = 1
+        self, s_prev: np.ndarray, weights: np.ndarray, active: int, apply: int = 1, step: int = 0
     ) -> list[AppliedStep]:
         """Solve the window from ``s_prev`` with ``weights`` (its first ``active`` rows live)
-        and apply its first ``apply`` steps; returns them as applied."""
+        and apply its first ``apply`` steps; returns them as applied.  ``step``: the run's
+        step of ``s_prev`` (where the homes' boxes of :mod:`pursuit_nlp.homes` are)."""
         if self.guard is not None:
             steps = self.guard.advance(s_prev, weights, active, apply)
             self.solve_s += sum(rec.solve_s for _, _, rec in steps)
             return [AppliedStep(*step) for step in steps]
-        sol = self._solve(s_prev, weights, active)
+        sol = self._solve(s_prev, weights, active, step)
         good = sol.record.status in st.CONVERGED
         previous = self._guess if self._planned and self.retry else None
         applied: list[AppliedStep] = []
@@ -175,9 +188,10 @@ class Stepper:
                 candidates.append(("previous_plan", previous[0][k], previous[1][k]))
             name: str | None = None
             u_new = sol.inputs[k]
-            if not (good and self.fallbacks.feasible(s, sol.states[k], sol.inputs[k])):
+            at = step + k + 1
+            if not (good and self.fallbacks.feasible(s, sol.states[k], sol.inputs[k], at)):
                 name, _, u_new = self.fallbacks.step(
-                    s, candidates, sol.states[k] @ self.dynamics.C.T
+                    s, candidates, sol.states[k] @ self.dynamics.C.T, at
                 )
                 if name == "iterate" and not good:
                     name = "iterate_feasible"

@@ -1,0 +1,201 @@
+"""Coming home: a pursuer at its ``home`` by step ``return_by`` and there for the rest of the run.
+
+For a single integrator whose inputs each move one axis (``A = I``, the position map ``C``
+picking coordinates of the state, each column of ``C B`` with at most one non-zero entry
+and ``0`` in U) one step moves a position by any vector of the box ``[lo, hi]`` of
+:func:`step_box` (exactly that box: the linear image of U is a box when every input moves
+one axis).  ``k`` such steps reach exactly the box ``k [lo, hi]``, so the positions from which
+home is reachable, within ``tol`` along each axis, in ``k`` steps are the box
+
+.. math::
+
+    P_t = [h - (R - t)^+ \\, hi - tol, \\; h - (R - t)^+ \\, lo + tol]
+
+at step ``t`` for ``return_by = R``.  :meth:`Homes.bounds` gives it: the planner intersects
+its position bounds with it at every step (linear bounds, no new constraints), and the
+checks of :mod:`pursuit_nlp.constraints` measure how far a position is outside it
+(``home``).  The boxes are recursively feasible: from any point of ``P_t`` inside Q some
+input reaches ``P_{t+1}`` inside Q (``0`` is in ``[lo, hi]`` and home in Q), so holding
+within reach of home never runs out of moves.  They know Q but neither the keep-out zones
+(a home inside one is refused) nor the other pursuers (two homes closer than
+``collision_radius`` are refused); a path home around a zone may still be blocked.
+
+Fleets with inertia are refused: their reachable sets are not boxes.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from .exceptions import ScenarioError
+from .scenario import PursuerDynamics, Scenario
+from .zones import signed_distance
+
+__all__ = ["DEFAULT_TOLERANCE", "Homes", "check_homes", "homes_of", "step_box"]
+
+#: ``home_tolerance`` when it is left out.
+DEFAULT_TOLERANCE = 1e-3
+
+
+def _model_problem(dyn: PursuerDynamics) -> str | None:
+    """Why homes cannot be planned exactly for these dynamics, or None when they can."""
+    d = dyn.state_dim
+    if not np.array_equal(dyn.A, np.eye(d)):
+        return (
+            "needs a single integrator (pursuers.dynamics.A = I); a fleet with inertia has no home"
+        )
+    C = dyn.C
+    picks = np.all((C == 0) | (C == 1), axis=1) & (np.count_nonzero(C, axis=1) == 1)
+    if not picks.all():
+        return "needs pursuers.dynamics.position to pick coordinates of the state (rows of 0 and one 1)"
+    M = C @ dyn.B
+    if np.any(np.count_nonzero(M, axis=0) > 1):
+        return "needs each input to move one axis (each column of position x B with one non-zero)"
+    if np.any(dyn.u_lower > 0) or np.any(dyn.u_upper < 0):
+        return "needs inputs that can hold a pursuer still (0 in [u_lower, u_upper])"
+    return None
+
+
+def step_box(dyn: PursuerDynamics) -> tuple[np.ndarray, np.ndarray]:
+    """The box ``[lo, hi]`` of the displacements ``C B u``, ``u in U``, of one step (per axis:
+    the sum of each input's interval ``M_aj [u_lower_j, u_upper_j]``, ``M = C B``)."""
+    M = dyn.C @ dyn.B
+    a, b = M * dyn.u_lower, M * dyn.u_upper
+    return np.minimum(a, b).sum(axis=1), np.maximum(a, b).sum(axis=1)
+
+
+class Homes:
+    """The homes of a scenario's fleet, as per-axis boxes step by step.
+
+    Attributes
+    ----------
+    who
+        Indices of the pursuers that have a home.
+    home, tolerance, return_by
+        Their homes ``(h, m)``, tolerances ``(h,)`` and steps ``(h,)`` (``return_by`` when
+        left out: the run's last step).
+    lo, hi
+        The box of one step's displacements (:func:`step_box`).
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        ps = scenario.pursuers
+        self.n, self.m = scenario.n_pursuers, scenario.dim
+        self.who = np.array([i for i, p in enumerate(ps) if p.home is not None], dtype=int)
+        self.home = np.array([ps[i].home for i in self.who], dtype=float).reshape(-1, self.m)
+        self.tolerance = np.array([ps[i].home_tolerance for i in self.who], dtype=float)
+        self.return_by = np.array(
+            [scenario.steps if ps[i].return_by is None else ps[i].return_by for i in self.who],
+            dtype=int,
+        )
+        self.lo, self.hi = step_box(scenario.dynamics)
+        self.region = scenario.region
+
+    def __bool__(self) -> bool:
+        return bool(self.who.size)
+
+    def bounds(self, steps: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+        """Position bounds ``(lo, hi)``, each ``(len(steps), n, m)`` (``(n, m)`` for one step),
+        at the run's ``steps``: the box :math:`P_t` for a pursuer with a home, inside Q;
+        infinite for the others."""
+        t = np.atleast_1d(np.asarray(steps, dtype=int))
+        lo = np.full((t.size, self.n, self.m), -np.inf)
+        hi = np.full((t.size, self.n, self.m), np.inf)
+        if self.who.size:
+            k = np.maximum(self.return_by[None, :] - t[:, None], 0)[..., None]  # (T, h, 1)
+            tol = self.tolerance[None, :, None]
+            lo[:, self.who] = np.maximum(self.home - k * self.hi - tol, self.region.lower)
+            hi[:, self.who] = np.minimum(self.home - k * self.lo + tol, self.region.upper)
+        return (lo[0], hi[0]) if np.ndim(steps) == 0 else (lo, hi)
+
+    def violation(self, step: int, positions: np.ndarray) -> float:
+        """How far the positions ``(n, m)`` at ``step`` are outside their boxes (0 inside)."""
+        lo, hi = self.bounds(step)
+        with np.errstate(invalid="ignore"):  # inf - inf of the pursuers without a home
+            out = np.maximum(lo - positions, positions - hi)[self.who]
+        return float(out.max(initial=0.0))
+
+
+@functools.lru_cache(maxsize=32)
+def homes_of(scenario: Scenario) -> Homes:
+    """The :class:`Homes` of a scenario (kept for the last few scenarios)."""
+    return Homes(scenario)
+
+
+def _shown(p: np.ndarray) -> str:
+    return ", ".join(f"{x:g}" for x in p)
+
+
+def steps_needed(
+    dyn: PursuerDynamics, start: np.ndarray, home: np.ndarray, tol: float
+) -> tuple[float, int, float, float]:
+    """The binding axis's distance, the steps it needs (``math.inf``: never), its axis and
+    the most a step moves along it, from position ``start`` to within ``tol`` of ``home``."""
+    lo, hi = step_box(dyn)
+    worst = (0.0, 0, 0, float(hi[0]))
+    for a, diff in enumerate(home - start):
+        rate = float(hi[a] if diff > 0 else -lo[a])
+        gap = max(abs(float(diff)) - tol, 0.0)
+        if gap == 0.0:
+            need: float = 0
+        elif rate <= 0.0:
+            need = math.inf
+        else:
+            need = math.ceil(gap / rate - 1e-9)
+        if need > worst[1] or (need == worst[1] and abs(diff) > worst[0]):
+            worst = (abs(float(diff)), need, a, rate)
+    return worst  # type: ignore[return-value]
+
+
+def check_homes(sc: Scenario) -> None:
+    """Every home must be planned exactly (:func:`_model_problem`), lie in Q outside the
+    keep-out zones, be reachable from its start by ``return_by`` and keep ``collision_radius``
+    from every other home (errors name ``pursuers.list[i].home`` or ``.return_by``)."""
+    dyn = sc.dynamics
+    homed = [(i, p) for i, p in enumerate(sc.pursuers) if p.home is not None]
+    if not homed:
+        return
+    problem = _model_problem(dyn)
+    if problem is not None:
+        raise ScenarioError(f"pursuers.list[{homed[0][0]}].home", problem)
+    axes = "xyz"
+    for i, p in homed:
+        path = f"pursuers.list[{i}]"
+        home = np.asarray(p.home, dtype=float)
+        if not sc.region.contains(home):
+            raise ScenarioError(
+                f"{path}.home", f"lies outside the region (position {_shown(home)})"
+            )
+        for k, zone in enumerate(sc.region.keep_out):
+            if float(signed_distance(zone, home)) < zone.margin:
+                raise ScenarioError(
+                    f"{path}.home",
+                    f"lies in region.keep_out[{k}] (with its margin; position {_shown(home)})",
+                )
+        given = sc.steps if p.return_by is None else p.return_by
+        if given > sc.steps:
+            raise ScenarioError(
+                f"{path}.return_by", f"must be at most steps ({sc.steps}), not {given}"
+            )
+        start = p.s0 @ dyn.C.T
+        dist, need, a, rate = steps_needed(dyn, start, home, p.home_tolerance)
+        if need > given:
+            along = f" along {axes[a]}" if sc.dim > 1 else ""
+            needs = "can never get there" if math.isinf(need) else f"needs {need} steps"
+            raise ScenarioError(
+                f"{path}.return_by",
+                f"home is {dist:.3g} away{along}, at most {rate:.3g} per step: {needs}, given {given}"
+                + ("" if p.return_by is not None else " (the run's steps)"),
+            )
+    r = sc.collision_radius
+    for x, (i, p) in enumerate(homed):
+        for j, q in homed[:x]:
+            gap = float(np.linalg.norm(np.asarray(p.home) - np.asarray(q.home)))
+            if gap < r:
+                raise ScenarioError(
+                    f"pursuers.list[{i}].home",
+                    f"is {gap:.3g} from pursuer {j}'s home, closer than collision_radius {r:g}",
+                )
