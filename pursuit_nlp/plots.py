@@ -25,6 +25,7 @@ from .plotting import (
     colour,
     density_image,
     draw_footprints,
+    draw_homes,
     draw_prior_maps,
     draw_region,
     legend_below,
@@ -113,8 +114,8 @@ def plot_snapshot(
 
     Draws the region box, the scenario's prior heat maps at ``t = 0`` as an underlay, the
     targets' means (black ``*``) with their 1- and 2-sigma covariance ellipses at ``t``,
-    each pursuer's path up to ``t`` (squares, one line labelled ``pursuer i`` per pursuer)
-    and the circle where its sensing falls to 0.5.
+    each pursuer's path up to ``t`` (squares, one line labelled ``pursuer i`` per pursuer),
+    the circle where its sensing falls to 0.5 and the pursuers' homes (hollow pentagons).
     """
     need_2d(scenario)
     t = check_step(t, scenario.steps)
@@ -146,6 +147,7 @@ def plot_snapshot(
             zorder=6,
         )
     draw_footprints(ax, scenario, pos[t])
+    draw_homes(ax, scenario)
     ax.set_title(f"t = {t}")
     if legend:
         legend_below(ax)

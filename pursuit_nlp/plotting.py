@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure, FigureBase
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Polygon, Rectangle
 
 from .files import write_file
@@ -34,6 +35,7 @@ __all__ = [
     "colour",
     "density_image",
     "draw_footprints",
+    "draw_homes",
     "draw_region",
     "draw_zones",
     "legend_below",
@@ -204,6 +206,27 @@ def draw_zones(ax: Axes, scenario: Scenario) -> list[Patch]:
                 zorder=1.5,
             )
     return patches
+
+
+def draw_homes(ax: Axes, scenario: Scenario) -> Line2D | None:
+    """Mark the pursuers' homes (2-D; ``pursuers.list[i].home``) with hollow pentagons, one line
+    labelled ``home``; None when no pursuer has one."""
+    homes = np.array([p.home for p in scenario.pursuers if p.home is not None])
+    if scenario.dim != 2 or not homes.size:
+        return None
+    (line,) = ax.plot(
+        homes[:, 0],
+        homes[:, 1],
+        linestyle="none",
+        marker="p",
+        markersize=16,
+        markerfacecolor="none",  # hollow: the pursuer that is home shows inside it
+        markeredgecolor="darkgoldenrod",
+        markeredgewidth=2.0,
+        label="home",
+        zorder=7,
+    )
+    return line
 
 
 def draw_footprints(ax: Axes, scenario: Scenario, positions: np.ndarray) -> list[Circle]:
