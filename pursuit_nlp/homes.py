@@ -34,10 +34,42 @@ from .exceptions import ScenarioError
 from .scenario import PursuerDynamics, Scenario
 from .zones import signed_distance
 
-__all__ = ["DEFAULT_TOLERANCE", "Homes", "check_homes", "homes_of", "step_box"]
+__all__ = [
+    "DEFAULT_TOLERANCE",
+    "Homes",
+    "bound_states",
+    "check_homes",
+    "homes_of",
+    "position_columns",
+    "step_box",
+]
 
 #: ``home_tolerance`` when it is left out.
 DEFAULT_TOLERANCE = 1e-3
+
+
+def position_columns(C: np.ndarray) -> np.ndarray | None:
+    """The state coordinate each position axis is, when ``C`` picks coordinates of the state
+    (each row 0 but for one 1); None otherwise."""
+    picks = np.all((C == 0) | (C == 1)) and np.all(np.count_nonzero(C, axis=1) == 1)
+    return np.argmax(C, axis=1) if picks else None
+
+
+def bound_states(
+    s_lo: np.ndarray,
+    s_hi: np.ndarray,
+    positions: tuple[np.ndarray, np.ndarray],
+    columns: np.ndarray | None,
+    active: int,
+) -> None:
+    """Tighten state bounds ``s_lo, s_hi`` ``(L, n, d)`` in place by position bounds
+    ``(lo, hi)`` ``(L, n, m)`` on their first ``active`` steps, through the state coordinates
+    ``columns`` that the positions are (:func:`position_columns`; None: not coordinates)."""
+    if columns is None:
+        raise ValueError("position bounds need a position map that picks coordinates")
+    lo, hi = positions
+    s_lo[:active, :, columns] = np.maximum(s_lo[:active, :, columns], lo[:active])
+    s_hi[:active, :, columns] = np.minimum(s_hi[:active, :, columns], hi[:active])
 
 
 def _model_problem(dyn: PursuerDynamics) -> str | None:
@@ -48,8 +80,7 @@ def _model_problem(dyn: PursuerDynamics) -> str | None:
             "needs a single integrator (pursuers.dynamics.A = I); a fleet with inertia has no home"
         )
     C = dyn.C
-    picks = np.all((C == 0) | (C == 1), axis=1) & (np.count_nonzero(C, axis=1) == 1)
-    if not picks.all():
+    if position_columns(C) is None:
         return "needs pursuers.dynamics.position to pick coordinates of the state (rows of 0 and one 1)"
     M = C @ dyn.B
     if np.any(np.count_nonzero(M, axis=0) > 1):

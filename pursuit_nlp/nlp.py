@@ -30,6 +30,7 @@ from . import status as st
 from .buffered import BufferedSolver
 from .console import pending
 from .convexify import clipped_options
+from .homes import bound_states, position_columns
 from .nlp_functions import derivative_functions, objective_terms
 from .objective import CoverageObjective
 from .scenario import Planner, Scenario
@@ -127,9 +128,7 @@ class WindowProblem:
             scenario.dim,
         )
         self.identity_position = self.d == self.m and np.array_equal(dyn.C, np.eye(self.m))
-        picks = np.all((dyn.C == 0) | (dyn.C == 1)) and np.all(np.count_nonzero(dyn.C, axis=1) == 1)
-        #: the state coordinate each position axis is (None when ``C`` does not pick coordinates)
-        self.position_columns = np.argmax(dyn.C, axis=1) if picks else None
+        self.position_columns = position_columns(dyn.C)  # None: C does not pick coordinates
         self.zones = scenario.region.keep_out
         n = self.n
         self.pairs = self.collision_pairs()
@@ -310,26 +309,6 @@ class WindowProblem:
             ubg.append(np.full(n * len(self.zones), np.inf))
         return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
 
-    def bounded(
-        self,
-        lbx: np.ndarray,
-        ubx: np.ndarray,
-        positions: tuple[np.ndarray, np.ndarray],
-        active: int,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of ``lbx, ubx`` with the live steps' states bounded by position bounds
-        ``(lo, hi)`` ``(L, n, m)`` too: bounds of the state coordinates ``C`` picks, so no
-        constraint is added."""
-        if self.position_columns is None:
-            raise ValueError("position bounds need a position map that picks coordinates")
-        L, n, d, cols, k = self.length, self.n, self.d, self.position_columns, self._nx_states
-        lbx, ubx = lbx.copy(), ubx.copy()
-        s_lo, s_hi = lbx[:k].reshape(L, n, d), ubx[:k].reshape(L, n, d)
-        lo, hi = positions
-        s_lo[:active, :, cols] = np.maximum(s_lo[:active, :, cols], lo[:active])
-        s_hi[:active, :, cols] = np.minimum(s_hi[:active, :, cols], hi[:active])
-        return lbx, ubx
-
     def pack(self, states: np.ndarray, inputs: np.ndarray) -> np.ndarray:
         """Decision vector from states ``(L, n, d)`` and inputs ``(L, n, r)``."""
         return np.concatenate([np.ravel(states), np.ravel(inputs)])
@@ -360,8 +339,11 @@ class WindowProblem:
         steps, on top of Q (the boxes of :mod:`pursuit_nlp.homes`).
         """
         lbx, ubx, lbg, ubg = self._bounds(active)
-        if positions is not None:
-            lbx, ubx = self.bounded(lbx, ubx, positions, active)
+        L = self.length
+        if positions is not None:  # copies: the cached bounds stay as they are
+            lbx, ubx, k, shape = lbx.copy(), ubx.copy(), self._nx_states, (L, self.n, self.d)
+            lo_s, hi_s = lbx[:k].reshape(shape), ubx[:k].reshape(shape)
+            bound_states(lo_s, hi_s, positions, self.position_columns, active)
         solver = self.pick_solver(warm)
         io = solver.io
         ns, n, nw = s_prev.size, self.n, self.n_weights
