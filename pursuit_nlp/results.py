@@ -306,8 +306,9 @@ def verify(scenario: Scenario, result: RunResult) -> dict[str, float]:
     """Re-check a result against its scenario, independently of the planner.
 
     Returns the largest violation of each constraint (``initial``, ``dynamics``
-    of the planned inputs, ``input``, ``region``, ``collision``, and ``keep_out`` when the
-    region has zones), plus
+    of the planned inputs, ``input``, ``region``, ``collision``, ``keep_out`` when the
+    region has zones, and ``home`` when pursuers have homes: how far a position is outside
+    the box from which its home is still reachable in time, :mod:`pursuit_nlp.homes`), plus
     ``control_dynamics`` and ``control_input`` for P2's inputs and ``positions`` (``C s``
     against the stored positions).  A result is feasible when every value is at most
     :data:`pursuit_nlp.constraints.TOL`; a value that cannot be computed (NaN in the
