@@ -375,7 +375,7 @@ class WindowProblem:
         guess = self.unpack(x0)[0] @ C.T
         a, b = half_planes(self.zones, references(self.zones, guess, s_prev @ C.T))
         out[: a.size] = a.ravel()
-        out[a.size :] = b.ravel()
+        out[a.size : a.size + b.size] = b.ravel()  # subclasses' parameters may follow
 
     def run_solver(self, solver: BufferedSolver, x0: np.ndarray) -> WindowSolution:
         """Call ``solver`` on its prepared buffers; its iterate and record.

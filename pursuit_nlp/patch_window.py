@@ -113,16 +113,20 @@ class PatchWindowProblem(WindowProblem):
         K = objective.quad.size
         xs, sp = ca.SX.sym("x", L * n * (d + r)), ca.SX.sym("s_prev", n * d)
         S, U = self._split(xs)
-        g_sx, _ = self._constraints(S, U, sp)
+        rows = L * n * len(self.zones)  # keep-out rows, their coefficients parameters (as dense)
+        zones_sx = (ca.SX.sym("zone_a", self.m, rows), ca.SX.sym("zone_b", rows))
+        g_sx, _ = self._constraints(S, U, sp, zones_sx)
         lam_sx = ca.SX.sym("lam_g", g_sx.numel())
-        g_fun = ca.Function("g_patch", [xs, sp], [g_sx])
+        g_fun = ca.Function("g_patch", [xs, sp, *zones_sx], [g_sx])
         hg_fun = ca.Function("hg_patch", [xs, lam_sx], [ca.hessian(ca.dot(lam_sx, g_sx), xs)[0]])
 
         x, s_prev = ca.MX.sym("x", xs.numel()), ca.MX.sym("s_prev", n * d)
         W = ca.MX.sym("W", K, L)
         lam, f0 = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
         ranges = ca.MX.sym("ranges", 6 * n, L)
-        p = ca.vertcat(s_prev, ca.vec(W), lam, f0, ca.vec(ranges))
+        zone_a, zone_b = ca.MX.sym("zone_a", self.m, rows), ca.MX.sym("zone_b", rows)
+        # the dense window's parameters first (the zones' rows are filled there), the ranges last
+        p = ca.vertcat(s_prev, ca.vec(W), lam, f0, ca.vec(zone_a), zone_b, ca.vec(ranges))
         pairs = self.structure.hessian
         grad_fn = CoverageCallback("patch_grad", self.kernel, n, pairs, "grad")
         val_fn = CoverageCallback("patch_val", self.kernel, n, pairs, "val", gradient=grad_fn)
@@ -141,7 +145,7 @@ class PatchWindowProblem(WindowProblem):
             f_g = f_g - h_t
             grad = grad - ca.mtimes(Mt.T, dh_t)
             hess_f = hess_f - ca.mtimes([Mt.T, hess_fn(*args), Mt])
-        g = g_fun(x, s_prev)
+        g = g_fun(x, s_prev, zone_a, zone_b)
         lam_g = ca.MX.sym("lam_g", g.numel())
         nlp, funcs = derivative_functions(x, p, g, (f, f_g, grad, hess_f), lam_g, hg_fun(x, lam_g))
         return nlp, funcs, True

@@ -90,3 +90,16 @@ def test_the_coverage_key_is_validated():
         pn.ScenarioError, match=r"^planner.coverage: must be one of auto, dense, patches"
     ):
         pn.load_scenario(swarm(coverage="sparse"))
+
+
+def test_patches_keep_out_of_zones_as_the_dense_window_does():
+    """The keep-out rows are the dense window's: the same plan around a disc the targets
+    pull the fleet into, no position inside it."""
+    d = swarm(n=6, cells=100, steps=4, solver="sqpmethod")
+    d["region"]["keep_out"] = [{"disc": {"center": [3.3, 5.0], "radius": 0.8}}]
+    base = pn.load_scenario(d)
+    dense, _ = _plan(with_planner(base, coverage="dense"))
+    patches, _ = _plan(with_planner(base, coverage="patches"))
+    np.testing.assert_allclose(patches.states, dense.states, atol=1e-4)
+    gap = np.linalg.norm(patches.states[..., :2] - [3.3, 5.0], axis=-1).min() - 0.8
+    assert gap >= -1e-6
