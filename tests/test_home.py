@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from factories import put, small_dict, zoned
+from factories import put, small_dict, swarm, zoned
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as hs
 from references import assert_sound
@@ -359,3 +359,16 @@ def test_unreachable_along_an_axis_no_input_moves() -> None:
         match=r"return_by: home is 0.5 away along y, at most 0 per step: can never get there",
     ):
         pn.load_scenario(d)
+
+
+def test_a_fleet_of_patches_comes_home() -> None:
+    """The patch window (narrow sensors) bounds its positions by the boxes too: pursuer 0
+    (0.5 per step and axis) is 1.5 from home, due by step 4, within 1e-3."""
+    d = swarm(n=9, steps=6, coverage="patches")
+    d["pursuers"]["list"][0].update(home=[2.5, 1.0], return_by=4)
+    sc = pn.load_scenario(d)
+    res = pn.solve(sc)
+    assert_sound(sc, res, converged=False)
+    for t in range(sc.steps + 1):
+        slack = 0.5 * max(4 - t, 0) + 1e-3
+        assert np.abs(res.positions[t, 0] - [2.5, 1.0]).max() <= slack + TOL

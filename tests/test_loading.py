@@ -251,7 +251,10 @@ def test_file_round_trip(tmp_path: Path) -> None:
             "pursuers.dynamics.C",
             "pursuers.dynamics.C: unknown key (valid keys: A, B, position, u_lower, u_upper)",
         ),
-        ("pursuers.list[0].x0", "pursuers.list[0].x0: unknown key (valid keys: home, home_tolerance, return_by, s0, sensing)"),
+        (
+            "pursuers.list[0].x0",
+            "pursuers.list[0].x0: unknown key (valid keys: home, home_tolerance, return_by, s0, sensing)",
+        ),
         (
             "planner.stratgy",
             "planner.stratgy: unknown key (did you mean 'strategy'? valid keys: coverage, horizon, max_iter, options, solver, strategy)",
