@@ -367,7 +367,11 @@ def test_a_fleet_of_patches_comes_home() -> None:
     d = swarm(n=9, steps=6, coverage="patches")
     d["pursuers"]["list"][0].update(home=[2.5, 1.0], return_by=4)
     sc = pn.load_scenario(d)
-    res = pn.solve(sc)
+    with warnings.catch_warnings():
+        # sqpmethod stops short on two of these steps (the box is tight): their fallbacks
+        # are checked like every applied step
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
     assert_sound(sc, res, converged=False)
     for t in range(sc.steps + 1):
         slack = 0.5 * max(4 - t, 0) + 1e-3
