@@ -30,6 +30,7 @@ from . import status as st
 from .buffered import BufferedSolver
 from .console import pending
 from .convexify import clipped_options
+from .homes import bound_states, position_columns
 from .nlp_functions import derivative_functions, objective_terms
 from .objective import CoverageObjective
 from .scenario import Planner, Scenario
@@ -127,6 +128,7 @@ class WindowProblem:
             scenario.dim,
         )
         self.identity_position = self.d == self.m and np.array_equal(dyn.C, np.eye(self.m))
+        self.position_columns = position_columns(dyn.C)  # None: C does not pick coordinates
         self.zones = scenario.region.keep_out
         n = self.n
         self.pairs = self.collision_pairs()
@@ -326,14 +328,22 @@ class WindowProblem:
         x0: np.ndarray,
         sensing: tuple[np.ndarray, np.ndarray],
         warm: tuple[np.ndarray, np.ndarray] | None = None,
+        positions: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> WindowSolution:
         """Solve the window from states ``s_prev`` ``(n, d)`` with weights ``(>= active, K)``.
 
         Only the first ``active`` steps carry weight and constraints (later rows are ignored).
         ``sensing``: the pursuers' ``(lambda, f0)``; ``warm``: multipliers ``(lam_x, lam_g)``
-        to start from (used by IPOPT's warm-start twin; ignored by solvers without one).
+        to start from (used by IPOPT's warm-start twin; ignored by solvers without one);
+        ``positions``: bounds ``(lo, hi)`` ``(L, n, m)`` on the positions of the window's
+        steps, on top of Q (the boxes of :mod:`pursuit_nlp.homes`).
         """
         lbx, ubx, lbg, ubg = self._bounds(active)
+        L = self.length
+        if positions is not None:  # copies: the cached bounds stay as they are
+            lbx, ubx, k, shape = lbx.copy(), ubx.copy(), self._nx_states, (L, self.n, self.d)
+            lo_s, hi_s = lbx[:k].reshape(shape), ubx[:k].reshape(shape)
+            bound_states(lo_s, hi_s, positions, self.position_columns, active)
         solver = self.pick_solver(warm)
         io = solver.io
         ns, n, nw = s_prev.size, self.n, self.n_weights
