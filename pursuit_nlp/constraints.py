@@ -89,15 +89,35 @@ def pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
 def trajectory_violations(
     scenario: Scenario, states: np.ndarray, controls: np.ndarray
 ) -> dict[str, float]:
-    """Largest violation of each constraint over a whole trajectory.
+    """Largest violation of each constraint over a whole trajectory: what
+    :func:`step_violation` finds at its worst step, computed for all steps at once.
 
     ``states`` has shape ``(T+1, n, d)`` (row 0 the initial states), ``controls``
     ``(T, n, r)``.  The initial states must equal the scenario's.
     """
-    worst = dict.fromkeys(_names(scenario), 0.0)
-    worst["initial"] = float(np.max(np.abs(states[0] - scenario.initial_states)))
-    for t in range(controls.shape[0]):
-        v = step_violation(scenario, states[t], states[t + 1], controls[t], t + 1)
-        for k, x in v.items():
-            worst[k] = max(worst[k], x)
+    dyn = scenario.dynamics
+    S, U = np.asarray(states, dtype=float), np.asarray(controls, dtype=float)
+    names = _names(scenario)
+    if not (np.isfinite(S[1:]).all() and np.isfinite(U).all()):
+        worst = dict.fromkeys(names, float("inf"))
+    else:
+        P = S[1:] @ dyn.C.T  # (T, n, m)
+        lo, hi = scenario.region.lower, scenario.region.upper
+        worst = {
+            "dynamics": float(np.abs(S[:-1] @ dyn.A.T + U @ dyn.B.T - S[1:]).max(initial=0.0)),
+            "input": float(np.maximum(dyn.u_lower - U, U - dyn.u_upper).max(initial=0.0)),
+            "region": float(np.maximum(lo - P, P - hi).max(initial=0.0)),
+            "collision": 0.0,
+        }
+        if scenario.region.keep_out:
+            worst["keep_out"] = clearance_violation(scenario.region.keep_out, P)
+        homes = homes_of(scenario)
+        if homes:
+            worst["home"] = max((homes.violation(t + 1, P[t]) for t in range(len(P))), default=0.0)
+        r, n = scenario.collision_radius, P.shape[1]
+        if r > 0 and n > 1 and len(P):
+            i, j = pairs(n)
+            gaps = P[:, i] - P[:, j]
+            worst["collision"] = max(r - math.sqrt(float((gaps * gaps).sum(axis=-1).min())), 0.0)
+    worst["initial"] = float(np.max(np.abs(S[0] - scenario.initial_states)))
     return worst

@@ -14,11 +14,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from factories import small_dict
+from factories import ZONES, small_dict, zoned
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from references import ARRAYS, EVERY_PLANNER, PLAN_CHECKS, assert_sound, plain_mode, solve_strict
 
 import pursuit_nlp as pn
-from pursuit_nlp.constraints import TOL
+from pursuit_nlp.constraints import TOL, step_violation, trajectory_violations
 from pursuit_nlp.results import check_result, objective_error, read_result, shape_problems
 from pursuit_nlp.targets import all_target_moments
 
@@ -324,3 +326,26 @@ def test_a_result_file_with_bad_violations_is_a_result_error(
     (tmp_path / "r.json").write_text(json.dumps(data))
     with pytest.raises(pn.ResultError, match=r"^not a result file: violations is not an object"):
         read_result(tmp_path / "r.json")
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from(["small", "zoned"]), st.floats(0.0, 3.0))
+def test_a_trajectory_is_checked_as_its_worst_step(seed: int, which: str, spread: float) -> None:
+    """The whole-trajectory check (all steps at once) equals the worst of the step-by-step
+    checks, constraint by constraint, on random trajectories that break some of them."""
+    sc = pn.load_scenario(zoned() if which == "zoned" else small_dict())
+    rng = np.random.default_rng(seed)
+    T, n, d = sc.steps, sc.n_pursuers, sc.dynamics.state_dim
+    r = sc.dynamics.input_dim
+    S = sc.initial_states + spread * rng.standard_normal((T + 1, n, d))
+    S[0] = sc.initial_states
+    U = 2.0 * rng.standard_normal((T, n, r))
+    if seed % 7 == 0:
+        S[1 + seed % T, 0, 0] = np.nan  # a step that is not a number
+    steps = [step_violation(sc, S[t], S[t + 1], U[t], t + 1) for t in range(T)]
+    whole = trajectory_violations(sc, S, U)
+    assert whole.pop("initial") == 0.0
+    assert set(whole) == set(steps[0])
+    for k, v in whole.items():
+        assert v == max(s[k] for s in steps), k
+    assert ("keep_out" in whole) == (which == "zoned") and len(ZONES) == 3
