@@ -130,6 +130,17 @@ def _pool_chunk(jobs: list[tuple[int, str, int]]) -> list[Episode]:
     return [_pool_task(job) for job in jobs]
 
 
+def _chunks(jobs: list[tuple[int, str, int]], workers: int) -> Iterator[list[tuple[int, str, int]]]:
+    """The jobs in chunks that shrink as they run out (at most 8, about a quarter of each
+    worker's share of what is left): few hand-overs at first, and at the end no worker
+    waits long for another's last chunks."""
+    i = 0
+    while i < len(jobs):
+        size = max(1, min(8, (len(jobs) - i) // (4 * workers)))
+        yield jobs[i : i + size]
+        i += size
+
+
 def _run_pool(
     scenario: Scenario,
     key: str,
@@ -146,8 +157,7 @@ def _run_pool(
     helpers = workers - 1
     with _single_threaded_workers():
         pool = ctx.Pool(helpers, initializer=_pool_init, initargs=(scenario, key))
-    size = max(1, min(8, len(jobs) // (8 * workers)))
-    queue = collections.deque(jobs[i : i + size] for i in range(0, len(jobs), size))
+    queue = collections.deque(_chunks(jobs, workers))
     sent: collections.deque[multiprocessing.pool.AsyncResult] = collections.deque()
     try:
         while queue or sent:
