@@ -26,8 +26,8 @@ import numpy as np
 
 from . import status as st
 from .certificates import Boxes, Certificate, Certifier, Chain
-from .nlp import StepRecord, WindowSolution
 from .plans import Plan, simulate
+from .records import StepRecord, WindowSolution
 from .safe_window import MARGIN, SafeWindowProblem
 from .safety import analyse
 from .scenario import Scenario

@@ -20,64 +20,23 @@ NLP serves every window.  IPOPT can also start from the previous solve's multipl
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from . import status as st
 from .buffered import BufferedSolver
-from .console import pending
 from .convexify import clipped_options
 from .homes import bound_states, position_columns
 from .nlp_functions import derivative_functions, objective_terms
 from .objective import CoverageObjective
+from .records import StepRecord, WindowSolution, run_solver
 from .scenario import Planner, Scenario
 from .solver_options import IPOPT_WARM_START, option_error, solver_defaults
 from .values import thaw
 from .zones import half_planes, references
 
-__all__ = ["StepRecord", "WindowProblem", "WindowSolution"]
-
-
-@dataclass
-class StepRecord:
-    """What happened in one solve (and, for applied steps, which fallback if any)."""
-
-    status: str
-    raw_status: str
-    iterations: int
-    solve_s: float
-    fallback: str | None = None
-    solver: str = ""  # the solver whose answer this is (``auto`` runs two)
-
-
-@dataclass
-class WindowSolution:
-    """A window solve's iterate and record."""
-
-    states: np.ndarray  # (L, n, d)
-    inputs: np.ndarray  # (L, n, r)
-    record: StepRecord
-    hold: np.ndarray | None = None  # (n, r): the input held after a braking tail
-
-
-def _interrupt_in(exc: BaseException) -> BaseException | None:
-    """The ``KeyboardInterrupt`` that CasADi wrapped into ``exc``, if any.
-
-    A signal handler that raises while CasADi checks for signals inside a solve leaves the
-    interrupt as the context of CasADi's own error (``KeyboardInterruptException``, or a
-    ``SystemError`` from the buffer call); it is what the caller must see.
-    """
-    seen: BaseException | None = exc
-    while seen is not None:
-        if isinstance(seen, KeyboardInterrupt):
-            return seen
-        seen = seen.__cause__ or seen.__context__
-    if "KeyboardInterrupt" in str(exc):  # CasADi kept only the name: which signal was it?
-        return pending() or KeyboardInterrupt()
-    return None
+__all__ = ["WindowProblem"]
 
 
 class WindowProblem:
@@ -378,36 +337,9 @@ class WindowProblem:
         out[a.size : a.size + b.size] = b.ravel()  # subclasses' parameters may follow
 
     def run_solver(self, solver: BufferedSolver, x0: np.ndarray) -> WindowSolution:
-        """Call ``solver`` on its prepared buffers; its iterate and record.
-
-        ``solver`` is one of this problem's :class:`~pursuit_nlp.buffered.BufferedSolver`
-        (:meth:`solve` prepares its buffers), or anything with its ``evaluate()``, ``io``
-        and ``stats()``; ``x0`` is the start, kept as the iterate when the solver raises.
-        """
-        t0 = time.perf_counter()
-        stats: dict[str, Any]
-        try:
-            solver.evaluate()
-            x = solver.io["x"].copy()
-        except (RuntimeError, SystemError) as exc:
-            interrupt = _interrupt_in(exc)
-            if interrupt is not None:  # Ctrl-C (or a signal) caught by CasADi's own check
-                raise interrupt from None
-            # a solver that throws instead of returning a status
-            x, stats = (
-                x0,
-                {"return_status": f"exception: {str(exc).strip()[:120]}", "success": False},
-            )
-        else:
-            try:
-                stats = solver.stats()
-            except RuntimeError:  # e.g. sqpmethod stopped by a failed convexification
-                stats = {"return_status": "no_status", "success": False}
-        elapsed = time.perf_counter() - t0
-        status, raw = st.classify(stats)
-        iterations = int(stats.get("iter_count", 0))
-        record = StepRecord(status, raw, iterations, elapsed, solver=self.solver_name)
-        return self.solution(x, record)
+        """Call ``solver`` on its prepared buffers; its iterate and record
+        (:func:`~pursuit_nlp.records.run_solver`)."""
+        return self.solution(*run_solver(solver, x0, self.solver_name))
 
     def solution(self, x: np.ndarray, record: StepRecord) -> WindowSolution:
         """The solution of a decision vector ``x``."""

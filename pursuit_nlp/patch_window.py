@@ -24,7 +24,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .nlp import WindowProblem, WindowSolution
+from .nlp import WindowProblem
 from .nlp_functions import derivative_functions
 from .objective import CoverageObjective
 from .patch_coverage import CoverageCallback, PatchKernel
@@ -37,6 +37,7 @@ from .patches import (
     reach_boxes,
     truncation_radius,
 )
+from .records import WindowSolution
 from .scenario import Planner, Scenario
 
 __all__ = ["MARGIN", "PatchWindowProblem"]

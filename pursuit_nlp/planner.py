@@ -32,12 +32,13 @@ import numpy as np
 from . import status as st
 from .compiled import compiler
 from .exceptions import ScenarioError, SolverWarning
-from .nlp import StepRecord, WindowProblem
+from .nlp import WindowProblem
 from .objective import CoverageObjective
 from .patch_coverage import kernel_available
 from .patch_window import PatchWindowProblem
 from .patches import patch_ranges, patch_work, reach_boxes, truncation_radius
 from .planner_options import options_of
+from .records import StepRecord
 from .safe_window import SafeWindowProblem
 from .safety import analyse, method, terminal_slots
 from .scenario import Planner, Scenario

@@ -29,9 +29,10 @@ import numpy as np
 
 from .braking import rest_equations
 from .buffered import BufferedSolver
-from .nlp import StepRecord, WindowProblem, WindowSolution
+from .nlp import WindowProblem
 from .nlp_functions import derivative_functions, objective_terms
 from .objective import CoverageObjective
+from .records import StepRecord, WindowSolution
 from .scenario import Planner, Scenario
 
 __all__ = ["MARGIN", "SafeWindowProblem", "selection_columns"]

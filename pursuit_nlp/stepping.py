@@ -31,7 +31,8 @@ from . import status as st
 from .fallbacks import Fallbacks
 from .guard import Guard
 from .homes import homes_of
-from .nlp import StepRecord, WindowProblem, WindowSolution
+from .nlp import WindowProblem
+from .records import StepRecord, WindowSolution
 from .safe_window import SafeWindowProblem
 from .scenario import PursuerDynamics, Scenario
 

@@ -12,9 +12,10 @@ from references import FinishedSolver
 
 import pursuit_nlp as pn
 from pursuit_nlp import status as st
-from pursuit_nlp.nlp import WindowProblem, WindowSolution
+from pursuit_nlp.nlp import WindowProblem
 from pursuit_nlp.objective import CoverageObjective
 from pursuit_nlp.planner import stepper, window_problem
+from pursuit_nlp.records import WindowSolution
 from pursuit_nlp.scenario import PursuerDynamics
 from pursuit_nlp.stepping import Stepper, coast, shift
 
