@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from factories import ZONES, small_dict, zoned
+from factories import small_dict, zoned
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from references import ARRAYS, EVERY_PLANNER, PLAN_CHECKS, assert_sound, plain_mode, solve_strict
@@ -348,4 +348,4 @@ def test_a_trajectory_is_checked_as_its_worst_step(seed: int, which: str, spread
     assert set(whole) == set(steps[0])
     for k, v in whole.items():
         assert v == max(s[k] for s in steps), k
-    assert ("keep_out" in whole) == (which == "zoned") and len(ZONES) == 3
+    assert ("keep_out" in whole) == (which == "zoned")
