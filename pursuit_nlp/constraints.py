@@ -51,10 +51,10 @@ def step_violation(
     zones = scenario.region.keep_out
     if not (np.isfinite(s).all() and np.isfinite(u).all()):
         return dict.fromkeys(_names(scenario), float("inf"))
-    p = s @ dyn.C.T
+    p = dyn.position(s)
     lo, hi = scenario.region.lower, scenario.region.upper
     out = {
-        "dynamics": float(np.abs(s_prev @ dyn.A.T + u @ dyn.B.T - s).max(initial=0.0)),
+        "dynamics": float(np.abs(dyn.step(s_prev, u) - s).max(initial=0.0)),
         "input": float(np.maximum(dyn.u_lower - u, u - dyn.u_upper).max(initial=0.0)),
         "region": float(np.maximum(lo - p, p - hi).max(initial=0.0)),
         "collision": 0.0,
@@ -101,10 +101,10 @@ def trajectory_violations(
     if not (np.isfinite(S[1:]).all() and np.isfinite(U).all()):
         worst = dict.fromkeys(names, float("inf"))
     else:
-        P = S[1:] @ dyn.C.T  # (T, n, m)
+        P = dyn.position(S[1:])  # (T, n, m)
         lo, hi = scenario.region.lower, scenario.region.upper
         worst = {
-            "dynamics": float(np.abs(S[:-1] @ dyn.A.T + U @ dyn.B.T - S[1:]).max(initial=0.0)),
+            "dynamics": float(np.abs(dyn.step(S[:-1], U) - S[1:]).max(initial=0.0)),
             "input": float(np.maximum(dyn.u_lower - U, U - dyn.u_upper).max(initial=0.0)),
             "region": float(np.maximum(lo - P, P - hi).max(initial=0.0)),
             "collision": 0.0,

@@ -67,6 +67,45 @@ def synthesize_controls(
         ``found`` is False (and the controls NaN) when OSQP fails.
     """
     dyn = scenario.dynamics
+    if dyn.mixed:
+        return _per_model(scenario, states, guess, qp, max_iter)
+    return _synthesize(dyn, scenario.control_weight, states, guess, qp, max_iter)
+
+
+def _per_model(
+    scenario: Scenario, states: np.ndarray, guess: np.ndarray | None, qp: bool, max_iter: int
+) -> ControlSolution:
+    """P2 of a mixed fleet: one QP per model, on its pursuers' own coordinates (P2 has no
+    coupling between pursuers), put back in the fleet's padded inputs."""
+    dyn = scenario.dynamics
+    T, n = states.shape[0] - 1, states.shape[1]
+    u = np.zeros((T, n, dyn.input_dim))
+    effort = np.empty(n)
+    found, residual, elapsed, statuses = True, 0.0, 0.0, []
+    for model, who in dyn.groups(n):
+        d, r = model.state_dim, model.input_dim
+        own = None if guess is None else guess[:, who, :r]
+        weight = scenario.control_weight[:r, :r]  # a number's: its sizes differ only then
+        part = _synthesize(model, weight, states[:, who, :d], own, qp, max_iter)
+        u[:, who, :r] = part.controls
+        effort[who] = part.effort
+        found &= part.found
+        residual = max(residual, part.residual)
+        elapsed += part.solve_s
+        statuses.append(part.osqp_status)
+    status = statuses[0] if len(set(statuses)) == 1 else ", ".join(statuses)
+    return ControlSolution(u, found, residual, effort, elapsed, status)
+
+
+def _synthesize(
+    dyn: PursuerDynamics,
+    weight: np.ndarray,
+    states: np.ndarray,
+    guess: np.ndarray | None,
+    qp: bool,
+    max_iter: int,
+) -> ControlSolution:
+    """P2 for pursuers that all follow ``dyn`` (states ``(T+1, n, d)``)."""
     T, n = states.shape[0] - 1, states.shape[1]
     d, r = dyn.state_dim, dyn.input_dim
     blocks = T * n
@@ -81,7 +120,7 @@ def synthesize_controls(
     # the weight scaled to a largest eigenvalue of one (a positive factor does not move the
     # answer, and OSQP's tolerances are absolute), and a tiny ridge that keeps the QP
     # strictly convex when the weight is only semidefinite
-    weight = np.asarray(scenario.control_weight, dtype=float)
+    weight = np.asarray(weight, dtype=float)
     top = float(np.max(np.abs(np.linalg.eigvalsh(weight)), initial=0.0))
     weight = weight / (top if top > 0 else 1.0) * 2.0 + 1e-12 * np.eye(
         r

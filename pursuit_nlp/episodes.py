@@ -173,7 +173,7 @@ class EpisodeRunner:
                 statuses.append(step.record.status)
                 fallbacks += step.record.fallback is not None
                 states[t + 1] = step.state
-            pos = states[t + 1] @ sc.dynamics.C.T
+            pos = sc.dynamics.position(states[t + 1])
             meas = simulate_measurements(
                 sc, noise.truth[t + 1], pos, noise.uniform[t], noise.normal[t]
             )
@@ -189,7 +189,7 @@ class EpisodeRunner:
         return Episode(
             mode,
             episode,
-            states @ sc.dynamics.C.T,
+            sc.dynamics.position(states),
             noise.truth,
             detected,
             count,

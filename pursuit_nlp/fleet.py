@@ -16,6 +16,7 @@ import numpy as np
 from .exceptions import ScenarioError
 from .fields import integer, kind, mapping, matrix, number, vector
 from .homes import DEFAULT_TOLERANCE, check_homes
+from .mixed import MixedDynamics, fleet_dynamics
 from .scenario import Pursuer, PursuerDynamics, Scenario, Sensing
 from .starts import check_safe_start
 from .values import frozen_array
@@ -59,38 +60,42 @@ def _sensing(data: Any, path: str, default: Sensing | None, finest: float) -> Se
     return Sensing(lam, f0)
 
 
-def _pursuer_dynamics(data: Any, m: int) -> PursuerDynamics:
-    dyn = mapping(data, "pursuers.dynamics", ("A", "B", "u_lower", "u_upper"), ("position",))
-    A = matrix(dyn["A"], "pursuers.dynamics.A")
+_DYNAMICS_KEYS = ("A", "B", "u_lower", "u_upper")
+
+
+def _pursuer_dynamics(
+    data: Any, m: int, path: str = "pursuers.dynamics", base: Any = None
+) -> PursuerDynamics:
+    """A model from its mapping at ``path``; ``base``: the fleet's mapping, whose keys a
+    pursuer's ``dynamics`` leaves out are taken from (and must fit what it overrides)."""
+    if base is None:
+        dyn = mapping(data, path, _DYNAMICS_KEYS, ("position",))
+    else:
+        dyn = {**base, **mapping(data, path, (), (*_DYNAMICS_KEYS, "position"))}
+    A = matrix(dyn["A"], f"{path}.A")
     d = A.shape[0]
     if A.shape[1] != d:
-        raise ScenarioError(
-            "pursuers.dynamics.A", f"must be square, not {A.shape[0]} x {A.shape[1]}"
-        )
-    B = matrix(dyn["B"], "pursuers.dynamics.B", (d, None), "the rows of A")
+        raise ScenarioError(f"{path}.A", f"must be square, not {A.shape[0]} x {A.shape[1]}")
+    B = matrix(dyn["B"], f"{path}.B", (d, None), "the rows of A")
     r = B.shape[1]
-    lo = vector(dyn["u_lower"], "pursuers.dynamics.u_lower", r, "the columns of B")
-    hi = vector(dyn["u_upper"], "pursuers.dynamics.u_upper", r, "the columns of B")
+    lo = vector(dyn["u_lower"], f"{path}.u_lower", r, "the columns of B")
+    hi = vector(dyn["u_upper"], f"{path}.u_upper", r, "the columns of B")
     bad = np.flatnonzero(hi < lo)
     if bad.size:
         i = int(bad[0])
         raise ScenarioError(
-            f"pursuers.dynamics.u_upper[{i}]",
-            f"must not be below u_lower[{i}] ({hi[i]:g} < {lo[i]:g})",
+            f"{path}.u_upper[{i}]", f"must not be below u_lower[{i}] ({hi[i]:g} < {lo[i]:g})"
         )
     if dyn.get("position") is None:
         if d != m:
             raise ScenarioError(
-                "pursuers.dynamics.position",
+                f"{path}.position",
                 f"is required when the state dimension ({d}) differs from the region's ({m})",
             )
         C = frozen_array(np.eye(m))
     else:
         C = matrix(
-            dyn["position"],
-            "pursuers.dynamics.position",
-            (m, d),
-            "region dimension x state dimension",
+            dyn["position"], f"{path}.position", (m, d), "region dimension x state dimension"
         )
     return PursuerDynamics(A=A, B=B, u_lower=lo, u_upper=hi, C=C)
 
@@ -114,12 +119,11 @@ def _home(item: dict[str, Any], path: str, m: int) -> tuple[np.ndarray | None, i
 
 def pursuers_section(
     data: Any, m: int, finest: float = math.inf
-) -> tuple[PursuerDynamics, tuple[Pursuer, ...], float]:
-    """The ``pursuers`` section: the fleet's dynamics, its pursuers and the collision radius
+) -> tuple[PursuerDynamics | MixedDynamics, tuple[Pursuer, ...], float]:
+    """The ``pursuers`` section: the fleet's dynamics (mixed when pursuers override it), its pursuers and the collision radius
     (``finest``: the smallest cell width, which bounds how sharp a sensor may be)."""
     data = mapping(data, "pursuers", ("dynamics", "list"), ("sensing", "collision_radius"))
     dynamics = _pursuer_dynamics(data["dynamics"], m)
-    d = dynamics.state_dim
     default = (
         _sensing(data["sensing"], "pursuers.sensing", None, finest) if "sensing" in data else None
     )
@@ -133,16 +137,23 @@ def pursuers_section(
     pursuers = []
     for i, item in enumerate(items):
         path = f"pursuers.list[{i}]"
-        item = mapping(item, path, ("s0",), ("sensing", "home", "return_by", "home_tolerance"))
-        s0 = vector(item["s0"], f"{path}.s0", d, "the state dimension")
+        item = mapping(
+            item, path, ("s0",), ("dynamics", "sensing", "home", "return_by", "home_tolerance")
+        )
+        own = None
+        if "dynamics" in item:
+            own = _pursuer_dynamics(item["dynamics"], m, f"{path}.dynamics", data["dynamics"])
+        model = own or dynamics
+        s0 = vector(item["s0"], f"{path}.s0", model.state_dim, "the state dimension")
         if "sensing" in item:
             sensing = _sensing(item["sensing"], f"{path}.sensing", default, finest)
         elif default is not None:
             sensing = default
         else:
             raise ScenarioError(f"{path}.sensing", "is required when pursuers.sensing is not given")
-        pursuers.append(Pursuer(s0, sensing, *_home(item, path, m)))
-    return dynamics, tuple(pursuers), radius
+        pursuers.append(Pursuer(s0, sensing, *_home(item, path, m), dynamics=own))
+    fleet = fleet_dynamics([p.dynamics or dynamics for p in pursuers])
+    return fleet, tuple(pursuers), radius
 
 
 def check_start(sc: Scenario) -> None:

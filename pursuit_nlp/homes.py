@@ -31,6 +31,7 @@ import math
 import numpy as np
 
 from .exceptions import ScenarioError
+from .home_paths import HomePaths
 from .scenario import PursuerDynamics, Scenario
 from .zones import signed_distance
 
@@ -46,13 +47,16 @@ __all__ = [
 
 #: ``home_tolerance`` when it is left out.
 DEFAULT_TOLERANCE = 1e-3
+#: How far inside a waypoint's box the planner is asked to stay (:meth:`Homes.kept_home`).
+_INSIDE = 1e-7
 
 
 def position_columns(C: np.ndarray) -> np.ndarray | None:
     """The state coordinate each position axis is, when ``C`` picks coordinates of the state
-    (each row 0 but for one 1); None otherwise."""
-    picks = np.all((C == 0) | (C == 1)) and np.all(np.count_nonzero(C, axis=1) == 1)
-    return np.argmax(C, axis=1) if picks else None
+    (each row 0 but for one 1); None otherwise.  For a mixed fleet's ``C`` ``(n, m, d)``,
+    each pursuer's ``(n, m)``, or None when one of them does not pick."""
+    picks = np.all((C == 0) | (C == 1)) and np.all(np.count_nonzero(C, axis=-1) == 1)
+    return np.argmax(C, axis=-1) if picks else None
 
 
 def bound_states(
@@ -68,8 +72,11 @@ def bound_states(
     if columns is None:
         raise ValueError("position bounds need a position map that picks coordinates")
     lo, hi = positions
-    s_lo[:active, :, columns] = np.maximum(s_lo[:active, :, columns], lo[:active])
-    s_hi[:active, :, columns] = np.minimum(s_hi[:active, :, columns], hi[:active])
+    # (n, m) columns, one row per pursuer: a uniform fleet's repeated
+    cols = np.broadcast_to(columns, lo.shape[1:])
+    who = np.arange(cols.shape[0])[:, None]
+    s_lo[:active, who, cols] = np.maximum(s_lo[:active, who, cols], lo[:active])
+    s_hi[:active, who, cols] = np.minimum(s_hi[:active, who, cols], hi[:active])
 
 
 def _model_problem(dyn: PursuerDynamics) -> str | None:
@@ -98,6 +105,25 @@ def step_box(dyn: PursuerDynamics) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum(a, b).sum(axis=1), np.maximum(a, b).sum(axis=1)
 
 
+def inputs_for(dyn: PursuerDynamics, move: np.ndarray) -> np.ndarray:
+    """Inputs ``u`` in U with ``C B u = move``, for a ``move`` ``(m,)`` inside the step box
+    of a model :func:`_model_problem` accepts (each input moves one axis).  Along each axis
+    its inputs go the same fraction of the way from the end of U that moves least to the
+    end that moves most: the sum is then linear in that fraction, from ``lo`` to ``hi``."""
+    M = dyn.C @ dyn.B
+    lo, hi = step_box(dyn)
+    u = np.array(dyn.coast_input, dtype=float)
+    for a in range(M.shape[0]):
+        cols = np.flatnonzero(M[a])
+        if cols.size == 0 or hi[a] <= lo[a]:
+            continue
+        least = np.where(M[a, cols] > 0, dyn.u_lower[cols], dyn.u_upper[cols])
+        most = np.where(M[a, cols] > 0, dyn.u_upper[cols], dyn.u_lower[cols])
+        frac = float(np.clip((move[a] - lo[a]) / (hi[a] - lo[a]), 0.0, 1.0))
+        u[cols] = least + frac * (most - least)
+    return u
+
+
 class Homes:
     """The homes of a scenario's fleet, as per-axis boxes step by step.
 
@@ -109,7 +135,7 @@ class Homes:
         Their homes ``(h, m)``, tolerances ``(h,)`` and steps ``(h,)`` (``return_by`` when
         left out: the run's last step).
     lo, hi
-        The box of one step's displacements (:func:`step_box`).
+        The boxes ``(h, m)`` of one step's displacements of each (:func:`step_box`).
     """
 
     def __init__(self, scenario: Scenario) -> None:
@@ -122,11 +148,85 @@ class Homes:
             [scenario.steps if ps[i].return_by is None else ps[i].return_by for i in self.who],
             dtype=int,
         )
-        self.lo, self.hi = step_box(scenario.dynamics)
+        boxes = [step_box(scenario.dynamics.model(i)) for i in self.who]
+        self.lo = np.array([b[0] for b in boxes]).reshape(-1, self.m)
+        self.hi = np.array([b[1] for b in boxes]).reshape(-1, self.m)
         self.region = scenario.region
+        # around zones the boxes are not enough: a certified way home is kept as well
+        self.paths = (
+            HomePaths(self.home, self.tolerance, self.lo, self.hi, self.region)
+            if self.who.size and self.region.keep_out
+            else None
+        )
 
     def __bool__(self) -> bool:
         return bool(self.who.size)
+
+    def certified(self, step: int, positions: np.ndarray) -> bool:
+        """Whether every homed pursuer at ``positions`` ``(n, m)`` at the run's ``step`` still
+        has a way home on time around the zones (:mod:`pursuit_nlp.home_paths`; always
+        True without zones, where the boxes are exact)."""
+        if self.paths is None:
+            return True
+        left = self.return_by - step
+        return all(
+            self.paths.certified(j, positions[i], int(left[j])) for j, i in enumerate(self.who)
+        )
+
+    def joint_plan(self, step: int, positions: np.ndarray, radius: float) -> np.ndarray | None:
+        """Positions ``(H + 1, n, m)`` of a plan that brings every homed pursuer home on time
+        from ``positions`` ``(n, m)`` at the run's ``step``, around the zones and ``radius``
+        apart (the others where they are), or None when none is found
+        (:meth:`~pursuit_nlp.home_paths.HomePaths.joint_plan`; needs zones: ``paths``)."""
+        assert self.paths is not None
+        return self.paths.joint_plan(positions, self.who, self.return_by - step, radius)
+
+    def kept_home(
+        self, step: int, now: np.ndarray, want: np.ndarray, bounds: tuple[np.ndarray, np.ndarray]
+    ) -> bool:
+        """Tighten the position bounds ``(lo, hi)`` ``(n, m)`` of the run's ``step`` (in
+        place) so that each homed pursuer that would lose its way home by going from
+        ``now`` to ``want`` keeps it (:meth:`~pursuit_nlp.home_paths.HomePaths.waypoint`);
+        whether any bound changed."""
+        if self.paths is None:
+            return False
+        lo, hi = bounds
+        changed = False
+        for j, i in enumerate(self.who):
+            left = int(self.return_by[j] - step)
+            if self.paths.certified(j, want[i], left):
+                continue
+            node = self.paths.waypoint(j, now[i], want[i], left)
+            if node is None:
+                continue
+            # a hair inside, so that a solver's bound tolerance cannot step out of it
+            lo[i] = np.maximum(lo[i], node - self.hi[j] + _INSIDE)
+            hi[i] = np.minimum(hi[i], node - self.lo[j] - _INSIDE)
+            changed = True
+        return changed
+
+    def steps_home(self, step: int, positions: np.ndarray, radius: float) -> np.ndarray | None:
+        """Next positions ``(n, m)`` at the run's ``step`` from ``positions`` that keep every
+        homed pursuer's way home and the pursuers ``radius`` apart, or None when this search
+        finds none.  The others stay; the homed pursuers choose in turn, the one with the
+        least time to spare first, the node nearest home that keeps clear of those already
+        placed (:meth:`~pursuit_nlp.home_paths.HomePaths.options`)."""
+        out = np.array(positions, dtype=float)
+        if self.paths is None:
+            return out
+        left = self.return_by - step
+        spare = [left[j] - self.paths.steps_home(j, positions[i]) for j, i in enumerate(self.who)]
+        placed = [i for i in range(self.n) if i not in set(self.who.tolist())]
+        for j in np.argsort(spare, kind="stable"):
+            i = int(self.who[j])
+            for q in self.paths.options(int(j), positions[i], int(left[j])):
+                if all(np.linalg.norm(q - out[k]) >= radius + 1e-9 for k in placed):
+                    out[i] = q
+                    break
+            else:
+                return None
+            placed.append(i)
+        return out
 
     def bounds(self, steps: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
         """Position bounds ``(lo, hi)``, each ``(len(steps), n, m)`` (``(n, m)`` for one step),
@@ -185,16 +285,14 @@ def check_homes(sc: Scenario) -> None:
     """Every home must be planned exactly (:func:`_model_problem`), lie in Q outside the
     keep-out zones, be reachable from its start by ``return_by`` and keep ``collision_radius``
     from every other home (errors name ``pursuers.list[i].home`` or ``.return_by``)."""
-    dyn = sc.dynamics
     homed = [(i, p) for i, p in enumerate(sc.pursuers) if p.home is not None]
-    if not homed:
-        return
-    problem = _model_problem(dyn)
-    if problem is not None:
-        raise ScenarioError(f"pursuers.list[{homed[0][0]}].home", problem)
+    for i, _ in homed:
+        problem = _model_problem(sc.dynamics.model(i))
+        if problem is not None:
+            raise ScenarioError(f"pursuers.list[{i}].home", problem)
     axes = "xyz"
     for i, p in homed:
-        path = f"pursuers.list[{i}]"
+        path, dyn = f"pursuers.list[{i}]", sc.dynamics.model(i)
         home = np.asarray(p.home, dtype=float)
         if not sc.region.contains(home):
             raise ScenarioError(
@@ -221,6 +319,22 @@ def check_homes(sc: Scenario) -> None:
                 f"home is {dist:.3g} away{along}, at most {rate:.3g} per step: {needs}, given {given}"
                 + ("" if p.return_by is not None else " (the run's steps)"),
             )
+        paths = homes_of(sc).paths
+        if paths is not None:
+            j = int(np.flatnonzero(homes_of(sc).who == i)[0])
+            around = paths.steps_home(j, start)
+            if around > given:
+                needs = (
+                    "no way home was found"
+                    if math.isinf(around)
+                    else f"the way home needs {around:.0f} steps"
+                )
+                raise ScenarioError(
+                    f"{path}.return_by",
+                    f"around region.keep_out {needs} (moving {_shown(paths.spacing[j])} per "
+                    f"step along a lattice from home), given {given}"
+                    + ("" if p.return_by is not None else " (the run's steps)"),
+                )
     r = sc.collision_radius
     for x, (i, p) in enumerate(homed):
         for j, q in homed[:x]:

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from .exceptions import ScenarioError
-from .scenario import MAX_GRID_BYTES, Scenario
+from .scenario import MAX_GRID_BYTES, PursuerDynamics, Scenario
 
 __all__ = ["MAX_PURSUERS", "MAX_STEPS", "MAX_TARGETS", "check_limits"]
 
@@ -102,8 +102,16 @@ def _check_targets(sc: Scenario) -> None:
 
 def _check_pursuers(sc: Scenario) -> None:
     """The states the pursuers can reach under U stay finite over the run (a bound by norms):
-    an input bound so large that ``B u`` overflows is named, else ``A``, whose growth it is."""
-    dyn = sc.dynamics
+    an input bound so large that ``B u`` overflows is named, else ``A``, whose growth it is
+    (per model of a mixed fleet, named where its first pursuer's model is given)."""
+    for dyn, who in sc.dynamics.groups(sc.n_pursuers):
+        own = sc.pursuers[who[0]].dynamics is not None and sc.dynamics.mixed
+        path = f"pursuers.list[{who[0]}].dynamics" if own else "pursuers.dynamics"
+        starts = np.array([sc.pursuers[i].s0 for i in who])
+        _check_model(dyn, starts, sc.steps, path)
+
+
+def _check_model(dyn: PursuerDynamics, starts: np.ndarray, steps: int, path: str) -> None:
     with np.errstate(over="ignore", invalid="ignore"):
         bound = np.maximum(np.abs(dyn.u_lower), np.abs(dyn.u_upper))
         push = float(np.linalg.norm(dyn.B, 2)) * float(np.linalg.norm(bound))
@@ -114,16 +122,16 @@ def _check_pursuers(sc: Scenario) -> None:
                 else "u_upper"
             )
             raise ScenarioError(
-                f"pursuers.dynamics.{side}",
+                f"{path}.{side}",
                 "is too large: B u overflows at the input bounds (values beyond 1e308)",
             )
         a = float(np.linalg.norm(dyn.A, 2))
-        reach = float(np.max(np.linalg.norm(sc.initial_states, axis=1)))
-        for step in range(1, sc.steps + 1):
+        reach = float(np.max(np.linalg.norm(starts, axis=1)))
+        for step in range(1, steps + 1):
             reach = a * reach + push
             if not math.isfinite(reach):
                 raise ScenarioError(
-                    "pursuers.dynamics.A",
+                    f"{path}.A",
                     f"the states the pursuers can reach overflow by step {step} (values beyond 1e308)",
                 )
 

@@ -36,6 +36,7 @@ from .fleet import check_start, pursuers_section
 from .keep_out import keep_out_section
 from .limits import MAX_STEPS, check_limits
 from .map_files import maps_section
+from .mixed import MixedDynamics
 from .planner_options import check_options
 from .reading import read_yaml
 from .scenario import (
@@ -51,6 +52,7 @@ from .scenario import (
     Planner,
     PriorMap,
     Pursuer,
+    PursuerDynamics,
     Region,
     Scenario,
     Target,
@@ -146,7 +148,7 @@ def _scenario(data: Mapping[str, Any], default_name: str, source: str | None) ->
         finest = float(np.min((region.upper - region.lower) / np.asarray(grid.cells)))
     dynamics, pursuers, radius = pursuers_section(data["pursuers"], m, finest)
     planner = planner_section(data.get("planner", {}), steps)
-    weight = _control(data.get("control", {}), dynamics.input_dim)
+    weight = _control(data.get("control", {}), dynamics, len(pursuers))
     seed = integer(data.get("seed", 0), "seed", 0)
     tracking = _tracking(data["tracking"], m) if "tracking" in data else None
     sc = Scenario(
@@ -295,11 +297,19 @@ def planner_section(data: Any, steps: int) -> Planner:
     return Planner(strategy, horizon, solver, max_iter, options, coverage)
 
 
-def _control(data: Any, r: int) -> np.ndarray:
+def _control(data: Any, dynamics: PursuerDynamics | MixedDynamics, n: int) -> np.ndarray:
     data = {} if data is None else data  # an empty section means the defaults
     data = mapping(data, "control", (), ("weight",))
     w = data.get("weight", 1.0)
+    r = dynamics.input_dim
     if isinstance(w, (list, tuple)):
+        sizes = sorted({md.input_dim for md, _ in dynamics.groups(n)})
+        if len(sizes) > 1:
+            shown = ", ".join(map(str, sizes))
+            raise ScenarioError(
+                "control.weight",
+                f"must be a number when pursuers have inputs of different sizes ({shown})",
+            )
         W = psd(w, "control.weight", r, "the input dimension")
     else:
         x = number(w, "control.weight")

@@ -86,7 +86,9 @@ class WindowProblem:
             dyn.input_dim,
             scenario.dim,
         )
-        self.identity_position = self.d == self.m and np.array_equal(dyn.C, np.eye(self.m))
+        self.identity_position = (
+            not dyn.mixed and self.d == self.m and np.array_equal(dyn.C, np.eye(self.m))
+        )
         self.position_columns = position_columns(dyn.C)  # None: C does not pick coordinates
         self.zones = scenario.region.keep_out
         n = self.n
@@ -159,12 +161,14 @@ class WindowProblem:
         constraints, step by step, and each step's position expressions."""
         n, d, z = self.n, self.d, len(self.zones)
         zone_a, zone_b = zone_rows
-        A, B, C = ca.DM(self.dynamics.A), ca.DM(self.dynamics.B), ca.DM(self.dynamics.C)
+        A, B, C = self.matrices()
         g_parts, positions = [], []
         for t in range(self.length):
             prev = [s_prev[i * d : (i + 1) * d] for i in range(n)] if t == 0 else S[t - 1]
-            g_parts += [S[t][i] - ca.mtimes(A, prev[i]) - ca.mtimes(B, U[t][i]) for i in range(n)]
-            pos = [ca.mtimes(C, S[t][i]) for i in range(n)]
+            g_parts += [
+                S[t][i] - ca.mtimes(A[i], prev[i]) - ca.mtimes(B[i], U[t][i]) for i in range(n)
+            ]
+            pos = [ca.mtimes(C[i], S[t][i]) for i in range(n)]
             if not self.identity_position:
                 g_parts += pos
             g_parts += [ca.sumsqr(pos[i] - pos[j]) for i, j in self.pairs]
@@ -173,6 +177,11 @@ class WindowProblem:
                 g_parts.append(ca.mtimes(zone_a[:, k : k + z].T, pos[i]) - zone_b[k : k + z])
             positions.append(pos)
         return ca.vertcat(*g_parts), positions
+
+    def matrices(self) -> tuple[list[ca.DM], list[ca.DM], list[ca.DM]]:
+        """Each pursuer's ``A``, ``B`` and ``C`` (a mixed fleet's padded, :mod:`pursuit_nlp.mixed`)."""
+        each = [[ca.DM(M) for M in self.dynamics.matrices(i)] for i in range(self.n)]
+        return tuple(list(col) for col in zip(*each, strict=True))  # type: ignore[return-value]
 
     def _nlpsol(
         self,
@@ -330,9 +339,9 @@ class WindowProblem:
     def _zone_parameters(self, out: np.ndarray, s_prev: np.ndarray, x0: np.ndarray) -> None:
         """Write the keep-out rows' coefficients ``a`` then ``b`` into ``out``, made at the
         positions of the start ``x0`` (those that keep out; :func:`~pursuit_nlp.zones.references`)."""
-        C = self.dynamics.C
-        guess = self.unpack(x0)[0] @ C.T
-        a, b = half_planes(self.zones, references(self.zones, guess, s_prev @ C.T))
+        position = self.dynamics.position
+        guess = position(self.unpack(x0)[0])
+        a, b = half_planes(self.zones, references(self.zones, guess, position(s_prev)))
         out[: a.size] = a.ravel()
         out[a.size : a.size + b.size] = b.ravel()  # subclasses' parameters may follow
 

@@ -133,12 +133,12 @@ class PatchWindowProblem(WindowProblem):
         val_fn = CoverageCallback("patch_val", self.kernel, n, pairs, "val", gradient=grad_fn)
         hess_fn = CoverageCallback("patch_hess", self.kernel, n, pairs, "hess")
         self._callbacks += [val_fn, grad_fn, hess_fn]
-        C = ca.DM(self.dynamics.C)
+        C = self.matrices()[2]
         S_mx, _ = self._split(x)
         f, f_g = ca.MX(0), ca.MX(0)
         grad, hess_f = ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
         for t in range(L):
-            Pt = ca.mtimes(C, ca.horzcat(*S_mx[t]))
+            Pt = ca.horzcat(*[ca.mtimes(C[i], S_mx[t][i]) for i in range(n)])
             Mt = ca.DM(ca.Function("M", [x], [ca.jacobian(ca.vec(Pt), x)])(0))
             args = (Pt, W[:, t], lam, f0, ranges[:, t])
             f = f - val_fn(*args)

@@ -23,10 +23,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .scenario import PursuerDynamics, Region
+
+if TYPE_CHECKING:
+    from .mixed import MixedDynamics
 from .sensing import footprint_radius
 
 __all__ = [
@@ -56,14 +60,21 @@ def truncation_radius(lams: np.ndarray, f0s: np.ndarray, eps: float = EPS) -> np
 
 
 def reach_boxes(
-    dynamics: PursuerDynamics, s0: np.ndarray, region: Region, length: int
+    dynamics: PursuerDynamics | MixedDynamics, s0: np.ndarray, region: Region, length: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Position boxes ``(lo, hi)``, each ``(length, n, m)``, that hold every feasible plan.
 
     ``p_t = C A^t s_0 + sum_{tau < t} C A^{t-1-tau} B u_tau`` with ``u`` in its box: the
     centre of the input box plus ``|C A^k B| u_half`` per term, intersected with Q (a live
-    step's positions lie in Q).
+    step's positions lie in Q).  A mixed fleet's, model by model.
     """
+    if dynamics.mixed:
+        lo = np.empty((length, s0.shape[0], region.dim))
+        hi = np.empty_like(lo)
+        for model, who in dynamics.groups(s0.shape[0]):
+            part = reach_boxes(model, s0[who, : model.state_dim], region, length)
+            lo[:, who], hi[:, who] = part
+        return lo, hi
     A, B, C = dynamics.A, dynamics.B, dynamics.C
     u_mid = 0.5 * (dynamics.u_lower + dynamics.u_upper)
     u_half = 0.5 * (dynamics.u_upper - dynamics.u_lower)

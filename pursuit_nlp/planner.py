@@ -337,10 +337,10 @@ def plan(
         # from (a stalled SQP, say); that plan is feasible, so the better of the two is kept
         # (with inertia, also when the window's plan did not check and its braking plan was
         # flown instead)
-        C, W = scenario.dynamics.C.T, weights[1 : T + 1]
+        position, W = scenario.dynamics.position, weights[1 : T + 1]
         if (
-            objective.values(W, warm.states[1:] @ C).sum()
-            > objective.values(W, states[1:] @ C).sum()
+            objective.values(W, position(warm.states[1:])).sum()
+            > objective.values(W, position(states[1:])).sum()
         ):
             result.states, result.inputs = warm.states.copy(), warm.inputs.copy()
             result.records = [replace(r, fallback="warm_start") for r in records]

@@ -111,6 +111,8 @@ class RunResult:
     weights: np.ndarray | None = None
     violations: dict[str, float] = field(default_factory=dict)
     solved_by: list[str] = field(default_factory=list)
+    state_sizes: list[int] = field(default_factory=list)
+    input_sizes: list[int] = field(default_factory=list)
 
     @property
     def feasible(self) -> bool:
@@ -144,6 +146,11 @@ class RunResult:
         }
         for name in _ARRAYS:
             out[name] = np.asarray(getattr(self, name)).tolist()
+        if self.state_sizes:  # a mixed fleet: each pursuer's own coordinates, not the padding
+            for name, sizes in _RAGGED.items():
+                own = getattr(self, sizes)
+                out[name] = [[row[i][: own[i]] for i in range(len(own))] for row in out[name]]
+            out.update(state_sizes=list(self.state_sizes), input_sizes=list(self.input_sizes))
         for name in _OPTIONAL:
             if getattr(self, name) is not None:
                 out[name] = np.asarray(getattr(self, name)).tolist()
@@ -201,7 +208,7 @@ class RunResult:
         arrays = {}
         for name in (*_ARRAYS, *(k for k in _OPTIONAL if k in meta)):
             try:
-                arrays[name] = np.array(meta[name], dtype=float)
+                arrays[name] = np.array(_padded(meta, name), dtype=float)
             except KeyError:
                 raise ResultError(f"not a result file: the field {name!r} is missing") from None
             except (ValueError, TypeError, RecursionError, OverflowError):
@@ -233,11 +240,30 @@ class RunResult:
                 timings={k: float(v) for k, v in meta.get("timings", {}).items()},
                 versions={k: str(v) for k, v in meta.get("versions", {}).items()},
                 violations=violations,
+                state_sizes=[int(k) for k in meta.get("state_sizes", [])],
+                input_sizes=[int(k) for k in meta.get("input_sizes", [])],
                 **{k: v for k, v in arrays.items() if k != "iterations"},
                 iterations=np.nan_to_num(arrays["iterations"]).astype(int),
             )
         except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise ResultError(f"not a result file: a bad field ({exc})") from None
+
+
+#: The arrays a mixed fleet's result file holds per pursuer, each at its own size.
+_RAGGED = {"states": "state_sizes", "controls": "input_sizes", "plan_controls": "input_sizes"}
+
+
+def _padded(meta: dict[str, Any], name: str) -> Any:
+    """A result file's array ``name``, a mixed fleet's rows padded back with zeros to the
+    largest size (as the planner holds them)."""
+    value = meta[name]
+    if name not in _RAGGED or not meta.get("state_sizes"):
+        return value
+    try:
+        width = max(len(v) for row in value for v in row)
+        return [[[*v, *[0.0] * (width - len(v))] for v in row] for row in value]
+    except TypeError:
+        raise ResultError(f"not a result file: {name} is not an array of numbers") from None
 
 
 def _violations(value: Any) -> dict[str, float]:
@@ -328,8 +354,9 @@ def verify(scenario: Scenario, result: RunResult) -> dict[str, float]:
         ctrl = trajectory_violations(scenario, result.states, result.controls)
         viol["control_dynamics"] = ctrl["dynamics"]
         viol["control_input"] = ctrl["input"]
-        C = scenario.dynamics.C
-        viol["positions"] = float(np.max(np.abs(result.states @ C.T - result.positions)))
+        viol["positions"] = float(
+            np.max(np.abs(scenario.dynamics.position(result.states) - result.positions))
+        )
     return {k: (float("inf") if np.isnan(v) else v) for k, v in viol.items()}
 
 

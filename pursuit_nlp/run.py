@@ -15,6 +15,7 @@ from ._version import __version__, installed_version, ipopt_version
 from .control import synthesize_controls
 from .exceptions import SolverWarning
 from .loading import with_planner
+from .mixed import fleet_sizes
 from .objective import CoverageObjective
 from .planner import plan
 from .results import RunResult, check_result
@@ -94,7 +95,7 @@ def solve(
             SolverWarning,
             stacklevel=2,
         )
-    positions = p1.states @ scenario.dynamics.C.T
+    positions = scenario.dynamics.position(p1.states)
     values = objective.values(weights[1:], positions[1:])
     pl = scenario.planner
     means, covs = all_target_moments(scenario)
@@ -126,6 +127,7 @@ def solve(
         target_means=means,
         target_covs=covs,
         weights=weights,
+        **fleet_sizes(scenario),
     )
     check_result(scenario, result, stacklevel=3)
     return result

@@ -29,6 +29,7 @@ import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,6 +37,9 @@ from .box_sets import BoxSet, box_set
 from .braking import LinearModel, braking_steps, holds_everywhere, rest_problem
 from .compiled import cache_dir
 from .scenario import PursuerDynamics, Region
+
+if TYPE_CHECKING:
+    from .mixed import MixedDynamics
 from .values import fingerprint
 
 __all__ = [
@@ -129,9 +133,15 @@ def stored(dynamics: PursuerDynamics, region: Region) -> Safety | None:
     return _load(path) if path.exists() else None
 
 
-def analyse(dynamics: PursuerDynamics, region: Region) -> Safety:
+def analyse(dynamics: PursuerDynamics | MixedDynamics, region: Region) -> Safety:
     """The :class:`Safety` of a model on a region: from memory, from disk, or computed (and
-    kept in both).  A model whose every state can be held is answered without LPs."""
+    kept in both).  A model whose every state can be held is answered without LPs.  A mixed
+    fleet's is its models' (the longest braking, the first problem; no box rows), which
+    :func:`~pursuit_nlp.starts.check_safe_start` accepts only without braking."""
+    if dynamics.mixed:
+        parts = [analyse(md, region) for md, _ in dynamics.groups(len(dynamics.models))]
+        problem = next((part.problem for part in parts if part.problem is not None), None)
+        return Safety(max(part.steps for part in parts), None, problem)
     key = fingerprint(_VERSION, dynamics, region)
     with _LOCK:
         known = _MEMORY.get(key)

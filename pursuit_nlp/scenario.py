@@ -13,11 +13,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .values import FrozenDict, Value, frozen_array
+
+if TYPE_CHECKING:
+    from .mixed import MixedDynamics
 
 __all__ = [
     "AGGREGATES",
@@ -206,6 +209,33 @@ class PursuerDynamics(Value):
         """The input of coasting and holding still: zero, clipped into U."""
         return np.clip(0.0, self.u_lower, self.u_upper)
 
+    #: Whether pursuers follow different models (:class:`~pursuit_nlp.mixed.MixedDynamics`).
+    mixed = False
+
+    def step(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """States ``A s + B u`` after one step, for states ``(..., n, d)`` and inputs ``(..., n, r)``."""
+        return s @ self.A.T + u @ self.B.T
+
+    def position(self, s: np.ndarray) -> np.ndarray:
+        """Positions ``C s`` ``(..., n, m)`` of states ``(..., n, d)``."""
+        return s @ self.C.T
+
+    def model(self, i: int) -> PursuerDynamics:
+        """Pursuer ``i``'s model: the fleet's."""
+        return self
+
+    def matrices(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pursuer ``i``'s ``A``, ``B`` and ``C`` in the fleet's sizes: the fleet's."""
+        return self.A, self.B, self.C
+
+    def groups(self, n: int) -> list[tuple[PursuerDynamics, list[int]]]:
+        """The fleet's models, each with the pursuers (of ``n``) that follow it."""
+        return [(self, list(range(n)))]
+
+    def own(self, values: np.ndarray, i: int, size: str = "state") -> np.ndarray:
+        """Pursuer ``i``'s own coordinates of states or inputs: all of them."""
+        return values
+
 
 @dataclass(frozen=True, eq=False)
 class Pursuer(Value):
@@ -213,7 +243,8 @@ class Pursuer(Value):
 
     ``home``: the position ``(m,)`` it must be at, within ``home_tolerance`` along each
     axis, from step ``return_by`` (None: the run's last step) to the end of the run
-    (:mod:`pursuit_nlp.homes`); None: it has none.
+    (:mod:`pursuit_nlp.homes`); None: it has none.  ``dynamics``: its own model, when it
+    overrides the fleet's (the scenario's ``dynamics`` then holds every pursuer's).
     """
 
     s0: np.ndarray
@@ -221,6 +252,7 @@ class Pursuer(Value):
     home: np.ndarray | None = None
     return_by: int | None = None
     home_tolerance: float = 1e-3
+    dynamics: PursuerDynamics | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -278,7 +310,7 @@ class Scenario(Value):
     steps: int
     grid: Grid
     targets: tuple[Target, ...]
-    dynamics: PursuerDynamics
+    dynamics: PursuerDynamics | MixedDynamics
     pursuers: tuple[Pursuer, ...]
     collision_radius: float
     aggregate: str = "sum"
@@ -324,13 +356,14 @@ class Scenario(Value):
 
     @property
     def initial_states(self) -> np.ndarray:
-        """Initial pursuer states, shape ``(n, state_dim)``."""
-        return np.array([p.s0 for p in self.pursuers])
+        """Initial pursuer states, shape ``(n, state_dim)`` (a mixed fleet's padded with zeros)."""
+        d = self.dynamics.state_dim
+        return np.array([np.pad(p.s0, (0, d - p.s0.size)) for p in self.pursuers])
 
     @property
     def initial_positions(self) -> np.ndarray:
         """Initial pursuer positions ``C s0``, shape ``(n, m)``."""
-        return self.initial_states @ self.dynamics.C.T
+        return self.dynamics.position(self.initial_states)
 
     @property
     def measurement_cov(self) -> np.ndarray:

@@ -227,11 +227,29 @@ def initial_plan(sc: Scenario, S0: np.ndarray) -> Plan:
     return plan
 
 
+def _check_mixed(sc: Scenario) -> None:
+    """A mixed fleet's models must each be held anywhere in Q: its braking plans and
+    certificates are worked out for one model (the error names the first pursuer of another)."""
+    for i in range(sc.n_pursuers):
+        safety = analyse(sc.dynamics.model(i), sc.region)
+        if safety.problem is not None or safety.steps > 0:
+            why = safety.problem or (
+                f"has inertia (it needs {safety.steps} steps to brake), which a fleet that mixes "
+                "models cannot yet have: give every pursuer the same model, or models that can "
+                "hold any state (A = I with 0 in [u_lower, u_upper])"
+            )
+            own = sc.pursuers[i].dynamics is not None
+            where = f"pursuers.list[{i}].dynamics" if own else "pursuers.dynamics"
+            raise ScenarioError(f"{where}.A", why)
+
+
 def check_safe_start(sc: Scenario) -> None:
     """Raise :class:`~pursuit_nlp.exceptions.ScenarioError` for a model that cannot be held
     inside Q (``pursuers.dynamics.A``) or a start that cannot be kept safe
     (``pursuers.list[i].s0``); nothing for a model that needs no braking (``N_b = 0``)."""
     safety = analyse(sc.dynamics, sc.region)
+    if sc.dynamics.mixed:
+        _check_mixed(sc)
     if safety.problem is not None:
         raise ScenarioError("pursuers.dynamics.A", safety.problem)
     if safety.steps > 0 and sc.region.keep_out:

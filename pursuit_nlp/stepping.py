@@ -46,7 +46,7 @@ def coast(dynamics: PursuerDynamics, s0: np.ndarray, length: int) -> tuple[np.nd
     states = np.empty((length, *s0.shape))
     s = s0
     for k in range(length):
-        s = s @ dynamics.A.T + u[k] @ dynamics.B.T
+        s = dynamics.step(s, u[k])
         states[k] = s
     return states, u
 
@@ -60,7 +60,7 @@ def shift(
     targets keep much of their heading, which saves iterations.
     """
     u_last = inputs[-1:]
-    s = np.concatenate([states[1:], (states[-1] @ dynamics.A.T + u_last[0] @ dynamics.B.T)[None]])
+    s = np.concatenate([states[1:], dynamics.step(states[-1], u_last[0])[None]])
     return s, np.concatenate([inputs[1:], u_last])
 
 
@@ -134,6 +134,16 @@ class Stepper:
     def _solve(
         self, s_prev: np.ndarray, weights: np.ndarray, active: int, step: int
     ) -> WindowSolution:
+        sol = self._answer(s_prev, weights, active, step)
+        if sol.record.status not in st.CONVERGED or not self.homes or self.homes.paths is None:
+            return sol
+        return self._way_home(self._solved_by, sol, s_prev, weights, active, step)
+
+    def _answer(
+        self, s_prev: np.ndarray, weights: np.ndarray, active: int, step: int
+    ) -> WindowSolution:
+        """The window's answer: the first solver's, else its retry from coasting, else
+        the backup's (the first solver's iterate when none converged)."""
         problem = self._solved_by = self.problem
         if self._guess is None:
             self._guess = coast(self.dynamics, s_prev, problem.length)
@@ -168,6 +178,29 @@ class Stepper:
         self._solved_by = self._backup
         return other
 
+    def _way_home(
+        self,
+        problem: WindowProblem,
+        sol: WindowSolution,
+        s_prev: np.ndarray,
+        weights: np.ndarray,
+        active: int,
+        step: int,
+    ) -> WindowSolution:
+        """A converged window whose first step would cost a pursuer its way home around the
+        zones (:mod:`pursuit_nlp.home_paths`) solved again, from its answer, with that
+        pursuer's next position kept near a waypoint of the way; the first answer when the
+        second does not converge (the fallbacks then apply a certified step)."""
+        lo, hi = self.homes.bounds(step + 1 + np.arange(problem.length))
+        now, want = self.dynamics.position(s_prev), self.dynamics.position(sol.states[0])
+        if not self.homes.kept_home(step + 1, now, want, (lo[0], hi[0])):
+            return sol
+        x0 = problem.pack(sol.states, sol.inputs)
+        again = problem.solve(s_prev, weights, active, x0, self.sensing, positions=(lo, hi))
+        self.solve_s += again.record.solve_s
+        again.record.iterations += sol.record.iterations
+        return again if again.record.status in st.CONVERGED else sol
+
     def advance(
         self, s_prev: np.ndarray, weights: np.ndarray, active: int, apply: int = 1, step: int = 0
     ) -> list[AppliedStep]:
@@ -178,6 +211,8 @@ class Stepper:
             steps = self.guard.advance(s_prev, weights, active, apply)
             self.solve_s += sum(rec.solve_s for _, _, rec in steps)
             return [AppliedStep(*step) for step in steps]
+        if step == 0:
+            self.fallbacks.start(s_prev)
         sol = self._solve(s_prev, weights, active, step)
         good = sol.record.status in st.CONVERGED
         previous = self._guess if self._planned and self.retry else None
@@ -192,13 +227,14 @@ class Stepper:
             at = step + k + 1
             if not (good and self.fallbacks.feasible(s, sol.states[k], sol.inputs[k], at)):
                 name, _, u_new = self.fallbacks.step(
-                    s, candidates, sol.states[k] @ self.dynamics.C.T, at
+                    s, candidates, self.dynamics.position(sol.states[k]), at
                 )
                 if name == "iterate" and not good:
                     name = "iterate_feasible"
                 good = False  # later steps of the window no longer start where it planned
             u_new = np.clip(u_new, self.dynamics.u_lower, self.dynamics.u_upper)
-            s = s @ self.dynamics.A.T + u_new @ self.dynamics.B.T
+            s = self.dynamics.step(s, u_new)
+            self.fallbacks.applied(at, s)
             rec = sol.record if k == 0 else replace(sol.record, iterations=0, solve_s=0.0)
             applied.append(AppliedStep(s, u_new, replace(rec, fallback=name)))
         self._guess = shift(sol.states, sol.inputs, self.dynamics)

@@ -253,7 +253,7 @@ def test_file_round_trip(tmp_path: Path) -> None:
         ),
         (
             "pursuers.list[0].x0",
-            "pursuers.list[0].x0: unknown key (valid keys: home, home_tolerance, return_by, s0, sensing)",
+            "pursuers.list[0].x0: unknown key (valid keys: dynamics, home, home_tolerance, return_by, s0, sensing)",
         ),
         (
             "planner.stratgy",

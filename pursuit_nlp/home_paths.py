@@ -1,0 +1,278 @@
+"""Ways home around the keep-out zones: a certificate that a pursuer can still be home on
+time, and the step that keeps it.
+
+The boxes of :mod:`pursuit_nlp.homes` are exact without zones: each axis moves on its own,
+so a position is within reach of home in ``k`` steps exactly when it lies in the box
+``home - k [lo, hi]`` (widened by the tolerance).  A zone in the way breaks that: the box
+still holds every position from which home can be reached (the box is necessary), but a
+position in it may need a detour the remaining steps do not allow.  A planner that only
+keeps to the boxes can then walk a pursuer into a corner behind a zone, from which every
+step home is blocked.
+
+What is kept instead is a path home.  Around each home lies a lattice of spacing ``h``
+per axis, the largest move a step can make both ways along it (``min(-lo, hi)``); its
+nodes in Q and clear of every zone (with its margin) are the places a pursuer may pass.
+A breadth-first search from home over the moves of one lattice step (any axis, either
+way, several axes at once) gives each node the steps of its shortest lattice path home.
+A position ``p`` is **certified** for ``k`` steps when it is within the tolerance of home,
+or some node in its one-step box ``p + [lo, hi]`` has a path of at most ``k - 1`` steps:
+that node, then the path, is a plan home that keeps out of the zones at every step.  The
+planner applies a step only when its new positions are certified (:class:`HomePaths`
+:meth:`~HomePaths.certified`), and from a certified position the step to its best node
+(:meth:`~HomePaths.step_home`) is always certified one step later: by induction a pursuer
+that starts certified is home on time, whatever the planner wanted.  The certificate is
+sufficient, not necessary (a path off the lattice may be shorter): a start it cannot
+certify is refused when the scenario is read, with the steps the lattice needs.
+
+Other pursuers are not obstacles of the search: a pursuer in the way is left to the
+planner's collision constraint and to the fallbacks, as without zones.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from .zones import signed_distance
+
+__all__ = ["HomePaths"]
+
+
+class HomePaths:
+    """The lattice paths home of pursuers around keep-out zones.
+
+    Parameters
+    ----------
+    homes, tolerances
+        ``(h, m)`` and ``(h,)``: each homed pursuer's home and tolerance.
+    lo, hi
+        ``(h, m)``: each one's box of one step's displacements.
+    region
+        The scenario's region with its zones.
+    """
+
+    def __init__(
+        self,
+        homes: np.ndarray,
+        tolerances: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        region: object,
+    ) -> None:
+        self.home, self.tolerance, self.lo, self.hi = homes, tolerances, lo, hi
+        self.spacing = np.minimum(-lo, hi)  # (h, m): a lattice step is a move both ways
+        self.region = region
+        self._first: list[np.ndarray] = []  # lattice index of each node's first axis
+        self._dist: list[np.ndarray] = []
+        for j in range(homes.shape[0]):
+            first, dist = self._search(j)
+            self._first.append(first)
+            self._dist.append(dist)
+
+    def _search(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """The lattice of pursuer ``j``'s home (its lowest index per axis) and each node's
+        steps home (``inf``: none, or not a node a pursuer may be at)."""
+        home, h = self.home[j], self.spacing[j]
+        lower, upper = self.region.lower, self.region.upper  # type: ignore[attr-defined]
+        moves = h > 0
+        first = np.where(moves, -np.floor((home - lower) / np.where(moves, h, 1.0) + 1e-9), 0)
+        last = np.where(moves, np.floor((upper - home) / np.where(moves, h, 1.0) + 1e-9), 0)
+        axes = [np.arange(a, b + 1) for a, b in zip(first, last, strict=True)]
+        grids = np.meshgrid(*axes, indexing="ij")
+        nodes = home + np.stack(grids, axis=-1) * h  # (..., m)
+        free = np.ones(nodes.shape[:-1], dtype=bool)
+        for zone in self.region.keep_out:  # type: ignore[attr-defined]
+            free &= signed_distance(zone, nodes) >= zone.margin
+        dist = np.full(free.shape, np.inf)
+        origin = tuple(int(-a) for a in first)
+        if not free[origin]:
+            return first, dist  # home itself is checked when the scenario is read
+        reached = np.zeros_like(free)
+        reached[origin] = True
+        frontier, k = reached.copy(), 0
+        dist[origin] = 0.0
+        ball = np.ones((3,) * free.ndim, dtype=bool)
+        while frontier.any():
+            k += 1
+            frontier = ndimage.binary_dilation(frontier, ball) & free & ~reached
+            reached |= frontier
+            dist[frontier] = k
+        return first, dist
+
+    def steps_home(self, j: int, p: np.ndarray) -> float:
+        """The steps of pursuer ``j``'s certified plan home from position ``p`` (0 when it
+        is home; ``inf`` when the lattice has none)."""
+        home, tol = self.home[j], self.tolerance[j]
+        if np.all(np.abs(p - home) <= tol + 1e-12):
+            return 0.0
+        window = self._window(j, p)
+        if window is None:
+            return math.inf
+        return 1.0 + float(self._dist[j][window].min(initial=np.inf))
+
+    def _window(self, j: int, p: np.ndarray, reach: int = 1) -> tuple[slice, ...] | None:
+        """The lattice nodes in ``p``'s box of ``reach`` steps, as slices of the search's arrays."""
+        h, home, first = self.spacing[j], self.home[j], self._first[j]
+        shape = self._dist[j].shape
+        out = []
+        for a in range(p.size):
+            low, high = reach * self.lo[j, a], reach * self.hi[j, a]
+            if h[a] > 0:
+                lo = math.ceil((p[a] + low - home[a]) / h[a] - 1e-9) - first[a]
+                hi = math.floor((p[a] + high - home[a]) / h[a] + 1e-9) - first[a]
+            else:  # an axis the lattice cannot move along: the node must be on its line
+                on = low - 1e-12 <= home[a] - p[a] <= high + 1e-12
+                lo, hi = (0, 0) if on else (1, 0)
+            lo, hi = max(int(lo), 0), min(int(hi), shape[a] - 1)
+            if hi < lo:
+                return None
+            out.append(slice(lo, hi + 1))
+        return tuple(out)
+
+    def certified(self, j: int, p: np.ndarray, left: int) -> bool:
+        """Whether pursuer ``j`` at ``p`` has a plan home in ``left`` steps."""
+        return self.steps_home(j, p) <= max(left, 0)
+
+    def step_home(self, j: int, p: np.ndarray) -> np.ndarray:
+        """The next position of pursuer ``j``'s plan home from ``p``: ``p`` itself when it
+        is home, else the node of its one-step box nearest home by the lattice."""
+        if self.steps_home(j, p) == 0.0:
+            return p.copy()
+        window = self._window(j, p)
+        if window is None:
+            return p.copy()
+        dist = self._dist[j][window]
+        if not np.isfinite(dist.min(initial=np.inf)):
+            return p.copy()
+        best = np.unravel_index(int(np.argmin(dist)), dist.shape)
+        index = np.array([s.start + b for s, b in zip(window, best, strict=True)])
+        return self.home[j] + (index + self._first[j]) * self.spacing[j]
+
+    def waypoint(self, j: int, p: np.ndarray, want: np.ndarray, left: int) -> np.ndarray | None:
+        """A node for pursuer ``j``'s next position to stay within one step of: of those two
+        steps from ``p`` with a path of at most ``left - 1`` steps, the nearest to ``want``
+        (None: none).  Every position in the box ``node - [lo, hi]`` is certified for
+        ``left`` steps, and the box meets ``p``'s one-step box: a bound a planner can keep."""
+        window = self._window(j, p, reach=2)
+        if window is None:
+            return None
+        dist = self._dist[j][window]
+        ok = dist <= left - 1
+        if not ok.any():
+            return None
+        index = np.stack(np.nonzero(ok), axis=-1) + [s.start for s in window]
+        nodes = self.home[j] + (index + self._first[j]) * self.spacing[j]
+        return nodes[int(np.argmin(np.linalg.norm(nodes - want, axis=1)))]
+
+    def options(self, j: int, p: np.ndarray, left: int) -> np.ndarray:
+        """Every next position of pursuer ``j`` from ``p`` that keeps a way home in ``left``
+        steps: the nodes of its one-step box with a path of at most ``left`` steps (a node
+        is certified by its own path), nearest home first, then ``p`` itself when it stays
+        certified; ``(k, m)``."""
+        found = []
+        window = self._window(j, p)
+        if window is not None:
+            dist = self._dist[j][window]
+            ok = np.nonzero(dist <= left)
+            order = np.argsort(dist[ok], kind="stable")
+            index = np.stack(ok, axis=-1)[order] + [s.start for s in window]
+            found.append(self.home[j] + (index + self._first[j]) * self.spacing[j])
+        if self.certified(j, p, left):
+            found.append(p[None])
+        return np.concatenate(found) if found else np.zeros((0, p.size))
+
+    def _nodes(self, j: int) -> np.ndarray:
+        """The positions ``(..., m)`` of pursuer ``j``'s lattice nodes."""
+        first, shape = self._first[j], self._dist[j].shape
+        index = np.stack(np.meshgrid(*[np.arange(k) for k in shape], indexing="ij"), axis=-1)
+        return self.home[j] + (index + first) * self.spacing[j]
+
+    def timed_path(
+        self,
+        j: int,
+        p: np.ndarray,
+        left: int,
+        horizon: int,
+        others: list[np.ndarray],
+        radius: float,
+    ) -> np.ndarray | None:
+        """Positions ``(horizon + 1, m)`` of pursuer ``j`` from ``p`` (row 0) that are home by
+        step ``left`` and stay there to ``horizon``, each at least ``radius`` from the
+        positions ``(horizon + 1, m)`` of every path in ``others`` at the same step, or None
+        when the lattice has no such path (a breadth-first search in space and time)."""
+        home, tol = self.home[j], self.tolerance[j]
+
+        def free_at(t: int, x: np.ndarray) -> np.ndarray:
+            ok = np.ones(x.shape[:-1], dtype=bool)
+            for o in others:
+                ok &= np.linalg.norm(x - o[t], axis=-1) >= radius + 1e-9
+            return ok
+
+        if np.all(np.abs(p - home) <= tol + 1e-12):  # home already: it stays
+            path = np.repeat(p[None], horizon + 1, axis=0)
+            return path if all(free_at(t, p) for t in range(1, horizon + 1)) else None
+        window = self._window(j, p)
+        if window is None or left < 1:
+            return None
+        nodes = self._nodes(j)
+        free = np.isfinite(self._dist[j])
+        origin = tuple(int(-a) for a in self._first[j])
+        start = np.zeros_like(free)
+        start[window] = True
+        layers = [start & free & free_at(1, nodes)]
+        ball = np.ones((3,) * free.ndim, dtype=bool)
+        arrive = None
+        for t in range(1, left + 1):
+            if layers[-1][origin] and all(free_at(k, home) for k in range(t, horizon + 1)):
+                arrive = t
+                break
+            if t == left:
+                break
+            grown = ndimage.binary_dilation(layers[-1], ball) & free & free_at(t + 1, nodes)
+            layers.append(grown)
+        if arrive is None:
+            return None
+        path = np.empty((horizon + 1, p.size))
+        path[0] = p
+        path[arrive:] = home
+        at = np.array(origin)
+        for t in range(arrive - 1, 0, -1):  # back from home through the layers
+            lo = np.maximum(at - 1, 0)
+            hi = np.minimum(at + 2, free.shape)
+            box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+            step = np.argwhere(layers[t - 1][box])[0] + lo
+            at = step
+            path[t] = nodes[tuple(at)]
+        return path
+
+    def joint_plan(
+        self,
+        positions: np.ndarray,
+        who: np.ndarray,
+        left: np.ndarray,
+        radius: float,
+    ) -> np.ndarray | None:
+        """Paths ``(H + 1, n, m)`` home for the pursuers ``who`` (the ``j``-th of this object's
+        homes each) from ``positions`` ``(n, m)``, ``left`` steps each, that keep ``radius``
+        from each other and from the other pursuers where they are; None when this search
+        finds none.  The pursuers are planned in turn, the one with the least time to spare
+        first, each around the paths already planned (prioritised planning: a plan found is
+        a plan, but a plan may exist that it does not find)."""
+        horizon = int(max(int(left.max(initial=0)), 0))
+        n = positions.shape[0]
+        out = np.repeat(np.asarray(positions, dtype=float)[None], horizon + 1, axis=0)
+        homed = set(int(i) for i in who)
+        others = [out[:, i] for i in range(n) if i not in homed]
+        spare = [left[j] - self.steps_home(j, positions[i]) for j, i in enumerate(who)]
+        if min(spare, default=0) < 0:
+            return None
+        for j in np.argsort(spare, kind="stable"):
+            i = int(who[j])
+            path = self.timed_path(int(j), positions[i], int(left[j]), horizon, others, radius)
+            if path is None:
+                return None
+            out[:, i] = path
+            others.append(path)
+        return out

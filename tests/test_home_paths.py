@@ -1,0 +1,194 @@
+"""Ways home around keep-out zones (home_paths.py, and the planner keeping them): the
+lattice search against scipy's shortest paths, certified positions that really get home
+(followed step by step and checked here), joint plans that keep every constraint, the
+planner home on time in every closed-loop episode, and the refusal of a start whose way
+home around the zones is too long."""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+from typing import Any
+
+import numpy as np
+import pytest
+from factories import SCENARIOS, small_dict
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as hs
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import shortest_path
+
+import pursuit_nlp as pn
+from pursuit_nlp.episodes import EpisodeRunner
+from pursuit_nlp.home_paths import HomePaths
+from pursuit_nlp.homes import homes_of
+from pursuit_nlp.zones import signed_distance
+
+
+def walled(return_by: int = 40, **changes: Any) -> dict[str, Any]:
+    """small_dict with a wall (a box zone) between pursuer 0 and its home, and both
+    pursuers homed (B = 0.1 I: 0.1 per step along each axis): the straight way is 20 steps,
+    the way around the wall nearly twice that."""
+    d = small_dict(steps=40, grid={"cells": [12, 12]}, **changes)
+    d["region"]["keep_out"] = [
+        {"box": {"lower": [-0.2, -1.5], "upper": [0.2, 1.5]}, "margin": 0.05}
+    ]
+    d["pursuers"]["list"] = [
+        {"s0": [-1.0, 0.0], "home": [1.0, 0.0], "return_by": return_by, "home_tolerance": 0.05},
+        {"s0": [1.0, -1.8], "home": [1.5, -1.8], "home_tolerance": 0.05},
+    ]
+    return d
+
+
+def _clear(sc: pn.Scenario, p: np.ndarray) -> bool:
+    return all(float(signed_distance(z, p)) >= z.margin - 1e-9 for z in sc.region.keep_out)
+
+
+def test_the_lattice_search_is_scipys_shortest_paths():
+    """Each node's steps home equal scipy's unweighted shortest paths on the graph of the
+    free nodes with the moves of one step (any axes at once)."""
+    sc = pn.load_scenario(walled())
+    paths = homes_of(sc).paths
+    dist = paths._dist[0]
+    nodes = paths._nodes(0)
+    free = np.array([_clear(sc, x) for x in nodes.reshape(-1, 2)]).reshape(dist.shape)
+    index = -np.ones(dist.shape, dtype=int)
+    index[free] = np.arange(free.sum())
+    rows, cols = [], []
+    for a, b in zip(*np.nonzero(free), strict=True):
+        for da, db in itertools.product((-1, 0, 1), repeat=2):
+            u, v = a + da, b + db
+            if (da or db) and 0 <= u < free.shape[0] and 0 <= v < free.shape[1] and free[u, v]:
+                rows.append(index[a, b])
+                cols.append(index[u, v])
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(free.sum(),) * 2)
+    origin = tuple(int(-k) for k in paths._first[0])
+    ref = shortest_path(graph, unweighted=True, indices=index[origin])
+    np.testing.assert_array_equal(dist[free], ref)
+    assert np.all(np.isinf(dist[~free]))
+    straight = np.abs(np.round((nodes[..., 0] - 1.0) / 0.1))
+    assert np.any(dist[free] > straight[free])  # the wall makes detours
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    zones=hs.lists(
+        hs.tuples(hs.floats(-1.5, 1.5), hs.floats(-1.5, 1.5), hs.floats(0.1, 0.6)),
+        min_size=1,
+        max_size=3,
+    ),
+    home=hs.tuples(hs.floats(-1.9, 1.9), hs.floats(-1.9, 1.9)),
+    start=hs.tuples(hs.floats(-1.9, 1.9), hs.floats(-1.9, 1.9)),
+    tol=hs.floats(0.0, 0.1),
+    steps=hs.integers(0, 40),
+    bounds=hs.tuples(hs.floats(0.3, 1.5), hs.floats(0.3, 1.5)),
+)
+def test_a_certified_position_gets_home_by_its_steps(zones, home, start, tol, steps, bounds):
+    """Random discs, homes and starts: wherever the certificate says a position can be home
+    in ``k`` steps, following :meth:`step_home` gets it there within the tolerance in at
+    most ``k`` steps, each move in the step box, each position in Q and clear of the zones."""
+    d = small_dict()
+    d["region"]["keep_out"] = [
+        {"disc": {"center": [x, y], "radius": r}, "margin": 0.02} for x, y, r in zones
+    ]
+    sc = pn.load_scenario({**d, "pursuers": {**d["pursuers"], "list": [{"s0": [1.95, 1.95]}]}})
+    home, start = np.array(home), np.array(start)
+    if not (_clear(sc, home) and _clear(sc, start)):
+        return
+    lo, hi = -0.1 * np.array(bounds), 0.1 * np.array([1.0, 0.7])
+    paths = HomePaths(home[None], np.array([tol]), lo[None], hi[None], sc.region)
+    if not paths.certified(0, start, steps):
+        return
+    p = start
+    for _ in range(steps):
+        q = paths.step_home(0, p)
+        move = q - p
+        assert np.all(move >= lo - 1e-9) and np.all(move <= hi + 1e-9)
+        assert sc.region.contains(q, tol=1e-9) and _clear(sc, q)
+        p = q
+    assert np.all(np.abs(p - home) <= tol + 1e-9)
+
+
+def _check_plan(sc: pn.Scenario, plan: np.ndarray, step: int) -> None:
+    """The joint plan from ``step`` keeps every constraint, checked here."""
+    H = homes_of(sc)
+    r = sc.collision_radius
+    for t in range(1, plan.shape[0]):
+        for i, j in itertools.combinations(range(sc.n_pursuers), 2):
+            assert np.linalg.norm(plan[t, i] - plan[t, j]) >= r - 1e-9
+        for k, i in enumerate(H.who):
+            move = plan[t, i] - plan[t - 1, i]
+            assert np.all(move >= H.lo[k] - 1e-9) and np.all(move <= H.hi[k] + 1e-9)
+            assert sc.region.contains(plan[t, i], tol=1e-9) and _clear(sc, plan[t, i])
+            if step + t >= H.return_by[k]:
+                assert np.all(np.abs(plan[t, i] - H.home[k]) <= H.tolerance[k] + 1e-9)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    starts=hs.lists(hs.tuples(hs.floats(-1.9, 1.9), hs.floats(-1.9, 1.9)), min_size=3, max_size=3),
+    homes=hs.lists(hs.tuples(hs.floats(-1.9, 1.9), hs.floats(-1.9, 1.9)), min_size=3, max_size=3),
+    wall=hs.floats(-0.5, 0.5),
+)
+def test_joint_plans_keep_every_constraint(starts, homes, wall):
+    """Three homed pursuers around a wall: a joint plan, when found, keeps the pursuers
+    apart, out of the zone, in Q, within their step boxes, and home by their steps."""
+    d = small_dict(steps=40, grid={"cells": [8, 8]})
+    d["region"]["keep_out"] = [{"box": {"lower": [wall - 0.2, -1.2], "upper": [wall + 0.2, 1.2]}}]
+    d["pursuers"]["list"] = [
+        {"s0": list(s), "home": list(h), "home_tolerance": 0.02}
+        for s, h in zip(starts, homes, strict=True)
+    ]
+    try:
+        sc = pn.load_scenario(d)
+    except pn.ScenarioError:
+        return  # too close, in the wall, home too far: refused when read (tested elsewhere)
+    plan = homes_of(sc).joint_plan(0, sc.initial_positions, sc.collision_radius)
+    assert plan is not None  # a start the reader accepted has one
+    _check_plan(sc, plan, 0)
+
+
+def test_a_start_whose_way_around_the_zones_is_too_long_is_refused():
+    """The boxes alone would accept it (2 units in 30 steps of 0.1), the wall does not."""
+    with pytest.raises(
+        pn.ScenarioError,
+        match=r"^pursuers\.list\[0\]\.return_by: around region\.keep_out the way home needs "
+        r"(\d+) steps \(moving 0\.1, 0\.1 per step along a lattice from home\), given 30$",
+    ):
+        pn.load_scenario(walled(return_by=30))
+    assert pn.load_scenario(walled(return_by=40)).n_pursuers == 2
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "receding"])
+def test_the_planner_takes_the_way_around_the_wall(strategy):
+    sc = pn.load_scenario(walled())
+    res = pn.solve(sc, strategy=strategy, horizon=3 if strategy == "receding" else None)
+    assert res.feasible, res.violations
+    assert np.abs(res.positions[40:, 0] - [1.0, 0.0]).max() <= 0.05 + 1e-9
+    assert np.abs(res.positions[:, 0, 1]).max() >= 1.55  # it went around one end of the wall
+    assert all(_clear(sc, p) for p in res.positions.reshape(-1, 2))
+
+
+def test_search_and_rescue_closed_loop_episodes_all_come_home():
+    """The shipped mission, closed loop: every pursuer home on time, never in a zone, and
+    every step applied with a plan home (no step is applied without one)."""
+    sc = pn.load_scenario(SCENARIOS / "search_and_rescue.yaml")
+    runner = EpisodeRunner(sc)
+    fallbacks = runner.stepper.fallbacks
+    lost = []
+    original = fallbacks.applied
+
+    def applied(step: int, s: np.ndarray) -> None:
+        original(step, s)
+        if fallbacks._plan is None:
+            lost.append(step)
+
+    fallbacks.applied = applied  # type: ignore[method-assign]
+    homes = np.array([p.home for p in sc.pursuers])
+    for e in range(3):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", pn.SolverWarning)
+            ep = runner.run(e, "closed")
+        assert np.abs(ep.positions[-1] - homes).max() <= 0.05 + 1e-9
+        assert all(_clear(sc, p) for p in ep.positions.reshape(-1, 2))
+    assert lost == []
