@@ -523,7 +523,7 @@ def _signal_after(delay: float, signum: int) -> Iterator[list[int]]:
 #: no figures is stopped while it loads, builds or plans; a short run with an animation
 #: while its figures are written into the staging folder.
 _PHASES = {
-    "planning": ({"steps": 4000, "grid": {"cells": [12, 12]}}, ["--no-plots"], (0.02, 0.3, 1.0)),
+    "planning": ({"steps": 8000, "grid": {"cells": [12, 12]}}, ["--no-plots"], (0.02, 0.3, 1.0)),
     "writing": ({"steps": 120, "grid": {"cells": [12, 12]}}, ["--animate"], (0.8, 1.6)),
 }
 
