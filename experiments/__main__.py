@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from . import fig2, fig3, fig4, fig7, fig8
+from . import fig2, fig3, fig4, fig7, fig8, search_and_rescue
 
 
 def main() -> None:
-    for module in (fig2, fig3, fig4, fig7, fig8):  # fig7 and fig8 share one lambda sweep
+    for module in (fig2, fig3, fig4, fig7, fig8, search_and_rescue):  # fig7, fig8: one sweep
         module.main()
 
 

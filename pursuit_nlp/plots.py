@@ -31,6 +31,7 @@ from .plotting import (
     legend_below,
     need_2d,
     new_axes,
+    pursuer_style,
     region_size,
     result_inputs,
     result_moments,
@@ -126,20 +127,21 @@ def plot_snapshot(
     _draw_targets(ax, means[t], covs[t])
     pos = result.positions
     for i in range(pos.shape[1]):
+        marker, label = pursuer_style(scenario, i)
         ax.plot(
             pos[: t + 1, i, 0],
             pos[: t + 1, i, 1],
-            "-s",
+            "-" + marker,
             color=colour(i),
             markersize=3.0,
             linewidth=1.2,
-            label=f"pursuer {i + 1}",
+            label=label,
             zorder=4,
         )
         ax.plot(
             pos[t, i, 0],
             pos[t, i, 1],
-            "s",
+            marker,
             color=colour(i),
             markersize=8,
             markeredgecolor="k",

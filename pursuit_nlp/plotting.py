@@ -68,6 +68,20 @@ def colour(i: int) -> str:
     return PURSUER_COLOURS[i % len(PURSUER_COLOURS)]
 
 
+#: Markers of a mixed fleet's models, in the order their first pursuers come.
+MODEL_MARKERS = ("s", "^", "D", "o", "v", "P")
+
+
+def pursuer_style(scenario: Scenario, i: int) -> tuple[str, str]:
+    """Pursuer ``i``'s marker and label: a square and ``pursuer i`` in a fleet of one model;
+    in a mixed fleet, one marker per model and the model's number in the label."""
+    groups = scenario.dynamics.groups(scenario.n_pursuers)
+    if len(groups) == 1:
+        return "s", f"pursuer {i + 1}"
+    k = next(k for k, (_, who) in enumerate(groups) if i in who)
+    return MODEL_MARKERS[k % len(MODEL_MARKERS)], f"pursuer {i + 1} (model {k + 1})"
+
+
 def new_axes(ax: Axes | None, size: tuple[float, float] = (5.0, 4.6)) -> Axes:
     """``ax``, or the axes of a new figure with an Agg canvas (never ``pyplot``)."""
     if ax is not None:
