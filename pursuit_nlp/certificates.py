@@ -25,7 +25,7 @@ import numpy as np
 from .box_sets import BoxSet
 from .braking import LinearModel
 from .constraints import TOL
-from .plans import HOLD_CHECK, Plan, braking_plan, plan_violation, simulate
+from .plans import HOLD_CHECK, Plan, braking_plan, fleet_plan, plan_violation, simulate
 from .scenario import Scenario
 from .starts import initial_plan, start_horizon
 
@@ -96,13 +96,13 @@ class Certifier:
         fleet; None when there is none."""
         plans = []
         for i, s in enumerate(S):
-            model = LinearModel.of(self.sc.dynamics, lo[i], hi[i])
-            plan = braking_plan(model, s, start_horizon(self.steps))
+            own = self.sc.dynamics.model(i)
+            model = LinearModel.of(own, lo[i], hi[i])
+            plan = braking_plan(model, s[: own.state_dim], start_horizon(self.steps))
             if plan is None or plan.overshoot > 0:
                 return None
             plans.append(plan)
-        fleet = Plan(np.stack([p.inputs for p in plans], axis=1), np.stack([p.hold for p in plans]))
-        return self.checked(S, fleet)
+        return self.checked(S, fleet_plan(self.sc.dynamics, plans))
 
     def end(
         self, S: np.ndarray, cert: Certificate, steps: int, redraw: bool

@@ -257,18 +257,42 @@ class HomePaths:
         """Paths ``(H + 1, n, m)`` home for the pursuers ``who`` (the ``j``-th of this object's
         homes each) from ``positions`` ``(n, m)``, ``left`` steps each, that keep ``radius``
         from each other and from the other pursuers where they are; None when this search
-        finds none.  The pursuers are planned in turn, the one with the least time to spare
-        first, each around the paths already planned (prioritised planning: a plan found is
-        a plan, but a plan may exist that it does not find)."""
+        finds none.  The pursuers are planned in turn, each around the paths already planned
+        (prioritised planning: a plan found is a plan, but a plan may exist that it does not
+        find): the one with the least time to spare first, else those already home first
+        (they stay, and the others go round them), else the most time to spare first."""
         horizon = int(max(int(left.max(initial=0)), 0))
+        spare = np.array([left[j] - self.steps_home(j, positions[i]) for j, i in enumerate(who)])
+        if spare.size and spare.min() < 0:
+            return None
+        first = np.argsort(spare, kind="stable")
+        home = np.array([self.steps_home(j, positions[i]) == 0 for j, i in enumerate(who)])
+        orders = [first, np.r_[first[home[first]], first[~home[first]]], first[::-1]]
+        tried: set[tuple[int, ...]] = set()
+        for order in orders:
+            if tuple(order) in tried:
+                continue
+            tried.add(tuple(order))
+            plan = self._planned_in(order, positions, who, left, horizon, radius)
+            if plan is not None:
+                return plan
+        return None
+
+    def _planned_in(
+        self,
+        order: np.ndarray,
+        positions: np.ndarray,
+        who: np.ndarray,
+        left: np.ndarray,
+        horizon: int,
+        radius: float,
+    ) -> np.ndarray | None:
+        """The joint plan of :meth:`joint_plan` with the homed pursuers planned in ``order``."""
         n = positions.shape[0]
         out = np.repeat(np.asarray(positions, dtype=float)[None], horizon + 1, axis=0)
         homed = set(int(i) for i in who)
         others = [out[:, i] for i in range(n) if i not in homed]
-        spare = [left[j] - self.steps_home(j, positions[i]) for j, i in enumerate(who)]
-        if min(spare, default=0) < 0:
-            return None
-        for j in np.argsort(spare, kind="stable"):
+        for j in order:
             i = int(who[j])
             path = self.timed_path(int(j), positions[i], int(left[j]), horizon, others, radius)
             if path is None:

@@ -281,60 +281,76 @@ def steps_needed(
     return worst  # type: ignore[return-value]
 
 
+def _check_reach(sc: Scenario, i: int) -> None:
+    """Pursuer ``i``'s home lies in Q outside the zones, and is reachable from its start by
+    its ``return_by`` (by its box, and around the zones by its lattice's way)."""
+    p, path, dyn = sc.pursuers[i], f"pursuers.list[{i}]", sc.dynamics.model(i)
+    home = np.asarray(p.home, dtype=float)
+    if not sc.region.contains(home):
+        raise ScenarioError(f"{path}.home", f"lies outside the region (position {_shown(home)})")
+    for k, zone in enumerate(sc.region.keep_out):
+        if float(signed_distance(zone, home)) < zone.margin:
+            raise ScenarioError(
+                f"{path}.home",
+                f"lies in region.keep_out[{k}] (with its margin; position {_shown(home)})",
+            )
+    given = sc.steps if p.return_by is None else p.return_by
+    if given > sc.steps:
+        raise ScenarioError(f"{path}.return_by", f"must be at most steps ({sc.steps}), not {given}")
+    start = p.s0 @ dyn.C.T
+    default = "" if p.return_by is not None else " (the run's steps)"
+    dist, need, a, rate = steps_needed(dyn, start, home, p.home_tolerance)
+    if need > given:
+        along = f" along {'xyz'[a]}" if sc.dim > 1 else ""
+        needs = "can never get there" if math.isinf(need) else f"needs {need} steps"
+        raise ScenarioError(
+            f"{path}.return_by",
+            f"home is {dist:.3g} away{along}, at most {rate:.3g} per step: {needs}, given "
+            f"{given}{default}",
+        )
+    paths = homes_of(sc).paths
+    if paths is None:
+        return
+    j = int(np.flatnonzero(homes_of(sc).who == i)[0])
+    around = paths.steps_home(j, start)
+    if around > given:
+        needs = (
+            "no way home was found"
+            if math.isinf(around)
+            else f"the way home needs {around:.0f} steps"
+        )
+        raise ScenarioError(
+            f"{path}.return_by",
+            f"around region.keep_out {needs} (moving {_shown(paths.spacing[j])} per step along a "
+            f"lattice from home), given {given}{default}",
+        )
+
+
 def check_homes(sc: Scenario) -> None:
-    """Every home must be planned exactly (:func:`_model_problem`), lie in Q outside the
-    keep-out zones, be reachable from its start by ``return_by`` and keep ``collision_radius``
-    from every other home (errors name ``pursuers.list[i].home`` or ``.return_by``)."""
+    """Every home must be planned exactly (:func:`_model_problem`) in a fleet without
+    inertia, lie in Q outside the keep-out zones, be reachable from its start by
+    ``return_by`` (:func:`_check_reach`), keep ``collision_radius`` from every other home,
+    and around zones the fleet must start with a joint plan home (errors name
+    ``pursuers.list[i].home`` or ``.return_by``)."""
+    from .safety import (
+        analyse,
+    )  # (here: safety's modules import the constraints, which import this)
+
     homed = [(i, p) for i, p in enumerate(sc.pursuers) if p.home is not None]
     for i, _ in homed:
         problem = _model_problem(sc.dynamics.model(i))
         if problem is not None:
             raise ScenarioError(f"pursuers.list[{i}].home", problem)
-    axes = "xyz"
-    for i, p in homed:
-        path, dyn = f"pursuers.list[{i}]", sc.dynamics.model(i)
-        home = np.asarray(p.home, dtype=float)
-        if not sc.region.contains(home):
-            raise ScenarioError(
-                f"{path}.home", f"lies outside the region (position {_shown(home)})"
-            )
-        for k, zone in enumerate(sc.region.keep_out):
-            if float(signed_distance(zone, home)) < zone.margin:
-                raise ScenarioError(
-                    f"{path}.home",
-                    f"lies in region.keep_out[{k}] (with its margin; position {_shown(home)})",
-                )
-        given = sc.steps if p.return_by is None else p.return_by
-        if given > sc.steps:
-            raise ScenarioError(
-                f"{path}.return_by", f"must be at most steps ({sc.steps}), not {given}"
-            )
-        start = p.s0 @ dyn.C.T
-        dist, need, a, rate = steps_needed(dyn, start, home, p.home_tolerance)
-        if need > given:
-            along = f" along {axes[a]}" if sc.dim > 1 else ""
-            needs = "can never get there" if math.isinf(need) else f"needs {need} steps"
-            raise ScenarioError(
-                f"{path}.return_by",
-                f"home is {dist:.3g} away{along}, at most {rate:.3g} per step: {needs}, given {given}"
-                + ("" if p.return_by is not None else " (the run's steps)"),
-            )
-        paths = homes_of(sc).paths
-        if paths is not None:
-            j = int(np.flatnonzero(homes_of(sc).who == i)[0])
-            around = paths.steps_home(j, start)
-            if around > given:
-                needs = (
-                    "no way home was found"
-                    if math.isinf(around)
-                    else f"the way home needs {around:.0f} steps"
-                )
-                raise ScenarioError(
-                    f"{path}.return_by",
-                    f"around region.keep_out {needs} (moving {_shown(paths.spacing[j])} per "
-                    f"step along a lattice from home), given {given}"
-                    + ("" if p.return_by is not None else " (the run's steps)"),
-                )
+    if homed and analyse(sc.dynamics, sc.region).steps > 0:
+        # a mixed fleet's other pursuers have inertia: its steps are the braking guard's,
+        # whose certificates end at rest anywhere, not at a home
+        raise ScenarioError(
+            f"pursuers.list[{homed[0][0]}].home",
+            "needs a fleet without inertia (another pursuer's model cannot hold every state "
+            "still); a fleet with inertia has no homes yet",
+        )
+    for i, _ in homed:
+        _check_reach(sc, i)
     r = sc.collision_radius
     for x, (i, p) in enumerate(homed):
         for j, q in homed[:x]:
@@ -344,3 +360,12 @@ def check_homes(sc: Scenario) -> None:
                     f"pursuers.list[{i}].home",
                     f"is {gap:.3g} from pursuer {j}'s home, closer than collision_radius {r:g}",
                 )
+    # around zones the run starts from a joint plan home (:mod:`pursuit_nlp.home_paths`)
+    paths = homes_of(sc).paths if homed else None
+    if paths is not None and homes_of(sc).joint_plan(0, sc.initial_positions, r) is None:
+        raise ScenarioError(
+            f"pursuers.list[{homed[-1][0]}].return_by",
+            "around region.keep_out no joint way home was found that keeps the pursuers "
+            f"collision_radius {r:g} apart on the way (each alone has one): give them more "
+            "steps, or homes and starts whose ways do not cross",
+        )

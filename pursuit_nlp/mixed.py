@@ -6,11 +6,14 @@ state and input sizes, with zero rows and columns for what it does not have and 
 fixed at zero there.  The padded model is exact, not an approximation: from a padded start
 (zeros) the padded coordinates stay zero under every admissible input, so every plan of
 the padded fleet is a plan of the real one and back.  The NLP then carries a few variables
-fixed by its constraints, and each pursuer's own coordinates are read back with
-:meth:`MixedDynamics.own`.
+fixed by its constraints, and each pursuer's own coordinates are its first ``d_i`` state
+and ``r_i`` input coordinates (:func:`fleet_sizes`).
 
-Safety with inertia (:mod:`pursuit_nlp.safety`) is worked out for one model at a time, so
-a mixed fleet may not yet hold a model with inertia (:func:`inertia_problem`).
+Safety with inertia (:mod:`pursuit_nlp.safety`) is worked out model by model: the fleet's
+braking horizon is its models' longest, each pursuer's braking plans and rows of rest are
+its own model's (:meth:`MixedDynamics.rest_equations`, on the padded coordinates), and the
+precomputed braking sets, which are per model, are not used (a mixed fleet's windows
+carry a braking tail).
 """
 
 from __future__ import annotations
@@ -36,18 +39,25 @@ class MixedDynamics(Value):
     """
 
     models: tuple[PursuerDynamics, ...]
+    #: The padded state and input sizes, when not the largest of ``models`` (a part of a
+    #: fleet, :meth:`part`, keeps the fleet's).
+    sizes: tuple[int, int] | None = None
 
     mixed = True
 
     @cached_property
     def state_dim(self) -> int:
         """The largest state size: that of the padded states."""
-        return max(md.state_dim for md in self.models)
+        return self.sizes[0] if self.sizes else max(md.state_dim for md in self.models)
 
     @cached_property
     def input_dim(self) -> int:
         """The largest input size: that of the padded inputs."""
-        return max(md.input_dim for md in self.models)
+        return self.sizes[1] if self.sizes else max(md.input_dim for md in self.models)
+
+    def part(self, who: list[int]) -> MixedDynamics:
+        """The models of the pursuers ``who``, padded as this fleet's."""
+        return MixedDynamics(tuple(self.models[i] for i in who), (self.state_dim, self.input_dim))
 
     def _padded(self, name: str, rows: str, cols: str) -> np.ndarray:
         sizes = {"d": self.state_dim, "r": self.input_dim, "m": self.models[0].C.shape[0]}
@@ -106,18 +116,25 @@ class MixedDynamics(Value):
         """Pursuer ``i``'s ``A``, ``B`` and ``C``, padded to the fleet's sizes."""
         return self.A[i], self.B[i], self.C[i]
 
+    def rest_equations(self, i: int) -> np.ndarray:
+        """Pursuer ``i``'s rows of rest (:func:`~pursuit_nlp.braking.rest_equations` of its
+        own model) on the padded ``[s; u]``: none for the padding, which the dynamics
+        already hold at zero (rows for it would only repeat them)."""
+        from .braking import rest_equations
+
+        md, d = self.models[i], self.state_dim
+        E = rest_equations(md.A, md.B, md.C)
+        out = np.zeros((E.shape[0], d + self.input_dim))
+        out[:, : md.state_dim] = E[:, : md.state_dim]
+        out[:, d : d + md.input_dim] = E[:, md.state_dim :]
+        return out
+
     def groups(self, n: int) -> list[tuple[PursuerDynamics, list[int]]]:
         """The distinct models, each with the pursuers that follow it (in order)."""
         out: dict[str, tuple[PursuerDynamics, list[int]]] = {}
         for i, md in enumerate(self.models[:n]):
             out.setdefault(md.fingerprint, (md, []))[1].append(i)
         return list(out.values())
-
-    def own(self, values: np.ndarray, i: int, size: str = "state") -> np.ndarray:
-        """Pursuer ``i``'s own coordinates of padded states (``size="state"``) or inputs
-        (``"input"``), the fleet axis already taken: ``(..., d)`` to ``(..., d_i)``."""
-        md = self.models[i]
-        return values[..., : md.state_dim if size == "state" else md.input_dim]
 
 
 def fleet_dynamics(models: list[PursuerDynamics]) -> PursuerDynamics | MixedDynamics:

@@ -149,6 +149,8 @@ def window_problem(
     t0 = time.perf_counter()
     safety = analyse(scenario.dynamics, scenario.region)
     how = method(safety, length)
+    if how == "terminal" and scenario.region.keep_out:
+        how = "tail"  # the braking sets of boxes know Q, not the zones; a tail keeps out of them
     if planner.solver == "auto":  # its first solver (the backup is :func:`stepper`'s)
         planner = _solved_by(planner, "sqpmethod" if how == "none" else "ipopt")
     form = coverage_form(scenario, planner, objective, length, inertia=how != "none")

@@ -24,8 +24,17 @@ import numpy as np
 from .braking import LinearModel, braking_lp, linprog
 from .constraints import TOL, pairs
 from .scenario import PursuerDynamics, Scenario
+from .zones import clearance_violation
 
-__all__ = ["HOLD_CHECK", "BrakingPlan", "Plan", "braking_plan", "plan_violation", "simulate"]
+__all__ = [
+    "HOLD_CHECK",
+    "BrakingPlan",
+    "Plan",
+    "braking_plan",
+    "fleet_plan",
+    "plan_violation",
+    "simulate",
+]
 
 #: Held steps after a plan's own steps that its check covers (or to the end of the run).
 HOLD_CHECK = 1024
@@ -64,15 +73,18 @@ def simulate(dynamics: PursuerDynamics, s: np.ndarray, inputs: np.ndarray) -> np
     (the same operations as the planner's applied steps)."""
     out = np.empty((len(inputs), *s.shape))
     for k, u in enumerate(inputs):
-        s = s @ dynamics.A.T + u @ dynamics.B.T
+        s = dynamics.step(s, u)
         out[k] = s
     return out
 
 
 def _step_violation(sc: Scenario, p: np.ndarray) -> float:
-    """The largest violation of Q and of the collision radius by positions ``(..., n, m)``."""
+    """The largest violation of Q, of its keep-out zones and of the collision radius by
+    positions ``(..., n, m)``."""
     lo, hi = sc.region.lower, sc.region.upper
     worst = float(np.max(np.maximum(lo - p, p - hi), initial=0.0))
+    if sc.region.keep_out:
+        worst = max(worst, clearance_violation(sc.region.keep_out, p))
     n, r = p.shape[-2], sc.collision_radius
     if r > 0 and n > 1:
         i, j = pairs(n)
@@ -84,8 +96,19 @@ def _step_violation(sc: Scenario, p: np.ndarray) -> float:
 def _held(dynamics: PursuerDynamics, s: np.ndarray, u: np.ndarray, steps: int) -> np.ndarray:
     """Positions ``(steps, n, m)`` of holding ``u`` from ``s``, by powers of the held step
     (a few matrix products instead of ``steps`` small ones)."""
-    d = dynamics.state_dim
-    step = np.block([[dynamics.A, dynamics.B], [np.zeros((u.shape[1], d)), np.eye(u.shape[1])]]).T
+    d, r = dynamics.state_dim, u.shape[1]
+    if dynamics.mixed:  # each pursuer its own held step: (n, d + r, d + r), transposed
+        step = np.zeros((s.shape[0], d + r, d + r))
+        step[:, :d, :d], step[:, :d, d:] = dynamics.A, dynamics.B
+        step[:, d:, d:] = np.eye(r)
+        step = step.transpose(0, 2, 1)
+        Z = np.einsum("ni,nij->nj", np.concatenate([s, u], axis=1), step)[None]
+        power = step
+        while len(Z) < steps:
+            Z = np.concatenate([Z, np.einsum("kni,nij->knj", Z, power)])
+            power = np.einsum("nij,njk->nik", power, power)
+        return dynamics.position(Z[:steps, :, :d])
+    step = np.block([[dynamics.A, dynamics.B], [np.zeros((r, d)), np.eye(r)]]).T
     Z, power = np.concatenate([s, u], axis=1)[None] @ step, step
     while len(Z) < steps:
         Z = np.concatenate([Z, Z @ power])
@@ -94,7 +117,8 @@ def _held(dynamics: PursuerDynamics, s: np.ndarray, u: np.ndarray, steps: int) -
 
 
 def plan_violation(sc: Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:
-    """The largest violation of Q and of the collision radius of ``plan`` flown from ``s``.
+    """The largest violation of Q, its zones and the collision radius of ``plan`` flown
+    from ``s``.
 
     Its own steps are simulated one by one; the ``min(hold, HOLD_CHECK)`` held steps after
     them by :func:`_held` (with half the tolerance, for the round-off between the two ways).
@@ -104,15 +128,17 @@ def plan_violation(sc: Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:
     dyn = sc.dynamics
     with np.errstate(all="ignore"):
         states = simulate(dyn, s, plan.inputs)
-        worst = _step_violation(sc, states @ dyn.C.T) if len(states) else 0.0
+        worst = _step_violation(sc, dyn.position(states)) if len(states) else 0.0
         steps = min(hold, HOLD_CHECK)
         if steps <= 0 or worst > TOL:
             return worst
         last = states[-1] if len(states) else s
         p = _held(dyn, last, plan.hold, steps)
-        stop = last @ dyn.C.T
+        stop = dyn.position(last)
         lo, hi = sc.region.lower, sc.region.upper
         region = float(np.max(np.maximum(lo - p, p - hi), initial=0.0))
+        if sc.region.keep_out:  # held still or drifting: out of the zones all the while
+            region = max(region, clearance_violation(sc.region.keep_out, p))
         drift = np.sqrt(((p - stop) ** 2).sum(axis=-1)).max(axis=0)
         apart = 0.0
         n = s.shape[0]
@@ -133,6 +159,18 @@ class BrakingPlan:
     inputs: np.ndarray
     hold: np.ndarray
     overshoot: float
+
+
+def fleet_plan(dynamics: PursuerDynamics, plans: list[BrakingPlan]) -> Plan:
+    """The fleet's plan of each pursuer's braking plan (``plans[i]`` in pursuer ``i``'s own
+    inputs: a mixed fleet's padded with zeros to the fleet's)."""
+    r = dynamics.input_dim
+    inputs = np.zeros((len(plans[0].inputs), len(plans), r))
+    hold = np.zeros((len(plans), r))
+    for i, p in enumerate(plans):
+        inputs[:, i, : p.hold.size] = p.inputs
+        hold[i, : p.hold.size] = p.hold
+    return Plan(inputs, hold)
 
 
 def braking_plan(model: LinearModel, s0: np.ndarray, N: int) -> BrakingPlan | None:

@@ -27,7 +27,6 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .braking import rest_equations
 from .buffered import BufferedSolver
 from .nlp import WindowProblem
 from .nlp_functions import derivative_functions, objective_terms
@@ -76,8 +75,10 @@ class SafeWindowProblem(WindowProblem):
         self.tail = steps if method == "tail" else 0
         self.slots = slots if method == "terminal" else 0
         self.total = length + self.tail
-        self.columns = selection_columns(dyn.C)
-        self.rest = rest_equations(dyn.A, dyn.B, dyn.C)
+        each = [dyn.matrices(i) for i in range(scenario.n_pursuers)]
+        picks = [selection_columns(C) for _, _, C in each]  # a mixed fleet's: each pursuer's
+        self.columns = picks[0] if all(p == picks[0] for p in picks) else None
+        self.rest = [dyn.rest_equations(i) for i in range(scenario.n_pursuers)]  # after the tail
         self._rows: tuple[np.ndarray, np.ndarray] | None = None
         self._sqp = planner.solver == "sqpmethod"
         self._regular: BufferedSolver | None = None
@@ -89,6 +90,11 @@ class SafeWindowProblem(WindowProblem):
             nlp, funcs, _ = self._formulate(objective)
             extra = {"convexify_strategy": "regularize"}
             self._regular = BufferedSolver(self._nlpsol(planner, nlp, funcs, "p1_regular", extra))
+
+    @property
+    def rest_rows(self) -> int:
+        """The rows of rest after the tail, the fleet's."""
+        return sum(E.shape[0] for E in self.rest)
 
     def _split(self, x: ca.SX | ca.MX) -> tuple[list[list], list[list], list]:
         """States ``S[t][i]``, inputs ``U[t][i]`` and held inputs ``hold[i]`` of ``x``."""
@@ -102,22 +108,31 @@ class SafeWindowProblem(WindowProblem):
         hold = [x[base + i * r : base + (i + 1) * r] for i in range(n)] if self.tail else []
         return S, U, hold
 
-    def _safe_constraints(self, x: ca.SX, s_prev: ca.SX, rows: ca.SX) -> ca.SX:
-        """Each step's dynamics, positions (unless they are bounds) and pairs; then the rest
-        rows after a tail, or the terminal rows on the last state."""
-        n, d, k = self.n, self.d, self.slots
-        A, B, C = (ca.DM(a) for a in (self.dynamics.A, self.dynamics.B, self.dynamics.C))
+    def _safe_constraints(
+        self, x: ca.SX, s_prev: ca.SX, rows: ca.SX, zone_rows: tuple[ca.SX, ca.SX]
+    ) -> ca.SX:
+        """Each step's dynamics, positions (unless they are bounds), pairs and keep-out rows
+        (the tail's steps too: a braking plan must keep out of the zones as well); then the
+        rest rows after a tail, or the terminal rows on the last state."""
+        n, d, k, z = self.n, self.d, self.slots, len(self.zones)
+        zone_a, zone_b = zone_rows
+        A, B, C = self.matrices()
         S, U, hold = self._split(x)
         parts = []
         for t in range(self.total):
             prev = [s_prev[i * d : (i + 1) * d] for i in range(n)] if t == 0 else S[t - 1]
-            parts += [S[t][i] - ca.mtimes(A, prev[i]) - ca.mtimes(B, U[t][i]) for i in range(n)]
-            pos = [ca.mtimes(C, S[t][i]) for i in range(n)]
+            parts += [
+                S[t][i] - ca.mtimes(A[i], prev[i]) - ca.mtimes(B[i], U[t][i]) for i in range(n)
+            ]
+            pos = [ca.mtimes(C[i], S[t][i]) for i in range(n)]
             if self.columns is None:
                 parts += pos
             parts += [ca.sumsqr(pos[i] - pos[j]) for i, j in self.pairs]
-        E = ca.DM(self.rest)
-        parts += [ca.mtimes(E, ca.vertcat(S[-1][i], hold[i])) for i in range(len(hold))]
+            for i in range(n if z else 0):
+                c = (t * n + i) * z
+                parts.append(ca.mtimes(zone_a[:, c : c + z].T, pos[i]) - zone_b[c : c + z])
+        E = [ca.DM(Ei) for Ei in self.rest]
+        parts += [ca.mtimes(E[i], ca.vertcat(S[-1][i], hold[i])) for i in range(len(hold))]
         for i in range(n if k else 0):
             parts.append(ca.mtimes(ca.reshape(rows[i * k * d : (i + 1) * k * d], k, d), S[-1][i]))
         return ca.vertcat(*parts)
@@ -130,24 +145,28 @@ class SafeWindowProblem(WindowProblem):
             ca.SX.sym("s_prev", n * d),
             ca.SX.sym("rows", n * self.slots * d),
         )
-        g_sx = self._safe_constraints(xs, sp, rows)
+        nz = T * n * len(self.zones)  # keep-out rows: step (of the window and tail), pursuer, zone
+        za, zb = ca.SX.sym("zone_a", self.m, nz), ca.SX.sym("zone_b", nz)
+        g_sx = self._safe_constraints(xs, sp, rows, (za, zb))
         lam_sx = ca.SX.sym("lam", g_sx.numel())
-        g_fun = ca.Function("g_safe", [xs, sp, rows], [g_sx])
+        g_fun = ca.Function("g_safe", [xs, sp, rows, za, zb], [g_sx])
         hg_fun = ca.Function(
             "hg_safe", [xs, sp, rows, lam_sx], [ca.hessian(ca.dot(lam_sx, g_sx), xs)[0]]
-        )
+        )  # (the keep-out rows are linear: no part of the Hessian)
         x, s_prev, rows_mx = (
             ca.MX.sym("x", nx),
             ca.MX.sym("s_prev", n * d),
             ca.MX.sym("rows", rows.numel()),
         )
+        zone_a, zone_b = ca.MX.sym("zone_a", self.m, nz), ca.MX.sym("zone_b", nz)
         W = ca.MX.sym("W", objective.quad.size, L)
         lam, f0 = ca.MX.sym("lam", n), ca.MX.sym("f0", n)
         S, _, _ = self._split(x)
-        C = ca.DM(self.dynamics.C)
-        positions = [[ca.mtimes(C, S[t][i]) for i in range(n)] for t in range(L)]
-        p = ca.vertcat(s_prev, ca.vec(W), lam, f0, rows_mx)
-        g = g_fun(x, s_prev, rows_mx)
+        C = self.matrices()[2]
+        positions = [[ca.mtimes(C[i], S[t][i]) for i in range(n)] for t in range(L)]
+        # the dense window's parameters first (its keep-out rows are filled there), then the rows
+        p = ca.vertcat(s_prev, ca.vec(W), lam, f0, ca.vec(zone_a), zone_b, rows_mx)
+        g = g_fun(x, s_prev, rows_mx, zone_a, zone_b)
         terms, compiled = objective_terms(objective, x, positions, W, lam, f0)
         lam_g = ca.MX.sym("lam_g", g.numel())
         hess_g = hg_fun(x, s_prev, rows_mx, lam_g)
@@ -168,7 +187,10 @@ class SafeWindowProblem(WindowProblem):
             s_lo[:, :, self.columns] = (lo + margin)[:, None, :]
             s_hi[:, :, self.columns] = (hi - margin)[:, None, :]
         steps_u = T + (1 if self.tail else 0)
-        u_lo, u_hi = np.tile(dyn.u_lower, steps_u * n), np.tile(dyn.u_upper, steps_u * n)
+        u_lo, u_hi = (
+            np.tile(np.broadcast_to(b, (n, self.r)).ravel(), steps_u)
+            for b in (dyn.u_lower, dyn.u_upper)
+        )
         lbg, ubg = [], []
         for t in range(T):
             mu = float(margin[t, 0])
@@ -179,7 +201,9 @@ class SafeWindowProblem(WindowProblem):
                 ubg.append(np.tile(hi - mu, n))
             lbg.append(np.full(len(self.pairs), (self.radius + mu) ** 2))
             ubg.append(np.full(len(self.pairs), np.inf))
-        extra = (n * self.rest.shape[0] if self.tail else 0, n * self.slots)
+            lbg.append(np.full(n * len(self.zones), mu))
+            ubg.append(np.full(n * len(self.zones), np.inf))
+        extra = (self.rest_rows if self.tail else 0, n * self.slots)
         lbg += [np.zeros(extra[0]), np.full(extra[1], -np.inf)]
         ubg += [np.zeros(extra[0]), np.full(extra[1], np.inf)]
         lbx = np.concatenate([s_lo.ravel(), u_lo])
@@ -252,7 +276,7 @@ class SafeWindowProblem(WindowProblem):
         held inputs, the rest rows and the terminal rows kept)."""
         T, n, d, r = self.total, self.n, self.d, self.r
         a, b = T * n * d, T * n * (d + r)
-        per_step = lam_g.size - n * (self.rest.shape[0] if self.tail else 0) - n * self.slots
+        per_step = lam_g.size - (self.rest_rows if self.tail else 0) - n * self.slots
         parts = [
             lam_x[:a].reshape(T, -1),
             lam_x[a:b].reshape(T, -1),

@@ -228,13 +228,15 @@ class PursuerDynamics(Value):
         """Pursuer ``i``'s ``A``, ``B`` and ``C`` in the fleet's sizes: the fleet's."""
         return self.A, self.B, self.C
 
+    def rest_equations(self, i: int) -> np.ndarray:
+        """Pursuer ``i``'s rows of rest on ``[s; u]`` (:func:`~pursuit_nlp.braking.rest_equations`)."""
+        from .braking import rest_equations
+
+        return rest_equations(self.A, self.B, self.C)
+
     def groups(self, n: int) -> list[tuple[PursuerDynamics, list[int]]]:
         """The fleet's models, each with the pursuers (of ``n``) that follow it."""
         return [(self, list(range(n)))]
-
-    def own(self, values: np.ndarray, i: int, size: str = "state") -> np.ndarray:
-        """Pursuer ``i``'s own coordinates of states or inputs: all of them."""
-        return values
 
 
 @dataclass(frozen=True, eq=False)

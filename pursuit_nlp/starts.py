@@ -22,17 +22,19 @@ from __future__ import annotations
 
 import itertools
 import threading
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from .braking import LP_TOL, LinearModel, rest_equations
+from .braking import LP_TOL, LinearModel
 from .constraints import TOL, pairs
 from .exceptions import ScenarioError
-from .plans import HOLD_CHECK, Plan, braking_plan, plan_violation, simulate
+from .plans import HOLD_CHECK, Plan, braking_plan, fleet_plan, plan_violation, simulate
 from .safety import analyse
 from .scenario import Scenario
 from .values import fingerprint
+from .zones import signed_distance
 
 __all__ = ["check_safe_start", "initial_plan", "start_horizon"]
 
@@ -46,16 +48,19 @@ def start_horizon(steps: int) -> int:
     return 2 * steps
 
 
-def _model(sc: Scenario) -> LinearModel:
-    return LinearModel.of(sc.dynamics, sc.region.lower, sc.region.upper)
+def _model(sc: Scenario, i: int) -> LinearModel:
+    """Pursuer ``i``'s model on Q."""
+    return LinearModel.of(sc.dynamics.model(i), sc.region.lower, sc.region.upper)
 
 
 def _alone(sc: Scenario, S0: np.ndarray, N: int) -> Plan:
-    """Each pursuer's compact braking plan (one LP each); a ScenarioError for one that
-    cannot stop inside Q."""
-    model, plans = _model(sc), []
+    """Each pursuer's compact braking plan (one LP each, in its own model); a ScenarioError
+    for one that cannot stop inside Q."""
+    plans = []
     scale = max(1.0, float(np.abs(sc.region.upper - sc.region.lower).max()))
     for i, s0 in enumerate(S0):
+        model = _model(sc, i)
+        s0 = s0[: model.d]
         plan = braking_plan(model, s0, N)
         if plan is None:
             raise ScenarioError(
@@ -65,7 +70,7 @@ def _alone(sc: Scenario, S0: np.ndarray, N: int) -> Plan:
         if plan.overshoot > LP_TOL * scale:
             raise ScenarioError(f"pursuers.list[{i}].s0", _overshoot(model, s0, N, plan.overshoot))
         plans.append(plan)
-    return Plan(np.stack([p.inputs for p in plans], axis=1), np.stack([p.hold for p in plans]))
+    return fleet_plan(sc.dynamics, plans)
 
 
 def _overshoot(model: LinearModel, s0: np.ndarray, N: int, over: float) -> str:
@@ -91,8 +96,9 @@ def _separation_nlp(sc: Scenario, S0: np.ndarray, N: int) -> tuple[Any, dict[str
 
     dyn, k = sc.dynamics, len(S0)
     d, r = dyn.state_dim, dyn.input_dim
-    A, B, C = (ca.DM(x) for x in (dyn.A, dyn.B, dyn.C))
-    E = ca.DM(rest_equations(dyn.A, dyn.B, dyn.C))
+    each = [dyn.matrices(i) for i in range(k)]
+    A, B, C = ([ca.DM(m[a]) for m in each] for a in range(3))
+    E = [ca.DM(dyn.rest_equations(i)) for i in range(k)]
     x = ca.SX.sym("x", N * k * (d + r) + k * r + 1)
     S = [[x[(t * k + i) * d : (t * k + i + 1) * d] for i in range(k)] for t in range(N)]
     base = N * k * d
@@ -105,19 +111,23 @@ def _separation_nlp(sc: Scenario, S0: np.ndarray, N: int) -> tuple[Any, dict[str
     for t in range(N):
         for i in range(k):
             prev = ca.DM(S0[i]) if t == 0 else S[t - 1][i]
-            g += [S[t][i] - ca.mtimes(A, prev) - ca.mtimes(B, U[t][i]), ca.mtimes(C, S[t][i])]
+            g += [
+                S[t][i] - ca.mtimes(A[i], prev) - ca.mtimes(B[i], U[t][i]),
+                ca.mtimes(C[i], S[t][i]),
+            ]
             lbg += [np.zeros(d), sc.region.lower]
             ubg += [np.zeros(d), sc.region.upper]
         for i, j in itertools.combinations(range(k), 2):
-            g.append(ca.sumsqr(ca.mtimes(C, S[t][i] - S[t][j])) - e)
+            g.append(ca.sumsqr(ca.mtimes(C[i], S[t][i]) - ca.mtimes(C[j], S[t][j])) - e)
             lbg.append(np.zeros(1))
             ubg.append(np.full(1, np.inf))
     for i in range(k):
-        g.append(ca.mtimes(E, ca.vertcat(S[-1][i], hold[i])))
-        lbg.append(np.zeros(E.shape[0]))
-        ubg.append(np.zeros(E.shape[0]))
+        g.append(ca.mtimes(E[i], ca.vertcat(S[-1][i], hold[i])))
+        lbg.append(np.zeros(E[i].shape[0]))
+        ubg.append(np.zeros(E[i].shape[0]))
     cap = (1.05 * sc.collision_radius) ** 2
-    inputs = np.r_[np.tile(dyn.u_lower, N * k + k)], np.r_[np.tile(dyn.u_upper, N * k + k)]
+    lo, hi = (np.broadcast_to(b, (k, r)).ravel() for b in (dyn.u_lower, dyn.u_upper))
+    inputs = np.tile(lo, N + 1), np.tile(hi, N + 1)
     lbx = np.r_[np.full(N * k * d, -np.inf), inputs[0], 0.0]
     ubx = np.r_[np.full(N * k * d, np.inf), inputs[1], cap]
     opts = {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": 200}
@@ -131,15 +141,16 @@ def _apart(sc: Scenario, S0: np.ndarray, compact: Plan, N: int) -> tuple[Plan | 
     and checked, or None; and the smallest distance of the best try."""
     solver, bounds = _separation_nlp(sc, S0, N)
     dyn, k, r = sc.dynamics, len(S0), sc.dynamics.input_dim
-    centre = (S0 @ dyn.C.T).mean(axis=0)
+    centre = dyn.position(S0).mean(axis=0)
     best, closest = None, 0.0
     for push in (0.0, 0.5, -0.5):
         u0 = compact.padded(N).copy()  # (N, k, r)
         for i in range(k):
-            side = S0[i] @ dyn.C.T - centre
+            side = dyn.position(S0)[i] - centre
             side = np.array([-side[1], side[0]]) if side.size == 2 else side
             norm = max(float(np.linalg.norm(side)), 1e-9)
-            u0[:, i] += push * np.linalg.lstsq(dyn.C @ dyn.B, side / norm, rcond=None)[0]
+            _, B, C = dyn.matrices(i)
+            u0[:, i] += push * np.linalg.lstsq(C @ B, side / norm, rcond=None)[0]
         u0 = np.clip(u0, dyn.u_lower, dyn.u_upper)
         x0 = np.r_[simulate(dyn, S0, u0).ravel(), u0.ravel(), compact.hold.ravel(), 0.0]
         x = np.asarray(solver(x0=x0, **bounds)["x"]).ravel()
@@ -153,9 +164,17 @@ def _apart(sc: Scenario, S0: np.ndarray, compact: Plan, N: int) -> tuple[Plan | 
     return best, closest
 
 
+def _pair(sc: Scenario, i: int, j: int) -> Scenario:
+    """The scenario of pursuers ``i`` and ``j`` alone (for a mixed fleet, with their own
+    models padded as the fleet's; any other fleet's model takes any number of pursuers)."""
+    if not sc.dynamics.mixed:
+        return sc
+    return replace(sc, pursuers=(sc.pursuers[i], sc.pursuers[j]), dynamics=sc.dynamics.part([i, j]))
+
+
 def _gap_violation(sc: Scenario, S0: np.ndarray, plan: Plan) -> float:
     """How far a plan's closest pair comes inside the radius (region ignored)."""
-    p = simulate(sc.dynamics, S0, plan.inputs) @ sc.dynamics.C.T
+    p = sc.dynamics.position(simulate(sc.dynamics, S0, plan.inputs))
     i, j = pairs(len(S0))
     return sc.collision_radius - float(np.sqrt(((p[:, i] - p[:, j]) ** 2).sum(axis=-1)).min())
 
@@ -164,9 +183,8 @@ def _conflicts(sc: Scenario, S0: np.ndarray, plan: Plan) -> list[tuple[int, int]
     """Pairs whose compact plans come closer than the radius."""
     from .plans import simulate
 
-    p = (
+    p = sc.dynamics.position(
         np.concatenate([S0[None], simulate(sc.dynamics, S0, plan.padded(len(plan.inputs) + 1))])
-        @ sc.dynamics.C.T
     )
     out = []
     for i, j in itertools.combinations(range(len(S0)), 2):
@@ -184,9 +202,11 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
     compact = _alone(sc, S0, N)
     if plan_violation(sc, S0, compact, HOLD_CHECK) <= TOL:
         return compact
+    _check_zones(sc, S0, compact)
     conflicts = _conflicts(sc, S0, compact)
     plan, closest = _apart(sc, S0, compact, N)
     if plan is not None:
+        _check_zones(sc, S0, plan)
         return plan
     r = sc.collision_radius
     for i, j in conflicts:
@@ -194,7 +214,7 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
         if len(S0) > 2:  # (with two pursuers the fleet was the pair)
             pair = np.array([S0[i], S0[j]])
             sub = Plan(compact.inputs[:, [i, j]], compact.hold[[i, j]])
-            found, closest = _apart(sc, pair, sub, N)
+            found, closest = _apart(_pair(sc, i, j), pair, sub, N)
         if found is None:
             raise ScenarioError(
                 f"pursuers.list[{j}].s0",
@@ -207,6 +227,29 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
         f"pursuers {', '.join(map(str, who))} cannot all brake clear of each other: no braking "
         f"inputs found that keep every two collision_radius {r:g} apart",
     )
+
+
+def _check_zones(sc: Scenario, S0: np.ndarray, plan: Plan) -> None:
+    """A ScenarioError naming the first pursuer whose braking from its start (``plan``, then
+    at rest) comes inside a keep-out zone with its margin; nothing when none does.  (The
+    braking plans are the hardest braking per pursuer, which know Q but not the zones: a
+    start that needs to steer around a zone while it brakes is refused.)"""
+    zones = sc.region.keep_out
+    if not zones:
+        return
+    states = simulate(sc.dynamics, S0, plan.inputs)
+    p = sc.dynamics.position(np.concatenate([S0[None], states]))  # (then at rest there)
+    for i in range(p.shape[1]):
+        for k, zone in enumerate(zones):
+            inside = zone.margin - np.asarray(signed_distance(zone, p[:, i]))
+            if inside.max() > TOL:
+                t = int(np.argmax(inside))
+                raise ScenarioError(
+                    f"pursuers.list[{i}].s0",
+                    f"cannot be kept out of region.keep_out[{k}]: braking as hard as "
+                    f"[u_lower, u_upper] allows, it comes {inside[t]:.3g} inside it (with its "
+                    f"margin) at step {t}",
+                )
 
 
 def initial_plan(sc: Scenario, S0: np.ndarray) -> Plan:
@@ -228,19 +271,14 @@ def initial_plan(sc: Scenario, S0: np.ndarray) -> Plan:
 
 
 def _check_mixed(sc: Scenario) -> None:
-    """A mixed fleet's models must each be held anywhere in Q: its braking plans and
-    certificates are worked out for one model (the error names the first pursuer of another)."""
+    """A mixed fleet's models must each be able to hold a pursuer at rest in Q (the error
+    names the first pursuer of a model that cannot)."""
     for i in range(sc.n_pursuers):
-        safety = analyse(sc.dynamics.model(i), sc.region)
-        if safety.problem is not None or safety.steps > 0:
-            why = safety.problem or (
-                f"has inertia (it needs {safety.steps} steps to brake), which a fleet that mixes "
-                "models cannot yet have: give every pursuer the same model, or models that can "
-                "hold any state (A = I with 0 in [u_lower, u_upper])"
-            )
+        problem = analyse(sc.dynamics.model(i), sc.region).problem
+        if problem is not None:
             own = sc.pursuers[i].dynamics is not None
             where = f"pursuers.list[{i}].dynamics" if own else "pursuers.dynamics"
-            raise ScenarioError(f"{where}.A", why)
+            raise ScenarioError(f"{where}.A", problem)
 
 
 def check_safe_start(sc: Scenario) -> None:
@@ -252,12 +290,5 @@ def check_safe_start(sc: Scenario) -> None:
         _check_mixed(sc)
     if safety.problem is not None:
         raise ScenarioError("pursuers.dynamics.A", safety.problem)
-    if safety.steps > 0 and sc.region.keep_out:
-        # the braking plans and certificates know Q and the other pursuers, not the zones
-        raise ScenarioError(
-            "region.keep_out",
-            "is not supported for pursuers with inertia (a model that cannot hold every "
-            "state still): use a single integrator with 0 in [u_lower, u_upper], or no zones",
-        )
     if safety.steps > 0:
         initial_plan(sc, sc.initial_states)

@@ -14,16 +14,18 @@ from typing import Any
 
 import numpy as np
 import pytest
-from factories import small_dict, zoned
+from factories import inertial, small_dict, zoned
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as hs
 from references import fails
 from scipy.optimize import minimize
 
 import pursuit_nlp as pn
+from pursuit_nlp.braking import LinearModel
 from pursuit_nlp.control import synthesize_controls
 from pursuit_nlp.episodes import EpisodeRunner
 from pursuit_nlp.mixed import MixedDynamics
+from pursuit_nlp.plans import braking_plan
 
 #: A model with a third state that the position does not see (an altitude, a battery).
 THREE_STATE = {
@@ -302,8 +304,15 @@ def _edit(change) -> dict[str, Any]:  # type: ignore[no-untyped-def]
             "differs from the region's (2)",
         ),
         (
-            lambda d: d["pursuers"]["list"][2].update(s0=[1.0, 0.0, 0.0, 0.0], dynamics=DOUBLE),
-            "pursuers.list[2].dynamics.A: has inertia (it needs ",
+            lambda d: d["pursuers"]["list"][2]["dynamics"].update(u_lower=[0.5, 0.5]),
+            "pursuers.list[2].dynamics.A: no input in [u_lower, u_upper] holds any position ",
+        ),
+        (
+            lambda d: (
+                d["pursuers"]["list"][2].update(s0=[1.0, 0.0, 0.0, 0.0], dynamics=DOUBLE),
+                d["pursuers"]["list"][0].update(home=[0.0, 1.5]),
+            ),
+            "pursuers.list[0].home: needs a fleet without inertia",
         ),
         (
             lambda d: d["pursuers"]["list"][2]["dynamics"].update(u_upper=[1.0, -2.0]),
@@ -317,7 +326,7 @@ def _edit(change) -> dict[str, Any]:  # type: ignore[no-untyped-def]
 )
 def test_per_pursuer_models_are_validated_with_their_paths(change, message):
     source = _edit(change)
-    if "inertia" in message:  # the rest of that message says what to do instead
+    if message.endswith((" ", "inertia")):  # the rest of that message says more
         with pytest.raises(pn.ScenarioError, match="^" + re.escape(message)):
             pn.load_scenario(source)
     else:
@@ -337,3 +346,97 @@ def test_the_same_model_written_per_pursuer_is_the_uniform_fleet():
     sc = pn.load_scenario(d)
     assert not sc.dynamics.mixed
     assert sc.dynamics == pn.load_scenario(small_dict()).dynamics
+
+
+def with_inertia(steps: int = 12, **changes: Any) -> dict[str, Any]:
+    """Two double integrators and a fast point mass chasing targets on [0, 4] x [0, 2]."""
+    d = inertial(
+        [0.0, 0.0],
+        [4.0, 2.0],
+        [[0.5, 1.0, 0.0, 0.0], [0.5, 0.4, 0.0, 0.0], [3.0, 1.0, 0.0, 0.0]],
+        steps=steps,
+        cells=16,
+        **changes,
+    )
+    d["targets"]["list"][2]["w_mean"] = [-2.0, 0.0]
+    d["pursuers"]["list"][2] = {
+        "s0": [3.0, 1.0],
+        "dynamics": {
+            "A": np.eye(2).tolist(),
+            "B": (0.2 * np.eye(2)).tolist(),
+            "u_lower": [-1.0, -1.0],
+            "u_upper": [1.0, 1.0],
+            "position": None,
+        },
+    }
+    return d
+
+
+def test_the_padded_safe_window_plans_a_uniform_fleet_with_inertia_as_the_uniform_one(monkeypatch):
+    """Double integrators given per pursuer (a MixedDynamics of identical models) go through
+    the mixed paths of the braking tail, the braking plans and the starts: the same plan as
+    the uniform fleet's with the same method (a tail: the mixed fleet has no box sets)."""
+    import pursuit_nlp.planner as planner
+
+    d = with_inertia()
+    d["pursuers"]["list"][2] = {"s0": [3.0, 1.0, 0.0, 0.0]}
+    sc = pn.load_scenario(d)
+    twin = dataclasses.replace(sc, dynamics=MixedDynamics((sc.dynamics,) * 3), name="twin")
+    monkeypatch.setattr(planner, "method", lambda safety, length: "tail")
+    a = pn.solve(sc, solver="ipopt", strategy="receding", horizon=3)
+    b = pn.solve(twin, solver="ipopt", strategy="receding", horizon=3)
+    # (to the solver's tolerance: the padded path's products round differently)
+    np.testing.assert_allclose(b.objective, a.objective, rtol=1e-6)
+    np.testing.assert_allclose(b.states, a.states, atol=1e-5)
+    assert a.feasible and b.feasible
+
+
+def _can_brake(sc: pn.Scenario, i: int, s: np.ndarray) -> bool:
+    """Whether pursuer ``i`` at state ``s`` can brake to rest inside Q (its own LP, here)."""
+    model = LinearModel.of(sc.dynamics.model(i), sc.region.lower, sc.region.upper)
+    plan = braking_plan(model, s[: model.d], 80)
+    return plan is not None and plan.overshoot <= 1e-9
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    v0=hs.tuples(hs.floats(-1.5, 1.5), hs.floats(-1.5, 1.5)),
+    speed=hs.floats(0.05, 0.4),
+    pull=hs.tuples(hs.floats(-4.0, 4.0), hs.floats(-3.0, 3.0)),
+    zone=hs.booleans(),
+)
+def test_mixed_fleets_with_inertia_stay_safe(v0, speed, pull, zone):
+    """Random start velocities, point-mass speeds and target drifts (pulling the pursuers
+    against the walls), with or without a zone: every step feasible, and at the end every
+    double integrator can still brake to rest inside Q (checked by its own braking LP)."""
+    d = with_inertia(steps=10)
+    d["pursuers"]["list"][0]["s0"] = [0.5, 1.0, *v0]
+    d["pursuers"]["list"][2]["dynamics"]["B"] = (speed * np.eye(2)).tolist()
+    for tg in d["targets"]["list"]:
+        tg["w_mean"] = list(pull)
+    if zone:
+        d["region"]["keep_out"] = [{"disc": {"center": [2.0, 1.0], "radius": 0.3}}]
+    try:
+        sc = pn.load_scenario(d)
+    except pn.ScenarioError as exc:
+        assert exc.path == "pursuers.list[0].s0"  # a start velocity that cannot brake in time
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+    assert res.feasible, res.violations
+    assert all(_can_brake(sc, i, res.states[-1, i]) for i in (0, 1))
+    assert res.solved_by and set(res.solved_by) == {"ipopt"}  # with inertia, IPOPT alone
+
+
+def test_p2_of_a_mixed_fleet_with_inertia_pins_each_models_inputs():
+    """Both models have B of full column rank: P2's inputs are each pursuer's unique inputs,
+    ``pinv(B_i) (s_t - A_i s_(t-1))`` on its own coordinates."""
+    sc = pn.load_scenario(with_inertia(steps=6))
+    res = pn.solve(sc)
+    for i in range(3):
+        md = sc.dynamics.model(i)
+        s = res.states[:, i, : md.state_dim]
+        want = (s[1:] - s[:-1] @ md.A.T) @ np.linalg.pinv(md.B).T
+        np.testing.assert_allclose(res.controls[:, i, : md.input_dim], want, atol=1e-9)
+        assert np.all(res.controls[:, i, md.input_dim :] == 0.0)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from factories import ZONES, double_integrator, put, small_dict, three_dimensional, zoned
+from factories import ZONES, inertial, put, small_dict, three_dimensional, zoned
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as hs
 from references import assert_sound
@@ -17,6 +17,7 @@ from references import assert_sound
 import pursuit_nlp as pn
 from pursuit_nlp.beliefs import BeliefFilter
 from pursuit_nlp.cli import main
+from pursuit_nlp.constraints import TOL
 from pursuit_nlp.fallbacks import Fallbacks
 from pursuit_nlp.plotting import draw_zones, new_axes
 from pursuit_nlp.quadrature import integration_grid
@@ -334,11 +335,102 @@ def test_bad_zones_are_scenario_errors(data: dict[str, Any], message: str) -> No
     assert "\n" not in str(info.value)
 
 
-def test_zones_with_a_fleet_with_inertia_are_refused() -> None:
-    d = double_integrator()
-    d["region"]["keep_out"] = [{"disc": {"center": [1.0, 1.0], "radius": 0.3}}]
+def _chase(zones: list[dict[str, Any]], steps: int = 20, **planner: Any) -> dict[str, Any]:
+    """Two double integrators (0.2 s steps, accelerations up to 2) chasing targets that drift
+    east through ``zones`` on [0, 4] x [0, 2]: coverage pulls them towards the zones."""
+    d = inertial(
+        [0.0, 0.0],
+        [4.0, 2.0],
+        [[0.5, 1.0, 0.0, 0.0], [0.5, 0.4, 0.0, 0.0]],
+        steps,
+        cells=16,
+        **planner,
+    )
+    d["region"]["keep_out"] = zones
+    return d
+
+
+#: A disc in the targets' way and a box behind it.
+CHASE_ZONES = [
+    {"disc": {"center": [2.0, 1.0], "radius": 0.4}, "margin": 0.05},
+    {"box": {"lower": [3.0, 0.0], "upper": [3.3, 0.6]}},
+]
+
+
+def _clear_everywhere(sc: pn.Scenario, positions: np.ndarray) -> float:
+    """The largest incursion of ``positions`` into a zone grown by its margin (checked here)."""
+    p = positions.reshape(-1, positions.shape[-1])
+    return max(float(np.max(z.margin - signed_distance(z, p))) for z in sc.region.keep_out)
+
+
+@pytest.mark.parametrize(
+    ("strategy", "solver"),
+    [("greedy", "auto"), ("greedy", "sqpmethod"), ("receding", "ipopt"), ("receding", "sqpmethod")],
+)
+def test_a_fleet_with_inertia_keeps_out_of_the_zones(strategy: str, solver: str) -> None:
+    """Pursuers with inertia chasing targets through the zones brake and steer in time: no
+    position ever inside a zone (with its margin), and every step feasible."""
+    sc = pn.load_scenario(_chase(CHASE_ZONES))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(
+            sc, strategy=strategy, horizon=4 if strategy == "receding" else None, solver=solver
+        )
+    assert res.feasible, res.violations
+    assert _clear_everywhere(sc, res.positions) <= TOL
+    # the zones are in the way: without them the pursuers go where the zones are
+    free = pn.solve(
+        pn.load_scenario(_chase([])),
+        strategy=strategy,
+        horizon=4 if strategy == "receding" else None,
+        solver="ipopt",
+    )
+    assert _clear_everywhere(sc, free.positions) > 0.1
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    centre=hs.tuples(hs.floats(0.8, 3.2), hs.floats(0.3, 1.7)),
+    radius=hs.floats(0.1, 0.5),
+    box=hs.tuples(hs.floats(0.5, 3.5), hs.floats(0.0, 1.8), hs.floats(0.1, 0.6)),
+    velocity=hs.tuples(hs.floats(-1.0, 1.0), hs.floats(-1.0, 1.0)),
+    pull=hs.tuples(hs.floats(-3.0, 3.0), hs.floats(-2.0, 2.0)),
+    solver=hs.sampled_from(["auto", "sqpmethod"]),
+)
+def test_random_zones_never_entered_by_a_fleet_with_inertia(
+    centre, radius, box, velocity, pull, solver
+):
+    """Random zones, start velocities and target drifts: a scenario that is read (its starts
+    can brake clear of the zones) is planned without a position inside a zone, ever."""
+    zones = [
+        {"disc": {"center": list(centre), "radius": radius}, "margin": 0.02},
+        {"box": {"lower": [box[0], box[1]], "upper": [box[0] + box[2], box[1] + box[2]]}},
+    ]
+    d = _chase(zones, steps=10)
+    d["pursuers"]["list"][0]["s0"] = [0.5, 1.0, *velocity]
+    for tg in d["targets"]["list"]:
+        tg["w_mean"] = list(pull)
+    try:
+        sc = pn.load_scenario(d)
+    except pn.ScenarioError as exc:
+        assert "s0" in exc.path or "keep_out" in exc.path
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc, solver=solver)
+    assert res.feasible, res.violations
+    assert _clear_everywhere(sc, res.positions) <= TOL
+
+
+def test_a_start_that_cannot_brake_clear_of_a_zone_is_refused() -> None:
+    """Heading east at 3 per unit time, 0.35 from a disc: braking as hard as U allows
+    (2 per unit time squared) takes 2.25 units of way."""
+    d = _chase([{"disc": {"center": [1.3, 1.0], "radius": 0.3}}])
+    d["pursuers"]["list"][0]["s0"] = [0.5, 1.0, 3.0, 0.0]
     with pytest.raises(
-        pn.ScenarioError, match=r"^region\.keep_out: is not supported for pursuers with inertia"
+        pn.ScenarioError,
+        match=r"^pursuers\.list\[0\]\.s0: cannot be kept out of region\.keep_out\[0\]: braking as hard "
+        r"as \[u_lower, u_upper\] allows, it comes [\d.]+ inside it \(with its margin\) at step \d+$",
     ):
         pn.load_scenario(d)
 
