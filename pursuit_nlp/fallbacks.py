@@ -50,7 +50,7 @@ class Fallbacks:
             return
         p = self.scenario.dynamics.position(s)
         offer = self._offer
-        if offer is not None and offer[0] == step and np.allclose(offer[1], p, atol=1e-9):
+        if offer is not None and offer[0] == step and np.allclose(offer[1], p, rtol=0, atol=1e-9):
             self._plan = offer
         else:
             self._plan = None  # a step applied without a plan (none was feasible)

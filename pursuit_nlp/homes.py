@@ -54,9 +54,16 @@ _INSIDE = 1e-7
 def position_columns(C: np.ndarray) -> np.ndarray | None:
     """The state coordinate each position axis is, when ``C`` picks coordinates of the state
     (each row 0 but for one 1); None otherwise.  For a mixed fleet's ``C`` ``(n, m, d)``,
-    each pursuer's ``(n, m)``, or None when one of them does not pick."""
-    picks = np.all((C == 0) | (C == 1)) and np.all(np.count_nonzero(C, axis=-1) == 1)
-    return np.argmax(C, axis=-1) if picks else None
+    each pursuer's ``(n, m)``, with ``-1`` for a pursuer whose map does not pick (None when
+    none does)."""
+    picks = np.all((C == 0) | (C == 1), axis=(-2, -1)) & np.all(
+        np.count_nonzero(C, axis=-1) == 1, axis=-1
+    )
+    if not np.any(picks):
+        return None
+    if C.ndim == 2:
+        return np.argmax(C, axis=-1)
+    return np.where(picks[:, None], np.argmax(C, axis=-1), -1)
 
 
 def bound_states(
@@ -68,15 +75,18 @@ def bound_states(
 ) -> None:
     """Tighten state bounds ``s_lo, s_hi`` ``(L, n, d)`` in place by position bounds
     ``(lo, hi)`` ``(L, n, m)`` on their first ``active`` steps, through the state coordinates
-    ``columns`` that the positions are (:func:`position_columns`; None: not coordinates)."""
-    if columns is None:
-        raise ValueError("position bounds need a position map that picks coordinates")
+    ``columns`` that the positions are (:func:`position_columns`).  A pursuer whose map does
+    not pick coordinates may only have infinite bounds (no home: the homes' models pick)."""
     lo, hi = positions
-    # (n, m) columns, one row per pursuer: a uniform fleet's repeated
-    cols = np.broadcast_to(columns, lo.shape[1:])
-    who = np.arange(cols.shape[0])[:, None]
-    s_lo[:active, who, cols] = np.maximum(s_lo[:active, who, cols], lo[:active])
-    s_hi[:active, who, cols] = np.minimum(s_hi[:active, who, cols], hi[:active])
+    cols = None if columns is None else np.broadcast_to(columns, lo.shape[1:])  # (n, m)
+    bounded = np.any(np.isfinite(lo[:active]) | np.isfinite(hi[:active]), axis=(0, 2))
+    ok = np.zeros(lo.shape[1], dtype=bool) if cols is None else np.all(cols >= 0, axis=1)
+    if np.any(bounded & ~ok):
+        raise ValueError("position bounds need a position map that picks coordinates")
+    for i in np.flatnonzero(bounded):
+        c = cols[i]  # type: ignore[index]
+        s_lo[:active, i, c] = np.maximum(s_lo[:active, i, c], lo[:active, i])
+        s_hi[:active, i, c] = np.minimum(s_hi[:active, i, c], hi[:active, i])
 
 
 def _model_problem(dyn: PursuerDynamics) -> str | None:
@@ -154,24 +164,20 @@ class Homes:
         self.region = scenario.region
         # around zones the boxes are not enough: a certified way home is kept as well
         self.paths = (
-            HomePaths(self.home, self.tolerance, self.lo, self.hi, self.region)
+            HomePaths(
+                self.home,
+                self.tolerance,
+                self.lo,
+                self.hi,
+                self.region,
+                scenario.initial_positions[self.who],
+            )
             if self.who.size and self.region.keep_out
             else None
         )
 
     def __bool__(self) -> bool:
         return bool(self.who.size)
-
-    def certified(self, step: int, positions: np.ndarray) -> bool:
-        """Whether every homed pursuer at ``positions`` ``(n, m)`` at the run's ``step`` still
-        has a way home on time around the zones (:mod:`pursuit_nlp.home_paths`; always
-        True without zones, where the boxes are exact)."""
-        if self.paths is None:
-            return True
-        left = self.return_by - step
-        return all(
-            self.paths.certified(j, positions[i], int(left[j])) for j, i in enumerate(self.who)
-        )
 
     def joint_plan(self, step: int, positions: np.ndarray, radius: float) -> np.ndarray | None:
         """Positions ``(H + 1, n, m)`` of a plan that brings every homed pursuer home on time
@@ -204,29 +210,6 @@ class Homes:
             hi[i] = np.minimum(hi[i], node - self.lo[j] - _INSIDE)
             changed = True
         return changed
-
-    def steps_home(self, step: int, positions: np.ndarray, radius: float) -> np.ndarray | None:
-        """Next positions ``(n, m)`` at the run's ``step`` from ``positions`` that keep every
-        homed pursuer's way home and the pursuers ``radius`` apart, or None when this search
-        finds none.  The others stay; the homed pursuers choose in turn, the one with the
-        least time to spare first, the node nearest home that keeps clear of those already
-        placed (:meth:`~pursuit_nlp.home_paths.HomePaths.options`)."""
-        out = np.array(positions, dtype=float)
-        if self.paths is None:
-            return out
-        left = self.return_by - step
-        spare = [left[j] - self.paths.steps_home(j, positions[i]) for j, i in enumerate(self.who)]
-        placed = [i for i in range(self.n) if i not in set(self.who.tolist())]
-        for j in np.argsort(spare, kind="stable"):
-            i = int(self.who[j])
-            for q in self.paths.options(int(j), positions[i], int(left[j])):
-                if all(np.linalg.norm(q - out[k]) >= radius + 1e-9 for k in placed):
-                    out[i] = q
-                    break
-            else:
-                return None
-            placed.append(i)
-        return out
 
     def bounds(self, steps: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
         """Position bounds ``(lo, hi)``, each ``(len(steps), n, m)`` (``(n, m)`` for one step),

@@ -218,6 +218,8 @@ def braking_plan(model: LinearModel, s0: np.ndarray, N: int) -> BrakingPlan | No
         if res.status == 2:  # it cannot even stop within N steps
             hold = np.clip(0.0, model.u_lower, model.u_upper)
             return BrakingPlan(np.tile(hold, (N, 1)), hold, np.inf)
+        if res.status != 0:  # (HiGHS gave up on it: the callers say it failed numerically)
+            return None
         overshoot = float(res.fun)
     if res.status != 0:
         return None

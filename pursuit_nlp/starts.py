@@ -205,8 +205,7 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
     _check_zones(sc, S0, compact)
     conflicts = _conflicts(sc, S0, compact)
     plan, closest = _apart(sc, S0, compact, N)
-    if plan is not None:
-        _check_zones(sc, S0, plan)
+    if plan is not None:  # (checked against the zones too, by plan_violation)
         return plan
     r = sc.collision_radius
     for i, j in conflicts:

@@ -46,14 +46,24 @@ def _clear(sc: pn.Scenario, p: np.ndarray) -> bool:
 
 def test_the_lattice_search_is_scipys_shortest_paths():
     """Each node's steps home equal scipy's unweighted shortest paths on the graph of the
-    free nodes with the moves of one step (any axes at once)."""
+    free nodes with the moves of one step (any axes at once), from the nodes within the
+    tolerance of home (0 steps) and those one step from a clear point within it (1 step;
+    two virtual nodes stand for them, so every count is one more)."""
     sc = pn.load_scenario(walled())
-    paths = homes_of(sc).paths
+    H = homes_of(sc)
+    paths = H.paths
     dist = paths._dist[0]
     nodes = paths._nodes(0)
+    home, tol = H.home[0], H.tolerance[0]
     free = np.array([_clear(sc, x) for x in nodes.reshape(-1, 2)]).reshape(dist.shape)
+    there = free & np.all(np.abs(nodes - home) <= tol + 1e-12, axis=-1)
+    lo, hi = np.maximum(home - tol, nodes + H.lo[0]), np.minimum(home + tol, nodes + H.hi[0])
+    landing = np.clip(home, lo, hi)
+    lands = free & np.all(lo <= hi, axis=-1)
+    lands &= np.array([_clear(sc, x) for x in landing.reshape(-1, 2)]).reshape(dist.shape)
     index = -np.ones(dist.shape, dtype=int)
     index[free] = np.arange(free.sum())
+    source, via = int(free.sum()), int(free.sum()) + 1
     rows, cols = [], []
     for a, b in zip(*np.nonzero(free), strict=True):
         for da, db in itertools.product((-1, 0, 1), repeat=2):
@@ -61,12 +71,19 @@ def test_the_lattice_search_is_scipys_shortest_paths():
             if (da or db) and 0 <= u < free.shape[0] and 0 <= v < free.shape[1] and free[u, v]:
                 rows.append(index[a, b])
                 cols.append(index[u, v])
-    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(free.sum(),) * 2)
-    origin = tuple(int(-k) for k in paths._first[0])
-    ref = shortest_path(graph, unweighted=True, indices=index[origin])
+        if there[a, b]:
+            rows.append(source)
+            cols.append(index[a, b])
+        if lands[a, b]:
+            rows.append(via)
+            cols.append(index[a, b])
+    rows.append(source)
+    cols.append(via)
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(via + 1,) * 2)
+    ref = shortest_path(graph, unweighted=True, indices=source)[: free.sum()] - 1
     np.testing.assert_array_equal(dist[free], ref)
     assert np.all(np.isinf(dist[~free]))
-    straight = np.abs(np.round((nodes[..., 0] - 1.0) / 0.1))
+    straight = np.maximum(np.ceil((np.abs(nodes[..., 0] - 1.0) - tol) / 0.1 - 1e-9), 0)
     assert np.any(dist[free] > straight[free])  # the wall makes detours
 
 
@@ -192,3 +209,61 @@ def test_search_and_rescue_closed_loop_episodes_all_come_home():
         assert np.abs(ep.positions[-1] - homes).max() <= 0.05 + 1e-9
         assert all(_clear(sc, p) for p in ep.positions.reshape(-1, 2))
     assert lost == []
+
+
+def _far_zone(zone: bool, return_by: int = 20) -> dict[str, Any]:
+    """Pursuer 0 has to come 2.04 with a tolerance of 0.05 at 0.1 per step: exactly 20 steps;
+    the zone, if any, is in a far corner, in nobody's way."""
+    d = small_dict(steps=20, grid={"cells": [8, 8]})
+    if zone:
+        d["region"]["keep_out"] = [{"disc": {"center": [1.8, 1.8], "radius": 0.1}}]
+    d["pursuers"]["list"] = [
+        {"s0": [-1.0, 0.0], "home": [1.04, 0.0], "return_by": return_by, "home_tolerance": 0.05},
+        {"s0": [0.0, -1.5]},
+    ]
+    return d
+
+
+def test_a_zone_in_nobodys_way_changes_no_start_and_no_step_count():
+    """Counted from the start's lattice (and the straight way when clear), the steps home
+    are the boxes' own: a start at exactly the limit is accepted with or without a far zone,
+    and one step short is refused by both."""
+    for zone in (False, True):
+        assert pn.load_scenario(_far_zone(zone)).n_pursuers == 2
+        with pytest.raises(pn.ScenarioError, match=r"^pursuers\.list\[0\]\.return_by: "):
+            pn.load_scenario(_far_zone(zone, return_by=19))
+    sc = pn.load_scenario(_far_zone(True))
+    paths = homes_of(sc).paths
+    assert paths.steps_home(0, sc.initial_positions[0]) == 20
+
+
+def test_a_home_reached_before_the_end_keeps_its_plan_to_the_end():
+    """return_by before the run's end: past it the homed pursuer stays home, every step has
+    a joint plan (no fallback is needed: the planner's steps are applied) and none is
+    infeasible."""
+    d = walled()
+    d["pursuers"]["list"][1]["return_by"] = 10
+    sc = pn.load_scenario(d)
+    res = pn.solve(sc)
+    assert res.feasible, res.violations
+    assert "none_feasible" not in res.fallback
+    assert res.fallback.count("way_home") <= 2  # (it was 30 of 40 when plans past return_by failed)
+    assert np.abs(res.positions[10:, 1] - [1.5, -1.8]).max() <= 0.05 + 1e-9
+
+
+def test_a_mixed_fleet_with_homes_and_a_scaled_position_map():
+    """A pursuer without a home whose position map scales its state (not coordinates) beside
+    a homed one: the homes' bounds apply to the homed pursuer only."""
+    d = small_dict(steps=4, grid={"cells": [8, 8]})
+    d["pursuers"]["list"] = [
+        {"s0": [0.0, 1.0], "home": [0.0, 0.8]},
+        {
+            "s0": [0.0, -0.5],
+            "dynamics": {"position": [[1.0, 0.0], [0.0, 2.0]], "B": [[0.1, 0.0], [0.0, 0.05]]},
+        },
+    ]
+    sc = pn.load_scenario(d)
+    for strategy in ("greedy", "receding"):
+        res = pn.solve(sc, strategy=strategy, horizon=2 if strategy == "receding" else None)
+        assert res.feasible, res.violations
+        assert np.abs(res.positions[-1, 0] - [0.0, 0.8]).max() <= 1e-3 + 1e-9
