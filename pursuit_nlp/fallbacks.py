@@ -62,13 +62,18 @@ class Fallbacks:
         self, s_prev: np.ndarray, s: np.ndarray, u: np.ndarray, step: int | None = None
     ) -> bool:
         """Whether the step ``s_prev -> s`` with inputs ``u`` satisfies P1's constraints
-        (``step``: the run's step of ``s``, for the boxes of the homes) and keeps a way home
-        around the keep-out zones (:meth:`~pursuit_nlp.homes.Homes.certified`)."""
+        (``step``: the run's step of ``s``, for the boxes of the homes) and, around keep-out
+        zones, leaves the fleet a joint plan home (:meth:`~pursuit_nlp.homes.Homes.joint_plan`,
+        kept for the step if it is applied)."""
         if max(step_violation(self.scenario, s_prev, s, u, step).values()) > TOL:
             return False
         if step is None or not self._joint():
             return True
-        p = self.scenario.dynamics.position(s)
+        # the plan from where the step really leads: the states the stepper applies (its
+        # inputs clipped into U, then the dynamics), not a solver's states (within its
+        # tolerance of them), so that the plan kept is the applied step's
+        dyn = self.scenario.dynamics
+        p = dyn.position(dyn.step(s_prev, np.clip(u, dyn.u_lower, dyn.u_upper)))
         plan = homes_of(self.scenario).joint_plan(step, p, self.scenario.collision_radius)
         if plan is None:
             return False

@@ -73,6 +73,8 @@ class HomePaths:
         self.region = region
         self._first: list[np.ndarray] = []  # lattice index of each node's first axis
         self._dist: list[np.ndarray] = []
+        self._nodes_of: list[np.ndarray] = []  # each lattice's node positions (..., m)
+        self._landings: list[np.ndarray] = []  # and where each lands in one step (or NaN)
         for j in range(homes.shape[0]):
             first, dist = self._search(j)
             self._first.append(first)
@@ -96,7 +98,10 @@ class HomePaths:
         # home: the nodes within its tolerance; then those one step from a clear point there
         # (the last step need not end on the lattice)
         reached = free & np.all(np.abs(nodes - self.home[j]) <= self.tolerance[j] + 1e-12, axis=-1)
-        lands = free & ~np.isnan(self._landing(j, nodes)[..., 0])
+        landings = self._landing(j, nodes)
+        self._nodes_of.append(nodes)
+        self._landings.append(landings)
+        lands = free & ~np.isnan(landings[..., 0])
         frontier, k = reached.copy(), 0
         dist[reached] = 0.0
         ball = np.ones((3,) * free.ndim, dtype=bool)
@@ -118,6 +123,8 @@ class HomePaths:
         hi = np.minimum(home + tol, p + self.hi[j])
         q = np.clip(home, lo, hi)
         ok = np.all(lo <= hi + 1e-12, axis=-1)
+        if not ok.any():  # (the common case far from home: no zone to look at)
+            return np.full(q.shape, np.nan)
         for zone in self.region.keep_out:  # type: ignore[attr-defined]
             ok &= signed_distance(zone, q) >= zone.margin
         ok &= np.all((q >= self.region.lower) & (q <= self.region.upper), axis=-1)  # type: ignore[attr-defined]
@@ -128,16 +135,16 @@ class HomePaths:
         nearest point within the tolerance of home, as fast as each axis goes (``k`` is then
         the boxes' count), when that takes at most ``limit`` steps and keeps in Q and clear of
         every zone; else None."""
-        home, tol = self.home[j], self.tolerance[j]
-        out, q = [p], p
-        for _ in range(max(limit, 0)):
-            if np.all(np.abs(q - home) <= tol + 1e-12):
-                break
-            q = q + np.clip(np.clip(q, home - tol, home + tol) - q, self.lo[j], self.hi[j])
-            out.append(q)
-        path = np.array(out)
-        if not np.all(np.abs(path[-1] - home) <= tol + 1e-12):
+        home, tol, lo, hi = self.home[j], self.tolerance[j], self.lo[j], self.hi[j]
+        gap = np.clip(p, home - tol, home + tol) - p  # to the nearest point within tolerance
+        rate = np.where(gap > 0, hi, -lo)  # each axis at its fastest that way
+        with np.errstate(divide="ignore", invalid="ignore"):
+            need = np.where(gap == 0, 0.0, np.ceil(np.abs(gap) / rate - 1e-9))
+        steps = int(need.max(initial=0.0)) if np.all(np.isfinite(need)) else limit + 1
+        if steps > max(limit, 0):
             return None
+        k = np.arange(steps + 1)[:, None]
+        path = p + np.clip(gap, k * lo, k * hi)  # (the nearest point stays the same on the way)
         lower, upper = self.region.lower, self.region.upper  # type: ignore[attr-defined]
         if np.any(path < lower - 1e-12) or np.any(path > upper + 1e-12):
             return None
@@ -226,9 +233,7 @@ class HomePaths:
 
     def _nodes(self, j: int) -> np.ndarray:
         """The positions ``(..., m)`` of pursuer ``j``'s lattice nodes."""
-        first, shape = self._first[j], self._dist[j].shape
-        index = np.stack(np.meshgrid(*[np.arange(k) for k in shape], indexing="ij"), axis=-1)
-        return self.anchor[j] + (index + first) * self.spacing[j]
+        return self._nodes_of[j]
 
     def timed_path(
         self,
@@ -277,8 +282,7 @@ class HomePaths:
         grown by one move, less what the others occupy then), until one is within the
         tolerance of home and can stay, or one step from a point there that can; then back
         through the layers."""
-        nodes = self._nodes(j)
-        landings = self._landing(j, nodes)
+        nodes, landings = self._nodes(j), self._landings[j]
         free = np.isfinite(self._dist[j])
         homes = self._dist[j] == 0  # the nodes within the tolerance of home
         start = np.zeros_like(free)

@@ -21,9 +21,12 @@ least the margin; near a zone's far side they are stricter than the zone.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .scenario import KeepOut, Region
+from .values import frozen_array
 
 __all__ = [
     "blind_nodes",
@@ -41,18 +44,21 @@ _EDGE = 1e-9
 KEEP_TOL = 1e-9
 
 
+@functools.lru_cache(maxsize=256)
 def _faces(zone: KeepOut) -> tuple[np.ndarray, np.ndarray]:
     """Unit outward normals ``(F, m)`` and offsets ``(F,)`` of a box's or polygon's faces:
     the zone is ``{x : normals @ x <= offsets}``."""
     if zone.shape == "box":
         lo, hi = zone.points
         eye = np.eye(lo.size)
-        return np.concatenate([eye, -eye]), np.concatenate([hi, -lo])
-    v = zone.points  # counter-clockwise
-    edge = np.roll(v, -1, axis=0) - v
-    normal = np.stack([edge[:, 1], -edge[:, 0]], axis=1)
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    return normal, np.einsum("fm,fm->f", normal, v)
+        normal, offset = np.concatenate([eye, -eye]), np.concatenate([hi, -lo])
+    else:
+        v = zone.points  # counter-clockwise
+        edge = np.roll(v, -1, axis=0) - v
+        normal = np.stack([edge[:, 1], -edge[:, 0]], axis=1)
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        offset = np.einsum("fm,fm->f", normal, v)
+    return frozen_array(normal), frozen_array(offset)  # (kept per zone: read-only)
 
 
 def nearest_points(zone: KeepOut, points: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from scipy.sparse.csgraph import shortest_path
 
 import pursuit_nlp as pn
 from pursuit_nlp.episodes import EpisodeRunner
+from pursuit_nlp.fallbacks import Fallbacks
 from pursuit_nlp.home_paths import HomePaths
 from pursuit_nlp.homes import homes_of
 from pursuit_nlp.zones import signed_distance
@@ -267,3 +268,21 @@ def test_a_mixed_fleet_with_homes_and_a_scaled_position_map():
         res = pn.solve(sc, strategy=strategy, horizon=2 if strategy == "receding" else None)
         assert res.feasible, res.violations
         assert np.abs(res.positions[-1, 0] - [0.0, 0.8]).max() <= 1e-3 + 1e-9
+
+
+def test_the_plan_kept_is_the_applied_steps_even_off_the_solvers_states():
+    """A solver's states are within its tolerance of where its inputs lead; the plan home
+    must be made (and kept) for where the step really leads (a plan of the solver's states
+    was dropped as not the applied one, and with it the fallback of the next step: in 1 of
+    100 search-and-rescue episodes, a collision)."""
+    sc = pn.load_scenario(walled())
+    fb = Fallbacks(sc)
+    s0 = sc.initial_states
+    fb.start(s0)
+    u = np.array([[0.5, 0.5], [0.5, 0.0]])
+    s1 = sc.dynamics.step(s0, u)
+    off = s1 + 5e-8  # what a solver may return: within its tolerance of the real step
+    assert fb.feasible(s0, off, u, 1)
+    fb.applied(1, s1)  # the stepper applies the inputs' step
+    assert fb._plan is not None and fb._plan[0] == 1
+    np.testing.assert_array_equal(fb._plan[2][0], sc.dynamics.position(s1))
