@@ -19,6 +19,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 
 import pursuit_nlp as pn
+from pursuit_nlp.constraints import TOL
 from pursuit_nlp.episodes import EpisodeRunner
 from pursuit_nlp.fallbacks import Fallbacks
 from pursuit_nlp.home_paths import HomePaths
@@ -208,7 +209,10 @@ def test_search_and_rescue_closed_loop_episodes_all_come_home():
             warnings.simplefilter("ignore", pn.SolverWarning)
             ep = runner.run(e, "closed")
         assert np.abs(ep.positions[-1] - homes).max() <= 0.05 + 1e-9
-        assert all(_clear(sc, p) for p in ep.positions.reshape(-1, 2))
+        P = ep.positions.reshape(-1, 2)
+        assert (
+            max(float(np.max(z.margin - signed_distance(z, P))) for z in sc.region.keep_out) <= TOL
+        )
     assert lost == []
 
 
@@ -286,3 +290,28 @@ def test_the_plan_kept_is_the_applied_steps_even_off_the_solvers_states():
     fb.applied(1, s1)  # the stepper applies the inputs' step
     assert fb._plan is not None and fb._plan[0] == 1
     np.testing.assert_array_equal(fb._plan[2][0], sc.dynamics.position(s1))
+
+
+@pytest.mark.slow
+def test_search_and_rescue_hundred_closed_loop_episodes_are_safe():
+    """The shipped mission over 100 closed-loop episodes, re-checked here from the positions:
+    every pursuer within its tolerance of home at the end, never inside a zone with its
+    margin, never closer than the collision radius (a plan kept at the solver's states, not
+    the applied ones, broke this in 1 of 100)."""
+    sc = pn.load_scenario(SCENARIOS / "search_and_rescue.yaml")
+    runner = EpisodeRunner(sc)
+    homes = np.array([p.home for p in sc.pursuers])
+    tols = np.array([p.home_tolerance for p in sc.pursuers])
+    for e in range(100):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", pn.SolverWarning)
+            P = runner.run(e, "closed").positions
+        assert np.all(np.abs(P[-1] - homes).max(axis=1) <= tols + 1e-9), e
+        deepest = max(
+            float(np.max(z.margin - signed_distance(z, P.reshape(-1, 2))))
+            for z in sc.region.keep_out
+        )
+        assert deepest <= TOL, (e, deepest)  # (the package's tolerance: 1e-8 is a solver's)
+        for i, j in itertools.combinations(range(sc.n_pursuers), 2):
+            gap = np.linalg.norm(P[1:, i] - P[1:, j], axis=1).min()
+            assert gap >= sc.collision_radius - 1e-6, (e, i, j)
