@@ -18,6 +18,7 @@ from .plotting import (
     draw_region,
     legend_below,
     need_2d,
+    pursuer_style,
     result_moments,
     result_weights,
 )
@@ -57,15 +58,16 @@ def _draw_first(fig: Figure, result: RunResult, scenario: Scenario, frame: Any) 
         label="target means",
     )
     trails = [ax.plot([], [], "-", color=colour(i), linewidth=1.2)[0] for i in range(pos.shape[1])]
+    styles = [pursuer_style(scenario, i) for i in range(pos.shape[1])]
     heads = [
         ax.plot(
             [],
             [],
-            "s",
+            styles[i][0],
             color=colour(i),
             markersize=8,
             markeredgecolor="white",
-            label=f"pursuer {i + 1}",
+            label=styles[i][1],
         )[0]
         for i in range(pos.shape[1])
     ]

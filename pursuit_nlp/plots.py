@@ -228,14 +228,15 @@ def plot_aggregate_density(
     if positions is not None:
         pos = np.asarray(positions)
         for i, p in enumerate(pos):
+            marker, label = pursuer_style(scenario, i)
             ax.plot(
                 p[0],
                 p[1],
-                "s",
+                marker,
                 color=colour(i),
                 markersize=9,
                 markeredgecolor="white",
-                label=f"pursuer {i + 1}",
+                label=label,
                 zorder=6,
             )
         draw_footprints(ax, scenario, pos)
