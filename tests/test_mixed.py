@@ -440,3 +440,19 @@ def test_p2_of_a_mixed_fleet_with_inertia_pins_each_models_inputs():
         want = (s[1:] - s[:-1] @ md.A.T) @ np.linalg.pinv(md.B).T
         np.testing.assert_allclose(res.controls[:, i, : md.input_dim], want, atol=1e-9)
         assert np.all(res.controls[:, i, md.input_dim :] == 0.0)
+
+
+def test_the_figures_tell_a_mixed_fleets_models_apart():
+    """One marker per model, the model's number in the legend; a uniform fleet as before."""
+    from pursuit_nlp.plotting import pursuer_style
+
+    sc = pn.load_scenario(mixed_dict())
+    styles = [pursuer_style(sc, i) for i in range(3)]
+    assert [m for m, _ in styles] == ["s", "^", "D"]
+    assert [lab for _, lab in styles] == [
+        "pursuer 1 (model 1)",
+        "pursuer 2 (model 2)",
+        "pursuer 3 (model 3)",
+    ]
+    uniform = pn.load_scenario(small_dict())
+    assert pursuer_style(uniform, 1) == ("s", "pursuer 2")
