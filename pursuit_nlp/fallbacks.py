@@ -41,7 +41,7 @@ class Fallbacks:
         self._plan = self._offer = None
         if self._joint():
             p = self.scenario.dynamics.position(s0)
-            plan = homes_of(self.scenario).joint_plan(0, p, self.scenario.collision_radius)
+            plan = self._homes.joint_plan(0, p, self.scenario.collision_radius)
             self._plan = None if plan is None else (0, p, plan)
 
     def applied(self, step: int, s: np.ndarray) -> None:
@@ -74,7 +74,7 @@ class Fallbacks:
         # tolerance of them), so that the plan kept is the applied step's
         dyn = self.scenario.dynamics
         p = dyn.position(dyn.step(s_prev, np.clip(u, dyn.u_lower, dyn.u_upper)))
-        plan = homes_of(self.scenario).joint_plan(step, p, self.scenario.collision_radius)
+        plan = self._homes.joint_plan(step, p, self.scenario.collision_radius)
         if plan is None:
             return False
         self._offer = (step, p, plan)
@@ -101,7 +101,7 @@ class Fallbacks:
         along it, else every homed pursuer one step along its way, clear of the others
         (:meth:`~pursuit_nlp.homes.Homes.steps_home`); None when neither is feasible."""
         sc = self.scenario
-        homes, dyn = homes_of(sc), sc.dynamics
+        homes, dyn = self._homes, sc.dynamics
         paths = homes.paths
         assert paths is not None
         _, s, u = candidates[0]
@@ -175,7 +175,7 @@ class Fallbacks:
         zones = sc.region.keep_out
         rows = n * len(zones)
         p_lo, p_hi = np.tile(sc.region.lower, (n, 1)), np.tile(sc.region.upper, (n, 1))
-        homes = homes_of(sc)
+        homes = self._homes
         if homes and step is not None:
             h_lo, h_hi = homes.bounds(step)
             p_lo, p_hi = np.maximum(p_lo, h_lo), np.minimum(p_hi, h_hi)
@@ -215,7 +215,7 @@ class Fallbacks:
         for name, s, u in candidates:
             if self.feasible(s_prev, s, u, step):
                 return name, s, u
-        if step is not None and homes_of(self.scenario).paths is not None:
+        if step is not None and self._joint():
             found = self._way_home(s_prev, candidates, step)
             if found is not None:
                 return found

@@ -291,10 +291,11 @@ def _check_reach(sc: Scenario, i: int) -> None:
             f"home is {dist:.3g} away{along}, at most {rate:.3g} per step: {needs}, given "
             f"{given}{default}",
         )
-    paths = homes_of(sc).paths
+    homes = homes_of(sc)
+    paths = homes.paths
     if paths is None:
         return
-    j = int(np.flatnonzero(homes_of(sc).who == i)[0])
+    j = int(np.flatnonzero(homes.who == i)[0])
     around = paths.steps_home(j, start)
     if around > given:
         needs = (

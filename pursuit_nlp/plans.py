@@ -95,25 +95,17 @@ def _step_violation(sc: Scenario, p: np.ndarray) -> float:
 
 def _held(dynamics: PursuerDynamics, s: np.ndarray, u: np.ndarray, steps: int) -> np.ndarray:
     """Positions ``(steps, n, m)`` of holding ``u`` from ``s``, by powers of the held step
-    (a few matrix products instead of ``steps`` small ones)."""
-    d, r = dynamics.state_dim, u.shape[1]
-    if dynamics.mixed:  # each pursuer its own held step: (n, d + r, d + r), transposed
-        step = np.zeros((s.shape[0], d + r, d + r))
-        step[:, :d, :d], step[:, :d, d:] = dynamics.A, dynamics.B
-        step[:, d:, d:] = np.eye(r)
-        step = step.transpose(0, 2, 1)
-        Z = np.einsum("ni,nij->nj", np.concatenate([s, u], axis=1), step)[None]
-        power = step
-        while len(Z) < steps:
-            Z = np.concatenate([Z, np.einsum("kni,nij->knj", Z, power)])
-            power = np.einsum("nij,njk->nik", power, power)
-        return dynamics.position(Z[:steps, :, :d])
-    step = np.block([[dynamics.A, dynamics.B], [np.zeros((r, d)), np.eye(r)]]).T
-    Z, power = np.concatenate([s, u], axis=1)[None] @ step, step
+    (a few matrix products instead of ``steps`` small ones; one held step per pursuer, the
+    fleet's ``A`` and ``B`` broadcast to each, a mixed fleet's its own)."""
+    d, r, n = dynamics.state_dim, u.shape[1], s.shape[0]
+    step = np.zeros((n, d + r, d + r))
+    step[:, :d, :d], step[:, :d, d:], step[:, d:, d:] = dynamics.A, dynamics.B, np.eye(r)
+    power = step.transpose(0, 2, 1)  # rows: z_(k+1) = z_k @ power, per pursuer
+    Z = (np.concatenate([s, u], axis=1)[:, None, :] @ power)[None]  # (k, n, 1, d + r)
     while len(Z) < steps:
         Z = np.concatenate([Z, Z @ power])
         power = power @ power
-    return Z[:steps, :, :d] @ dynamics.C.T
+    return dynamics.position(Z[:steps, :, 0, :d])
 
 
 def plan_violation(sc: Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:

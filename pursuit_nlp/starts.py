@@ -272,9 +272,10 @@ def initial_plan(sc: Scenario, S0: np.ndarray) -> Plan:
 def _check_mixed(sc: Scenario) -> None:
     """A mixed fleet's models must each be able to hold a pursuer at rest in Q (the error
     names the first pursuer of a model that cannot)."""
-    for i in range(sc.n_pursuers):
-        problem = analyse(sc.dynamics.model(i), sc.region).problem
+    for model, who in sc.dynamics.groups(sc.n_pursuers):
+        problem = analyse(model, sc.region).problem
         if problem is not None:
+            i = who[0]
             own = sc.pursuers[i].dynamics is not None
             where = f"pursuers.list[{i}].dynamics" if own else "pursuers.dynamics"
             raise ScenarioError(f"{where}.A", problem)

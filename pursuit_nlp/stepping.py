@@ -113,6 +113,7 @@ class Stepper:
         self._coasting = True
         self._planned = False
         self._multipliers: tuple[np.ndarray, np.ndarray] | None = None
+        self._fresh = True
         self.guard = (
             Guard(scenario, problem, retry) if isinstance(problem, SafeWindowProblem) else None
         )
@@ -123,6 +124,7 @@ class Stepper:
         self._guess, self._coasting = guess, guess is None
         self._planned = False
         self._multipliers = None
+        self._fresh = True  # the fallbacks start the run from its first states
         if self.guard is not None:
             self.guard.start(guess)
 
@@ -211,8 +213,9 @@ class Stepper:
             steps = self.guard.advance(s_prev, weights, active, apply)
             self.solve_s += sum(rec.solve_s for _, _, rec in steps)
             return [AppliedStep(*step) for step in steps]
-        if step == 0:
+        if self._fresh:
             self.fallbacks.start(s_prev)
+            self._fresh = False
         sol = self._solve(s_prev, weights, active, step)
         good = sol.record.status in st.CONVERGED
         previous = self._guess if self._planned and self.retry else None
