@@ -21,7 +21,10 @@ import multiprocessing
 import multiprocessing.pool
 import os
 import signal
+import sys
+import threading
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -98,6 +101,21 @@ def _pool_init(scenario: Scenario, key: str) -> None:
     # Ctrl-C reaches the whole process group: the parent stops the campaign (and the
     # workers with it), the workers do not each print an interrupt of their own
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker has the command line's handlers, which would make the parent's
+    # terminate() a clean stop with a message of its own: a worker just ends
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, signal.SIG_DFL)
+
+
+def _context() -> multiprocessing.context.BaseContext:
+    """How workers start: forked where that is safe (Linux, no other Python thread that
+    could hold a lock the child would inherit), so that each starts with this process's
+    imports and built runner; else spawned (a fresh interpreter: imports and the NLP
+    build, about half a second, and scripts need the ``__main__`` guard)."""
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        return multiprocessing.get_context("fork")
+    return multiprocessing.get_context("spawn")
 
 
 #: Thread pools of the numerical libraries, one thread each in a worker process (the
@@ -113,7 +131,8 @@ def _pool_task(job: tuple[int, str, int]) -> Episode:
 @contextlib.contextmanager
 def _single_threaded_workers() -> Iterator[None]:
     """The numerical libraries' thread pools set to one thread in the environment that
-    spawned workers inherit (the workers are the parallelism)."""
+    spawned workers inherit (the workers are the parallelism; a forked worker keeps this
+    process's libraries, already loaded)."""
     saved = {v: os.environ.get(v) for v in _THREAD_VARS}
     os.environ.update({v: "1" for v in _THREAD_VARS})
     try:
@@ -148,14 +167,20 @@ def _run_pool(
     workers: int,
     done: Callable[[Episode], None],
 ) -> None:
-    """The jobs on ``workers`` processes: this one and ``workers - 1`` spawned ones, each
-    building its runner once.  Episodes are handed out in chunks, a few ahead of what each
-    worker is doing; this process runs chunks of its own while the others start up and
-    work, so their start-up (imports, NLP) is not time it waits.  However the loop ends
-    (an error, Ctrl-C, SIGTERM), the workers are stopped with it."""
-    ctx = multiprocessing.get_context("spawn")
+    """The jobs on ``workers`` processes: this one and ``workers - 1`` started ones
+    (:func:`_context`), each with its runner built once (a forked worker has this
+    process's).  Episodes are handed out in chunks, a few ahead of what each worker is
+    doing; this process runs chunks of its own while the others start up and work, so
+    their start-up is not time it waits.  However the loop ends (an error, Ctrl-C,
+    SIGTERM), the workers are stopped with it."""
+    ctx = _context()
     helpers = workers - 1
-    with _single_threaded_workers():
+    if ctx.get_start_method() == "fork":
+        _runner(scenario, key)  # built before the fork: every worker starts with it
+    with _single_threaded_workers(), warnings.catch_warnings():
+        # Python >= 3.12 warns of forking with threads of any kind; those of the BLAS
+        # libraries re-create their pools after a fork (Python's own are excluded above)
+        warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
         pool = ctx.Pool(helpers, initializer=_pool_init, initargs=(scenario, key))
     queue = collections.deque(_chunks(jobs, workers))
     sent: collections.deque[multiprocessing.pool.AsyncResult] = collections.deque()

@@ -91,6 +91,8 @@ def _campaigns(sc: Scenario, args: argparse.Namespace) -> list[Any]:
     """Run the campaign of each mode asked for, with a progress bar each."""
     from tqdm import tqdm
 
+    # no monitor thread: with none, the campaign's workers can be forked (quick to start)
+    tqdm.monitor_interval = 0
     modes = ("open", "closed") if args.mode == "both" else (args.mode,)
     campaigns = []
     with warnings.catch_warnings():

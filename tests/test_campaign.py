@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from references import files_in
 from scipy.stats import bootstrap
 
 import pursuit_nlp as pn
+from pursuit_nlp import campaign
 from pursuit_nlp.campaign import run_campaign
 from pursuit_nlp.campaign_files import CAMPAIGN_FILES, write_campaign
 from pursuit_nlp.metrics import campaign_metrics, paired_difference, per_step_band
@@ -46,8 +48,26 @@ def one_worker(scenario: pn.Scenario) -> dict:
     return campaign_metrics(run_campaign(scenario, RUNS, "closed", workers=1))
 
 
-def test_same_metrics_on_one_and_two_workers(scenario: pn.Scenario, one_worker: dict) -> None:
-    two = campaign_metrics(run_campaign(scenario, RUNS, "closed", workers=2))
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_same_metrics_on_one_and_two_workers(
+    scenario: pn.Scenario, one_worker: dict, start: str
+) -> None:
+    """Forked workers (this process alone) and spawned ones (another thread runs here,
+    which rules out forking) give the one worker's metrics, bit for bit."""
+    if threading.active_count() > 1:
+        pytest.skip("an earlier test left a thread running: workers are spawned anyway")
+    assert campaign._context().get_start_method() == "fork"
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait) if start == "spawn" else None
+    if other is not None:
+        other.start()
+    try:
+        assert campaign._context().get_start_method() == start
+        two = campaign_metrics(run_campaign(scenario, RUNS, "closed", workers=2))
+    finally:
+        stop.set()
+        if other is not None:
+            other.join()
     assert _figures(two) == _figures(one_worker)
     assert two["workers"] == 2 and two["backend"] == "pool"
     for key in (

@@ -126,8 +126,10 @@ def test_each_signal_stops_the_campaign_workers_too(tmp_path: Path, sig: int) ->
     workers: list[str] = []
     while time.monotonic() < deadline and not workers:
         time.sleep(0.2)
+        # the command's children: its forked worker (a spawned one would run spawn_main,
+        # beside a resource tracker)
         found = subprocess.run(
-            ["pgrep", "-f", "-P", str(proc.pid), "spawn_main"], capture_output=True, text=True
+            ["pgrep", "-P", str(proc.pid)], capture_output=True, text=True
         ).stdout.split()
         workers = found
     time.sleep(1.0)
