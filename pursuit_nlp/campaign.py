@@ -186,11 +186,13 @@ def _run_pool(
     sent: collections.deque[multiprocessing.pool.AsyncResult] = collections.deque()
     try:
         while queue or sent:
-            while queue and len(sent) < 2 * helpers:
-                sent.append(pool.apply_async(_pool_chunk, (queue.popleft(),)))
+            # what is done first, so that each worker has two chunks in hand while this
+            # process works on one of its own (with one, a worker can sit idle until then)
             while sent and sent[0].ready():
                 for episode in sent.popleft().get():
                     done(episode)
+            while queue and len(sent) < 2 * helpers:
+                sent.append(pool.apply_async(_pool_chunk, (queue.popleft(),)))
             if queue:  # this process works too
                 for job in queue.popleft():
                     done(_task(scenario, key, *job))
