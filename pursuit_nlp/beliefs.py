@@ -131,6 +131,7 @@ class BeliefFilter:
         self.R = scenario.measurement_cov
         self.R_inv = np.linalg.pinv(self.R)
         self._hidden = blind_nodes(scenario.region, self.quad.nodes)
+        self._initial: Belief | None = None
         cache: dict[str, TransitionKernel] = {}
         self.kernels: list[TransitionKernel] = []
         # the Gaussian targets, then each map's targets (sample_target_trajectories' order)
@@ -145,7 +146,13 @@ class BeliefFilter:
 
     def initial(self) -> Belief:
         """The beliefs at ``t = 0``: each target's known ``x_0`` (a point mass, deposited on
-        nodes), and for each target of a prior map, the map's node masses."""
+        nodes), and for each target of a prior map, the map's node masses.  The same for
+        every episode: made once, a copy returned each time."""
+        if self._initial is None:
+            self._initial = self._first_beliefs()
+        return self._initial.copy()
+
+    def _first_beliefs(self) -> Belief:
         sc = self.scenario
         x0 = np.array([tg.x0 for tg in sc.targets], dtype=float).reshape(-1, sc.dim)
         masses = gaussian_masses(self.quad, sc.region, x0, np.zeros((sc.n_targets, sc.dim, sc.dim)))

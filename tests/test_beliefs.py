@@ -312,3 +312,18 @@ def test_the_beliefs_of_a_maps_targets_start_as_the_map_and_diffuse_by_its_kerne
     np.testing.assert_allclose(prior.masses[2], inner, rtol=0, atol=1e-15)
     # and the weights of the beliefs are the open loop's at t = 0 (two targets of the map)
     np.testing.assert_allclose(flt.weights(b)[None], pn.coverage_weights(sc)[:1], atol=1e-12)
+
+
+def test_the_initial_beliefs_are_made_once_and_handed_out_as_copies(small: pn.Scenario) -> None:
+    """Every episode starts from the same beliefs (the targets' known x0): a filter makes
+    them once, and what one episode does to its copy does not reach the next."""
+    flt = BeliefFilter(small)
+    first = flt.initial()
+    fresh = BeliefFilter(small)._first_beliefs()
+    np.testing.assert_array_equal(first.masses, fresh.masses)
+    np.testing.assert_array_equal(first.outside, fresh.outside)
+    first.masses[:] = -1.0
+    first.outside[:] = 2.0
+    again = flt.initial()
+    np.testing.assert_array_equal(again.masses, fresh.masses)
+    np.testing.assert_array_equal(again.outside, fresh.outside)
