@@ -857,6 +857,7 @@ def test_experiments_write_their_figures(tmp_path):
         "fig4_snapshots.png",
         "fig7_lambda_sweep.png",
         "fig8_control_effort.png",
+        "search_and_rescue.png",
     ]
 
 

@@ -52,7 +52,18 @@ def test_value_and_gradient_equal_the_dense_evaluation(seed, lam, f0, step):
     assert abs(out["H"] - dense) <= 1e-6 * abs(dense)
     assert abs(out["H"] - dense) <= pt.error_bound(first, last, QUAD.shape, W) + 1e-13 * dense
     grad = coverage_gradient_eq17(QUAD.nodes, W, pos, lams, f0s)
-    np.testing.assert_allclose(out["grad"], grad, rtol=0, atol=1e-8 * np.abs(grad).max())
+    # the truncation's own error on the gradient, which matters for a plan whose gradient is
+    # tiny anyway (every sensor far from the weights): on the weight outside patch j, sensor
+    # j's dropped terms 2 lam_j d f_j(d), d >= r_j, are below 2 lam_j r_j eps; outside patch
+    # i, dropping f_i < eps changes j's term by at most eps |grad f_j| <= eps sqrt(2 lam_j / e)
+    grid = W.reshape((1,) * (pt.AXES - SC.dim) + QUAD.shape)
+    outside = W.sum() - np.array(
+        [grid[f[0] : la[0], f[1] : la[1], f[2] : la[2]].sum() for f, la in zip(first, last)]
+    )
+    r = pt.truncation_radius(lams, f0s)
+    cut = pt.EPS * (2 * lams * r * outside + np.sqrt(2 * lams / np.e) * outside.sum())
+    tol = 1e-8 * np.abs(grad).max() + cut[:, None]
+    assert np.all(np.abs(out["grad"] - grad) <= tol), np.abs(out["grad"] - grad) / tol
     assert out["H"] == pytest.approx(KERNEL.value(pos, W, lams, f0s, first, last), rel=1e-14)
 
 
