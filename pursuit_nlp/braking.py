@@ -369,7 +369,12 @@ def braking_steps(model: LinearModel, tol: float = 1e-3, cap: int = HORIZON_CAP)
 
 def _part_steps(model: LinearModel, tol: float, cap: int) -> int:
     """:func:`braking_steps` of one independent part."""
-    D = _directions(observable_rows(model.A, model.C))
+    V = observable_rows(model.A, model.C)
+    if len(V) == 0:
+        # its position rows are nonzero but numerically blind (entries like 1e-300): no
+        # position sees this part's states, as for a part with no position row at all
+        return 0
+    D = _directions(V)
     half = len(D) // 2
     prev = support(braking_lp(model, 0), D)
     for N in range(1, cap + 1):

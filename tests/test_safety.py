@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from factories import SQUARE, inertia_example, inertial, small_dict
+from factories import SQUARE, double_integrator, inertia_example, inertial, small_dict
 from references import braking_reach
 
 import pursuit_nlp as pn
@@ -44,6 +44,23 @@ def _stopping_steps(v: float, a: float, dt: float) -> int:
 
 # ---------------------------------------------------------------------------
 # Rest states and the braking horizon
+
+
+@pytest.mark.parametrize("blind", [5e-324, 1e-300])
+def test_a_position_row_no_position_can_see_brakes_like_a_zero_row(blind: float) -> None:
+    """A position entry that is nonzero but below any rank test (found by the mutation
+    property test: it crashed the braking analysis) leaves its axis out, as a zero does."""
+    d = double_integrator()
+    zero, tiny = (np.array(d["pursuers"]["dynamics"]["position"], dtype=float) for _ in "ab")
+    zero[0], tiny[0] = 0.0, 0.0
+    tiny[0, 0] = blind
+    A, B = (np.array(d["pursuers"]["dynamics"][k], dtype=float) for k in ("A", "B"))
+    lo, hi = np.array(d["pursuers"]["dynamics"]["u_lower"]), d["pursuers"]["dynamics"]["u_upper"]
+    box = (np.array(d["region"]["lower"]), np.array(d["region"]["upper"]))
+    steps = [braking_steps(LinearModel(A, B, lo, np.array(hi), C, *box)) for C in (zero, tiny)]
+    assert steps[0] == steps[1] > 0
+    d["pursuers"]["dynamics"]["position"] = tiny.tolist()
+    assert isinstance(pn.load_scenario(d), pn.Scenario)
 
 
 def test_a_single_integrator_needs_nothing_and_no_lp() -> None:
