@@ -13,8 +13,9 @@ warm start change from solve to solve as parameters and initial guesses, never b
 rebuilding, and reach the solver through CasADi's buffer interface (in-place arrays, no
 conversion).  Steps of a window that lie beyond the last step (``receding`` near the end)
 get zero weights, fixed (coasting) inputs and no region or collision constraints, so one
-NLP serves every window.  IPOPT can also start from the previous solve's multipliers
-(a warm-start twin of the solver).
+NLP serves every window.  Both solvers can also start from the previous solve's
+multipliers: sqpmethod's QP begins with their active set, IPOPT has a warm-start twin (a
+small barrier parameter).
 """
 
 from __future__ import annotations
@@ -302,7 +303,7 @@ class WindowProblem:
 
         Only the first ``active`` steps carry weight and constraints (later rows are ignored).
         ``sensing``: the pursuers' ``(lambda, f0)``; ``warm``: multipliers ``(lam_x, lam_g)``
-        to start from (used by IPOPT's warm-start twin; ignored by solvers without one);
+        to start from (by sqpmethod, and by IPOPT's warm-start twin);
         ``positions``: bounds ``(lo, hi)`` ``(L, n, m)`` on the positions of the window's
         steps, on top of Q (the boxes of :mod:`pursuit_nlp.homes`).
         """
@@ -331,8 +332,12 @@ class WindowProblem:
         if self.zones:
             self._zone_parameters(io["p"][ns + nw + 2 * n :], s_prev, x0)
         self.fill_parameters(io)
-        if warm is not None and solver is self._warm:
-            io["lam_x0"][:], io["lam_g0"][:] = warm
+        if solver is self._warm or self.solver_name == "sqpmethod":
+            # sqpmethod's first QP starts its active set from these multipliers: the bounds
+            # and pairs active at the last step are active at the first guess of this one,
+            # which on a large fleet saves most of the QP's one-change-at-a-time iterations
+            # (a third of the time per step at 100 pursuers); without them, from none
+            io["lam_x0"][:], io["lam_g0"][:] = (0.0, 0.0) if warm is None else warm
         self._last = solver
         return self.run_solver(solver, x0)
 

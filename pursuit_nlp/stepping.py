@@ -5,7 +5,7 @@ Open loop (:func:`pursuit_nlp.planner.plan`) and closed loop
 :meth:`Stepper.advance`:
 
 1. solve the window from the current states, starting from the last window's plan moved
-   on a step (and, for IPOPT, from its multipliers);
+   on a step, and from its multipliers;
 2. if that did not converge and the start was a plan (not coasting), solve once more from
    coasting: a warm start can leave an SQP stuck; if that did not converge either and
    there is a backup solver (``auto``: IPOPT behind sqpmethod), solve with it;

@@ -54,6 +54,29 @@ def test_ipopt_warm_start_from_multipliers_saves_iterations(
     assert warm_its < 0.9 * cold_its
 
 
+def test_sqpmethod_starts_from_the_multipliers_it_is_given(fig4: pn.Scenario) -> None:
+    """Started at a greedy step's optimum with that step's multipliers (its active input
+    bounds), sqpmethod stops at once, at the same point; started there without them (none:
+    not those of the solve before), it needs iterations to find the active set again."""
+    obj = CoverageObjective(fig4)
+    W = obj.weights()
+    problem = WindowProblem(fig4, Planner("greedy", 1, "sqpmethod"), obj, 1)
+    sensing = (fig4.lambdas, fig4.f0s)
+    s = fig4.initial_states
+    for t in range(4):
+        sol = problem.solve(s, W[t + 1 : t + 2], 1, _coasting_start(problem, fig4, s), sensing)
+        lam = problem.multipliers()
+        assert np.sum(np.abs(lam[0]) > 1e-9) >= 4  # input bounds active at the optimum
+        at = problem.pack(sol.states, sol.inputs)
+        warm = problem.solve(s, W[t + 1 : t + 2], 1, at, sensing, warm=lam)
+        assert warm.record.iterations == 0 and warm.record.status in st.CONVERGED
+        np.testing.assert_array_equal(warm.inputs, sol.inputs)
+        cold = problem.solve(s, W[t + 1 : t + 2], 1, at, sensing)
+        assert cold.record.iterations >= 1 and cold.record.status in st.CONVERGED
+        np.testing.assert_allclose(cold.inputs, sol.inputs, atol=1e-7)
+        s = sol.states[0]
+
+
 def test_sqpmethod_answer_does_not_depend_on_the_units_of_the_weights(fig4: pn.Scenario) -> None:
     """sqpmethod's tolerances are absolute, so its windows are solved on weights scaled down
     to one expected target per step (fig4 expects 2.8 to 5.2): weights 1000 times larger (as
