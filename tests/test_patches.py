@@ -151,3 +151,25 @@ def test_structure_covers():
     assert st.covers({(0, 1)}, set())
     assert not st.covers({(0, 2)}, set())
     assert not st.covers(set(), {(1, 2)})
+
+
+def test_blocks_asked_for_after_the_gradient_are_those_of_a_fresh_evaluation():
+    """The solvers ask for the gradient, then the Hessian, at one point: the diagonal blocks
+    kept from the gradient's pass and the cross blocks made then are a fresh evaluation's;
+    at the next point nothing kept is reused."""
+    rng = np.random.default_rng(11)
+    pos, W, first, last = _plan(SC, QUAD, rng, SC.lambdas, SC.f0s)
+    pairs = np.array(sorted(pt.overlapping_pairs(first, last)), dtype=np.int32).reshape(-1, 2)
+    n, m = SC.n_pursuers, SC.dim
+    args = [np.ascontiguousarray(a, dtype=float) for a in (W, SC.lambdas, SC.f0s)]
+    ranges = [np.ascontiguousarray(a, dtype=np.int32) for a in (first, last)]
+    KERNEL.invalidate()
+    for P in (pos, pos + 0.05):  # (the second after the fresh evaluation at the first)
+        flat = np.ascontiguousarray(P.ravel())
+        grad, hdiag, hcross = np.zeros(n * m), np.zeros((n, m, m)), np.zeros((len(pairs), m, m))
+        KERNEL.call(flat, args[0], *args[1:], *ranges, pairs, None, grad, None, None)
+        KERNEL.call(flat, args[0], *args[1:], *ranges, pairs, None, None, hdiag, hcross)
+        fresh = KERNEL.evaluate(P, W, SC.lambdas, SC.f0s, first, last, pairs)
+        np.testing.assert_array_equal(grad.reshape(n, m), fresh["grad"])
+        np.testing.assert_array_equal(hdiag, fresh["hdiag"])
+        np.testing.assert_array_equal(hcross, fresh["hcross"])
