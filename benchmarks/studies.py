@@ -612,21 +612,23 @@ def baseline(
             f"(rel. diff {rel:+.2e})"
         )
         if st == "greedy":
+            # the default solver is held to 10x, the others to the 5x of their first study
+            need = 10 if s == "auto" else 5
             tgts.append(
                 target(
-                    f"greedy {s}: SLSQP greedy (incl. weights) / solve() >= 5",
+                    f"greedy {s}: SLSQP greedy (incl. weights) / solve() >= {need}",
                     inc,
-                    ">= 5",
-                    bool(inc >= 5 and rel >= -1e-6),
+                    f">= {need}",
+                    bool(inc >= need and rel >= -1e-6),
                     obj_note,
                 )
             )
             tgts.append(
                 target(
-                    f"greedy {s}: SLSQP greedy (loop only) / solve() >= 5",
+                    f"greedy {s}: SLSQP greedy (loop only) / solve() >= {need}",
                     loop_only,
-                    ">= 5",
-                    bool(loop_only >= 5 and rel >= -1e-6),
+                    f">= {need}",
+                    bool(loop_only >= need and rel >= -1e-6),
                     "baseline without computing the weights",
                 )
             )
