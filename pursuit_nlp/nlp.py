@@ -99,6 +99,10 @@ class WindowProblem:
         self._build(planner, objective)
         self.build_s = time.perf_counter() - t0
 
+    def restart(self) -> None:
+        """Begin a new run (a problem that adapts its NLP during a run, the patch one, goes
+        back to the NLP it started with: a run's answers never depend on earlier runs)."""
+
     def collision_pairs(self) -> list[tuple[int, int]]:
         """The pairs ``i < j`` whose distance is constrained: all of them (when ``r_min > 0``)."""
         n = self.n

@@ -12,7 +12,10 @@ twin, the same :class:`~pursuit_nlp.stepping.Stepper` loop) with two changes:
   the collision pairs (pursuers whose reach boxes can come closer than ``r_min``).  Both
   are taken with a margin (patches grown by ``margin``, the collision distance by twice
   it), and the NLP is rebuilt, at the start of a solve, only when the window needs a pair
-  that it lacks.  A rebuild drops the multipliers a warm start would begin from.
+  that it lacks.  A rebuild drops the multipliers a warm start would begin from.  Every
+  run starts from the first structure again (:meth:`PatchWindowProblem.restart`): the
+  structures a run passes through, and so its answers, depend on that run alone (an NLP
+  built once is kept for the next run that needs it).
 
 Collision pairs left out of the NLP cannot collide within the window (their reach boxes
 are apart), and every applied step is checked against every pair by
@@ -59,6 +62,10 @@ class PatchWindowProblem(WindowProblem):
         How many times the NLP was built again for new pairs.
     """
 
+    #: What :meth:`_build` makes: kept per structure, so that a run can go back to one.
+    BUILT = ("structure", "pairs", "_callbacks", "compiled", "solver", "_cold", "_warm",
+             "normalise", "_bounds_cache")  # fmt: skip
+
     def __init__(
         self,
         scenario: Scenario,
@@ -82,6 +89,25 @@ class PatchWindowProblem(WindowProblem):
         _, hessian, collision = self.needs(scenario.initial_states, sensing, margin)
         self.structure = Structure.of(hessian, collision)
         super().__init__(scenario, planner, objective, length, verbose)
+        self._first = self._key()
+        self._built = {self._first: self._snapshot()}
+
+    def _key(self) -> tuple[bytes, bytes]:
+        return self.structure.hessian.tobytes(), self.structure.collision.tobytes()
+
+    def _snapshot(self) -> dict:
+        return {name: getattr(self, name) for name in self.BUILT}
+
+    def _use(self, key: tuple[bytes, bytes]) -> None:
+        """Switch to the NLP built for structure ``key``."""
+        for name, value in self._built[key].items():
+            setattr(self, name, value)
+        self._last = self._cold
+
+    def restart(self) -> None:
+        """Begin a new run from the structure of the first window (see the module)."""
+        if self._key() != self._first:
+            self._use(self._first)
 
     def collision_pairs(self) -> list[tuple[int, int]]:
         """The collision pairs of the structure."""
@@ -129,15 +155,18 @@ class PatchWindowProblem(WindowProblem):
         # the dense window's parameters first (the zones' rows are filled there), the ranges last
         p = ca.vertcat(s_prev, ca.vec(W), lam, f0, ca.vec(zone_a), zone_b, ca.vec(ranges))
         pairs = self.structure.hessian
-        grad_fn = CoverageCallback("patch_grad", self.kernel, n, pairs, "grad")
-        val_fn = CoverageCallback("patch_val", self.kernel, n, pairs, "val", gradient=grad_fn)
-        hess_fn = CoverageCallback("patch_hess", self.kernel, n, pairs, "hess")
-        self._callbacks += [val_fn, grad_fn, hess_fn]
         C = self.matrices()[2]
         S_mx, _ = self._split(x)
         f, f_g = ca.MX(0), ca.MX(0)
         grad, hess_f = ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
         for t in range(L):
+            kernel = self.kernel
+            grad_fn = CoverageCallback(f"patch_grad_{t}", kernel, n, pairs, "grad", step=t)
+            val_fn = CoverageCallback(
+                f"patch_val_{t}", kernel, n, pairs, "val", gradient=grad_fn, step=t
+            )
+            hess_fn = CoverageCallback(f"patch_hess_{t}", kernel, n, pairs, "hess", step=t)
+            self._callbacks += [val_fn, grad_fn, hess_fn]
             Pt = ca.horzcat(*[ca.mtimes(C[i], S_mx[t][i]) for i in range(n)])
             Mt = ca.DM(ca.Function("M", [x], [ca.jacobian(ca.vec(Pt), x)])(0))
             args = (Pt, W[:, t], lam, f0, ranges[:, t])
@@ -181,9 +210,14 @@ class PatchWindowProblem(WindowProblem):
         if not self.structure.covers(hessian, collision):
             _, more_h, more_c = self.needs(s_prev, sensing, self.margin)
             self.structure = Structure.of(hessian | more_h, collision | more_c)
-            self.pairs = self.collision_pairs()
-            self._build(self._planner, self._objective)
-            self.rebuilds += 1
+            key = self._key()
+            if key in self._built:
+                self._use(key)
+            else:
+                self.pairs = self.collision_pairs()
+                self._build(self._planner, self._objective)
+                self._built[key] = self._snapshot()
+                self.rebuilds += 1
             warm = None
         self.kernel.invalidate()  # the weights are written in place
         return super().solve(s_prev, weights, active, x0, sensing, warm, positions)

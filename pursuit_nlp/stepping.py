@@ -122,6 +122,9 @@ class Stepper:
         """Begin a new run; its first window starts from ``guess`` (states, inputs of the
         window), or from coasting."""
         self._guess, self._coasting = guess, guess is None
+        self.problem.restart()
+        if self._backup is not None:
+            self._backup.restart()
         self._planned = False
         self._multipliers = None
         self._fresh = True  # the fallbacks start the run from its first states

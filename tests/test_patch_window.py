@@ -103,3 +103,25 @@ def test_patches_keep_out_of_zones_as_the_dense_window_does():
     np.testing.assert_allclose(patches.states, dense.states, atol=1e-4)
     gap = np.linalg.norm(patches.states[..., :2] - [3.3, 5.0], axis=-1).min() - 0.8
     assert gap >= -1e-6
+
+
+def test_an_episode_plans_the_same_whatever_ran_before_it():
+    """A patch NLP grows its pairs during a run; the next run starts from the first ones
+    again, so an episode's answer does not depend on what the process ran before (nor, on
+    a campaign's workers, on where it ran)."""
+    from pursuit_nlp import planner as planner_module
+    from pursuit_nlp.episodes import EpisodeRunner
+
+    sc = pn.load_scenario(swarm(n=6, cells=60, steps=6, coverage="patches", solver="sqpmethod"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        planner_module._PROBLEMS.__dict__.clear()  # no NLP from an earlier test
+        alone = EpisodeRunner(sc).run(1, "closed")
+        runner = EpisodeRunner(sc)
+        for e in (0, 2, 3):
+            runner.run(e, "closed")
+        problem = runner.stepper.problem
+        assert isinstance(problem, PatchWindowProblem) and problem.rebuilds >= 1
+        after = runner.run(1, "closed")
+    np.testing.assert_array_equal(after.positions, alone.positions)
+    np.testing.assert_array_equal(after.detected, alone.detected)
