@@ -178,6 +178,7 @@ class PatchKernel:
         grad: np.ndarray | None,
         hdiag: np.ndarray | None,
         hcross: np.ndarray | None,
+        tag: int = 0,
     ) -> None:
         """The raw call: every array contiguous (float64; int32 ranges and pairs).
 
@@ -185,10 +186,15 @@ class PatchKernel:
         gradient and Hessian at one point in turn, and each skips the passes already done.
         So are the gradient and the diagonal blocks, which one pass over the patches makes
         together: a Hessian after the gradient at the same point adds only the overlaps.
+        What is kept is of a point (positions, ranges, sensors), of the weights' buffer and
+        of ``tag``, the window's step: the weights are not compared (they are large), so
+        the caller calls :meth:`invalidate` when it writes new ones, and a window's steps,
+        whose weights CasADi may pass in one buffer, each have their own tag (two steps
+        with the same positions and ranges, coasting past the last step, differ in it).
         """
         n = P.size // self.m
         key = (P.tobytes(), first.tobytes(), last.tobytes(), lams.tobytes(), f0s.tobytes(),
-               W.ctypes.data)  # fmt: skip
+               W.ctypes.data, tag)  # fmt: skip
         if key != self._key:
             self._key, self._stage[0], self._own = key, 0, False
             self._grow(first, last)
@@ -241,7 +247,8 @@ class CoverageCallback(ca.Callback):
     ``d2H/dvec(P)^2`` with the block pattern of ``pairs`` (:func:`hessian_sparsity`).
     ``ranges``: each pursuer's first and last node index per internal axis (``6 n``
     numbers: ``first`` then ``last``, C order).  A ``val`` callback given its ``gradient``
-    callback has that as its Jacobian (CasADi's NLP asks for one).
+    callback has that as its Jacobian (CasADi's NLP asks for one).  ``step``: the window's
+    step the callback serves (each step has its own callbacks, see :meth:`PatchKernel.call`).
     """
 
     def __init__(
@@ -252,9 +259,11 @@ class CoverageCallback(ca.Callback):
         pairs: np.ndarray,
         kind: str,
         gradient: CoverageCallback | None = None,
+        step: int = 0,
     ) -> None:
         ca.Callback.__init__(self)
         self.kernel, self.n, self.m, self.kind, self.gradient = kernel, n, kernel.m, kind, gradient
+        self.step = step  # the window's step it serves: the kernel's tag of what it keeps
         self.pairs = np.ascontiguousarray(np.asarray(pairs, dtype=np.int32).reshape(-1, 2))
         self.sp_hess, self.nz_src = hessian_sparsity(n, self.m, self.pairs)
         self.H, self.grad = np.zeros(1), np.zeros(self.m * n)
@@ -306,11 +315,13 @@ class CoverageCallback(ca.Callback):
         first, last = ranges[: 3 * n], ranges[3 * n :]
         if self.kind == "hess":
             diag, cross = self.blocks[: n * mm], self.blocks[n * mm :]
-            self.kernel.call(P, W, lam, f0, first, last, self.pairs, None, None, diag, cross)
+            self.kernel.call(P, W, lam, f0, first, last, self.pairs, None, None, diag, cross,
+                             self.step)  # fmt: skip
             np.take(self.blocks, self.nz_src, out=np.frombuffer(res[0], dtype=float))
             return 0
         grad = self.grad if self.kind == "grad" else None
-        self.kernel.call(P, W, lam, f0, first, last, self.pairs, self.H, grad, None, None)
+        self.kernel.call(P, W, lam, f0, first, last, self.pairs, self.H, grad, None, None,
+                         self.step)  # fmt: skip
         np.frombuffer(res[0], dtype=float)[:] = self.H
         if grad is not None:
             np.frombuffer(res[1], dtype=float)[:] = grad

@@ -173,3 +173,21 @@ def test_blocks_asked_for_after_the_gradient_are_those_of_a_fresh_evaluation():
         np.testing.assert_array_equal(grad.reshape(n, m), fresh["grad"])
         np.testing.assert_array_equal(hdiag, fresh["hdiag"])
         np.testing.assert_array_equal(hcross, fresh["hcross"])
+
+
+def test_what_the_kernel_keeps_is_of_one_window_step():
+    """CasADi may pass two steps' weights in one buffer; at the same positions and ranges
+    (steps coasting past the end) the second step's tag keeps it from the first's value."""
+    rng = np.random.default_rng(5)
+    pos, W, first, last = _plan(SC, QUAD, rng, SC.lambdas, SC.f0s)
+    args = [np.ascontiguousarray(a, dtype=float) for a in (SC.lambdas, SC.f0s)]
+    ranges = [np.ascontiguousarray(a, dtype=np.int32) for a in (first, last)]
+    flat, none = np.ascontiguousarray(pos.ravel()), np.zeros((0, 2), dtype=np.int32)
+    buffer, H = np.array(W, dtype=float), np.zeros(1)
+    KERNEL.invalidate()
+    values = []
+    for step, weights in enumerate((W, 0.5 * W)):
+        buffer[:] = weights  # the same address, other contents
+        KERNEL.call(flat, buffer, *args, *ranges, none, H, None, None, None, step)
+        values.append(H[0])
+    assert values[1] == pytest.approx(0.5 * values[0], rel=1e-12)
