@@ -175,8 +175,10 @@ def _run_pool(
     SIGTERM), the workers are stopped with it."""
     ctx = _context()
     helpers = workers - 1
-    if ctx.get_start_method() == "fork":
-        _runner(scenario, key)  # built before the fork: every worker starts with it
+    if ctx.get_start_method() == "fork":  # made before the fork: every worker starts with it
+        runner = _runner(scenario, key)
+        for mode in {job[1] for job in jobs}:
+            runner.prepare(mode)
     with _single_threaded_workers(), warnings.catch_warnings():
         # Python >= 3.12 warns of forking with threads of any kind; those of the BLAS
         # libraries re-create their pools after a fork (Python's own are excluded above)

@@ -131,6 +131,14 @@ class EpisodeRunner:
                 ).states
         return self._open_states
 
+    def prepare(self, mode: str) -> None:
+        """Make now what episodes of ``mode`` make on first use: the closed loop's NLP, or
+        the open loop's plan (so that processes forked from this one start with it)."""
+        if mode == "closed":
+            self.stepper  # noqa: B018 - the property builds the NLP
+        else:
+            self.open_loop_states()
+
     def _window_weights(self, prior: Belief, active: int) -> np.ndarray:
         """Weights ``(L, K)`` of the window: the beliefs predicted over its live steps."""
         W = np.zeros((self.window, self.filter.quad.size))
