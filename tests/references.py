@@ -395,7 +395,7 @@ def exact_box_probability(
     of the package: the box as a polytope in the covariance's own coordinates ``mean + L z``;
     rank 0 an indicator, rank 1 an interval of ``z`` (normal CDFs), rank 2 adaptive
     quadrature over ``z_1`` of the interval of ``z_2`` (break points where its ends change
-    face), full rank 3 scipy's trivariate CDF by inclusion-exclusion over the corners."""
+    face), full rank 3 scipy's trivariate CDF over the box (its lower limit given)."""
     mean, lo, hi = (np.asarray(x, dtype=float) for x in (mean, lo, hi))
     L = _factor(np.asarray(cov, dtype=float))
     r = L.shape[1]
@@ -404,12 +404,11 @@ def exact_box_probability(
     if r == 1:
         return _standard_mass(*_z_interval(mean, L[:, 0], lo, hi))
     if r == 3:
-        mv = multivariate_normal(mean, L @ L.T, maxpts=10**7, abseps=1e-13, releps=1e-12)
-        total = 0.0
-        for corner in itertools.product((0, 1), repeat=3):
-            point = np.where(np.array(corner) == 1, hi, lo)
-            total += (-1) ** (3 - sum(corner)) * float(mv.cdf(point))
-        return total
+        # the box in one integral: the sum over its 8 corners of CDFs near 1 cancels their
+        # errors into the difference (1 % of a 3e-3 mass for a nearly flat covariance,
+        # against 1e8 Monte Carlo samples)
+        mv = multivariate_normal(mean, L @ L.T, maxpts=10**7, abseps=1e-9, releps=1e-9)
+        return float(mv.cdf(hi, lower_limit=lo))
     a, b = L[:, 0], L[:, 1]
 
     def inner(u: float) -> float:
