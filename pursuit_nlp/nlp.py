@@ -355,9 +355,11 @@ class WindowProblem:
         out[a.size : a.size + b.size] = b.ravel()  # subclasses' parameters may follow
 
     def run_solver(self, solver: BufferedSolver, x0: np.ndarray) -> WindowSolution:
-        """Call ``solver`` on its prepared buffers; its iterate and record
+        """Call ``solver`` on its prepared buffers; its iterate, record and multipliers
         (:func:`~pursuit_nlp.records.run_solver`)."""
-        return self.solution(*run_solver(solver, x0, self.solver_name))
+        sol = self.solution(*run_solver(solver, x0, self.solver_name))
+        sol.multipliers = (solver.io["lam_x"].copy(), solver.io["lam_g"].copy())
+        return sol
 
     def solution(self, x: np.ndarray, record: StepRecord) -> WindowSolution:
         """The solution of a decision vector ``x``."""

@@ -35,6 +35,9 @@ class WindowSolution:
     inputs: np.ndarray  # (L, n, r)
     record: StepRecord
     hold: np.ndarray | None = None  # (n, r): the input held after a braking tail
+    #: ``(lam_x, lam_g)`` of the solve that gave it (copies: a later solve of the same NLP,
+    #: a discarded re-solve say, does not change them)
+    multipliers: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def interrupt_in(exc: BaseException) -> BaseException | None:

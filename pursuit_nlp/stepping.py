@@ -248,7 +248,9 @@ class Stepper:
         # the multipliers are worth starting from only after a clean solve
         self._multipliers = None
         if good and self._solved_by is self.problem:  # the backup's are not the first solver's
-            lam = self.problem.multipliers()
+            # those of the answer applied (not of a re-solve on the way home that was dropped)
+            lam = sol.multipliers
+            assert lam is not None
             self._multipliers = (
                 self.problem.shift_multipliers(*lam) if self.problem.length > 1 else lam
             )

@@ -203,7 +203,8 @@ class FinishedSolver:
     does when its convexification fails after some iterations), or raises ``error``."""
 
     def __init__(self, x: np.ndarray, error: BaseException | None = None) -> None:
-        self.io = {"x": np.array(x, dtype=float)}
+        # the outputs of a BufferedSolver's io: the iterate, and multipliers (none here)
+        self.io = {"x": np.array(x, dtype=float), "lam_x": np.zeros(0), "lam_g": np.zeros(0)}
         self.error = error
         self.calls = 0
 

@@ -77,6 +77,23 @@ def test_sqpmethod_starts_from_the_multipliers_it_is_given(fig4: pn.Scenario) ->
         s = sol.states[0]
 
 
+def test_a_solution_keeps_the_multipliers_of_its_own_solve(fig4: pn.Scenario) -> None:
+    """The stepper starts the next step from the multipliers of the answer it applied; a
+    later solve of the same NLP (a way-home re-solve it then drops) does not change them."""
+    obj = CoverageObjective(fig4)
+    W = obj.weights()
+    problem = WindowProblem(fig4, Planner("greedy", 1, "sqpmethod"), obj, 1)
+    sensing, s = (fig4.lambdas, fig4.f0s), fig4.initial_states
+    first = problem.solve(s, W[1:2], 1, _coasting_start(problem, fig4, s), sensing)
+    lam = problem.multipliers()
+    assert first.multipliers is not None
+    np.testing.assert_array_equal(first.multipliers[0], lam[0])
+    np.testing.assert_array_equal(first.multipliers[1], lam[1])
+    problem.solve(s, W[9:10], 1, _coasting_start(problem, fig4, s), sensing)
+    assert not np.array_equal(problem.multipliers()[0], lam[0])
+    np.testing.assert_array_equal(first.multipliers[0], lam[0])
+
+
 def test_sqpmethod_answer_does_not_depend_on_the_units_of_the_weights(fig4: pn.Scenario) -> None:
     """sqpmethod's tolerances are absolute, so its windows are solved on weights scaled down
     to one expected target per step (fig4 expects 2.8 to 5.2): weights 1000 times larger (as
