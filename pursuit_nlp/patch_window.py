@@ -159,8 +159,8 @@ class PatchWindowProblem(WindowProblem):
         S_mx, _ = self._split(x)
         f, f_g = ca.MX(0), ca.MX(0)
         grad, hess_f = ca.MX(x.numel(), 1), ca.MX(x.numel(), x.numel())
+        kernel = self.kernel
         for t in range(L):
-            kernel = self.kernel
             grad_fn = CoverageCallback(f"patch_grad_{t}", kernel, n, pairs, "grad", step=t)
             val_fn = CoverageCallback(
                 f"patch_val_{t}", kernel, n, pairs, "val", gradient=grad_fn, step=t

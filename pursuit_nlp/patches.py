@@ -28,10 +28,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .scenario import PursuerDynamics, Region
+from .sensing import footprint_radius
 
 if TYPE_CHECKING:
     from .mixed import MixedDynamics
-from .sensing import footprint_radius
 
 __all__ = [
     "EPS",
