@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from .compiled import compile_functions, compiler
+from .patch_coverage import dense_functions
 from .quadrature import Quadrature, integration_grid
 from .scenario import Scenario
 from .sensing import (
@@ -334,15 +335,22 @@ class CoverageObjective:
         :func:`coverage_derivatives`), compiled to C when a compiler is available, and
         whether they are compiled.
 
-        They depend only on the grid and the number of pursuers, and are kept for the
-        process: another objective of the same shape, whatever its sensors, gets the same
-        functions.
+        Compiled, they are the patch kernel on the whole grid
+        (:func:`~pursuit_nlp.patch_coverage.dense_functions`), about three times faster
+        than CasADi's generated code of :func:`coverage_derivatives`, which is what they
+        are without a compiler (and the tests' reference).  They depend only on the grid
+        and the number of pursuers, and are kept for the process: another objective of the
+        same shape, whatever its sensors, gets the same functions.
         """
         key = fingerprint(self.quad.axes, self.scenario.n_pursuers, compiler())
         cached = _DERIVATIVES.pop(key, None)
         if cached is None:
-            funcs = coverage_derivatives(self.quad.axes, self.scenario.n_pursuers)
-            cached = compile_functions(funcs, "coverage")
+            kernel = dense_functions(self.quad.axes, self.scenario.n_pursuers)
+            if kernel is not None:
+                cached = kernel, True
+            else:
+                funcs = coverage_derivatives(self.quad.axes, self.scenario.n_pursuers)
+                cached = compile_functions(funcs, "coverage")
         _DERIVATIVES[key] = cached  # most recently used last
         while len(_DERIVATIVES) > _KEEP:
             _DERIVATIVES.pop(next(iter(_DERIVATIVES)))

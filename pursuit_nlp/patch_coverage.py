@@ -26,9 +26,17 @@ import numpy as np
 
 from .compiled import build_library
 
-__all__ = ["CoverageCallback", "PatchKernel", "hessian_sparsity", "kernel_available"]
+__all__ = [
+    "CoverageCallback",
+    "PatchKernel",
+    "dense_functions",
+    "hessian_sparsity",
+    "kernel_available",
+]
 
 SOURCE = Path(__file__).with_name("patch_kernel.c")
+#: CasADi's external-function interface to the kernel on the whole grid.
+EXTERNAL = Path(__file__).with_name("coverage_external.c")
 #: The kernel's loops are plain C over contiguous arrays: -O3 vectorises them.
 FLAGS = ("-O3", "-fno-math-errno")
 
@@ -65,6 +73,33 @@ def kernel_available() -> bool:
     from .compiled import compiler
 
     return compiler() is not None and _library() is not None
+
+
+def dense_functions(axes: Sequence[np.ndarray], n: int) -> list[ca.Function] | None:
+    """``coverage_val``, ``coverage_grad`` and ``coverage_hess`` of ``(P, W, lam, f0)`` on the
+    whole grid, by the kernel, as CasADi external functions; None without a compiler.
+
+    They have the signatures of :func:`~pursuit_nlp.objective.coverage_derivatives` and the
+    same values, to rounding (the tests compare them).  Every patch is the whole grid and
+    every pair is listed, so the kernel's work is that of the dense objective, but in loops
+    over contiguous arrays instead of CasADi's mapped call per node: about three times
+    faster on the paper's grids, and called by CasADi directly, without Python in between.
+    The grid and the fleet's size are compiled in (one library per shape, kept on disk).
+    """
+    if len(axes) > 3 or n < 1:
+        return None
+    pad = 3 - len(axes)
+    internal = [np.zeros(1)] * pad + [np.asarray(a, dtype=float).ravel() for a in axes]
+    lines = [f"#define CK_M {len(axes)}", f"#define CK_N {int(n)}"]
+    for A, ax in enumerate(internal):
+        lines.append(f"#define CK_S{A} {ax.size}")
+        # repr gives the shortest string that reads back as the same double
+        lines.append(f"static const double ck_ax{A}[] = {{{', '.join(map(repr, ax.tolist()))}}};")
+    code = "\n".join(lines).encode() + b"\n" + SOURCE.read_bytes() + EXTERNAL.read_bytes()
+    path = build_library(code, "coverage_kernel", FLAGS)
+    if path is None:
+        return None
+    return [ca.external(f"coverage_{name}", str(path)) for name in ("val", "grad", "hess")]
 
 
 def _ptr(a: np.ndarray | None, kind: Any = _dp) -> Any:

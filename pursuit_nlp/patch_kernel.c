@@ -123,6 +123,16 @@ static int misses(Ctx *c) {
 /* sum_k W_k F_k over the union, each node once (Z flipped negative while counted) */
 static double value(Ctx *c) {
   double H = 0.0;
+  for (int j = 0; j < c->n; j++) {
+    int all = 1;
+    for (int A = 0; A < 3; A++) all &= LO(j, A) == 0 && HI(j, A) == c->shape[A];
+    if (all) { /* the union is the grid: one plain pass, no marks */
+      long K = (long)c->shape[0] * c->shape[1] * c->shape[2];
+      const double *restrict G = c->G, *restrict Z = c->Z, *restrict W = c->W;
+      for (long k = 0; k < K; k++) H += W[k] * (Z[k] > 0.0 ? 1.0 : 1.0 - G[k]);
+      return H;
+    }
+  }
   for (int j = 0; j < c->n; j++)
     for (int i0 = LO(j, 0); i0 < HI(j, 0); i0++)
       for (int i1 = LO(j, 1); i1 < HI(j, 1); i1++) {

@@ -21,6 +21,7 @@ from pursuit_nlp.objective import (
     coverage_value,
     coverage_values,
 )
+from pursuit_nlp.patch_coverage import dense_functions, kernel_available
 from pursuit_nlp.quadrature import integration_grid
 from pursuit_nlp.scenario import Grid, Pursuer, Region, Sensing
 
@@ -121,6 +122,46 @@ def test_separable_derivatives_equal_casadi_ad(shape: tuple[int, ...]) -> None:
             assert float(value(Pv, Wv, lams, f0s)) == pytest.approx(
                 coverage_value(nodes, Wv, Pv.T, lams, f0s), rel=1e-12
             )
+
+
+@pytest.mark.skipif(not kernel_available(), reason="the kernel needs a C compiler")
+@pytest.mark.parametrize(
+    ("shape", "n"), [((7,), 1), ((7,), 3), ((9, 6), 3), ((9, 6), 5), ((5, 4, 3), 3)]
+)
+def test_kernel_functions_equal_the_generated_ones(shape: tuple[int, ...], n: int) -> None:
+    """The kernel on the whole grid (what the planner uses with a compiler) against CasADi's
+    generated functions: random points and sensors, pursuers exactly on nodes with f0 = 1
+    (a miss factor exactly zero: the kernel's plain path), and an input CasADi passes as
+    NULL (a zero weight vector)."""
+    rng = np.random.default_rng(7 * len(shape) + n)
+    axes = [np.sort(rng.uniform(-1.0, 1.0, k)) for k in shape]
+    m, K = len(shape), int(np.prod(shape))
+    kernel = dense_functions(axes, n)
+    assert kernel is not None
+    reference = coverage_derivatives(axes, n)
+    assert [f.name() for f in kernel] == [f.name() for f in reference]
+    assert [f.name_in() for f in kernel] == [f.name_in() for f in reference]
+    assert [f.name_out() for f in kernel] == [f.name_out() for f in reference]
+    cases = []
+    for _ in range(4):
+        lams, f0s = rng.uniform(0.2, 4.0, n), rng.uniform(0.3, 1.0, n)
+        cases.append((rng.uniform(-1.2, 1.2, (m, n)), rng.uniform(0.0, 1.0, K), lams, f0s))
+    on_nodes = np.array([[ax[rng.integers(ax.size)] for ax in axes] for _ in range(n)]).T
+    cases.append((on_nodes, rng.uniform(0.0, 1.0, K), rng.uniform(0.2, 4.0, n), np.ones(n)))
+    for P, W, lams, f0s in cases:
+        for mine, ref in zip(kernel, reference, strict=True):
+            got = mine(P, W, lams, f0s)
+            want = ref(P, W, lams, f0s)
+            got, want = (list(x) if isinstance(x, (list, tuple)) else [x] for x in (got, want))
+            for a, b in zip(got, want, strict=True):
+                a, b = np.asarray(a), np.asarray(b)
+                scale = max(float(np.abs(b).max()), 1.0)
+                np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-13 * scale)
+    # a zero input reaches an external function as NULL
+    P, _, lams, f0s = cases[0]
+    zero = ca.MX(K, 1)
+    call = ca.Function("z", [], [kernel[1](P, zero, lams, f0s)[1], kernel[2](P, zero, lams, f0s)])
+    assert all(np.all(np.asarray(v) == 0.0) for v in call.call([]))
 
 
 def test_objectives_of_other_sensors_share_their_compiled_functions(small: pn.Scenario) -> None:
