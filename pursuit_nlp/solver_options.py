@@ -59,6 +59,10 @@ def solver_defaults(
         "max_iter": max_iter,
         "tol_pr": 1e-8,
         "tol_du": 1e-8,
+        # a step of 1e-10 (the default floor) is still far above rounding; stopping there
+        # leaves a start at a degenerate optimum with the line search's partly updated
+        # multipliers, short of tol_du (``Search_Direction_Becomes_Too_Small``)
+        "min_step_size": 1e-14,
         "hessian_approximation": "exact",
         "convexify_strategy": "eigen-clip",
         "max_iter_eig": 10000,  # the default 50 is not enough for a double integrator's Hessian
