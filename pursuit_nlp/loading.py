@@ -354,7 +354,9 @@ def with_planner(scenario: Scenario, **changes: Any) -> Scenario:
     if pl.strategy == "receding" and given.get("strategy", "receding") == "receding":
         data["horizon"] = pl.horizon  # kept only while the strategy has a horizon
     data.update(given)
-    return replace(scenario, planner=planner_section(data, scenario.steps))
+    planner = planner_section(data, scenario.steps)
+    # the same settings give the same scenario back, with what it has kept (its digest)
+    return scenario if planner == pl else replace(scenario, planner=planner)
 
 
 def with_targets(scenario: Scenario, targets: tuple[Target, ...]) -> Scenario:

@@ -880,6 +880,9 @@ def test_with_planner_keeps_a_planner_it_does_not_change(small: pn.Scenario, str
     horizon = 3 if strategy == "receding" else None
     sc = with_planner(small, strategy=strategy, horizon=horizon)
     assert with_planner(sc) == sc
+    # the very object, with what it keeps (its digest), when nothing changes
+    assert with_planner(sc) is sc and with_planner(sc, strategy=strategy) is sc
+    assert with_planner(sc, max_iter=sc.planner.max_iter + 1) is not sc
     other = with_planner(sc, solver="sqpmethod").planner
     assert (other.strategy, other.window(6), other.solver) == (
         strategy,
