@@ -6,11 +6,13 @@
 
    Every pursuer's patch is the whole grid and every pair is listed, so the kernel's fast path
    does the work: products and the innermost axis summed first, instead of a mapped function
-   call per node.  No state is kept between calls: each call takes its own misses.
+   call per node.  What a call computes at a point is kept for the next calls at the same
+   point (see Memo).
 
    Prepended by Python: CK_M, CK_N, the internal sizes CK_S0, CK_S1, CK_S2 (the grid padded in
    front to 3 axes) and their coordinates ck_ax0, ck_ax1, ck_ax2; then the kernel's source. */
 #include <stdlib.h>
+#include <string.h>
 
 typedef long long int casadi_int; /* CasADi's default integer */
 typedef double casadi_real;
@@ -31,49 +33,93 @@ static const int ck_shape[3] = {CK_S0, CK_S1, CK_S2};
 
 enum { VAL, GRAD, HESS };
 
-/* w: a zero input (CasADi passes NULL for one), G, Z (K each), E, D; for the derivatives also
-   R (n K) and the kernel's gradient and Hessian blocks */
-static casadi_int work_size(int what) {
-  casadi_int w = CK_ZEROS + 2 * CK_K + 2 * (casadi_int)CK_E;
-  if (what != VAL) w += CK_N * CK_K + CK_MN + CK_M * CK_M * (CK_N + (casadi_int)CK_NP);
-  return w;
+/* What one thread keeps of the last point it was asked about.  sqpmethod asks for the value
+   at a trial point, then, when the point is taken, for the gradient and the Hessian there:
+   the misses (G, Z) of the value, and the gradient pass, which also makes the diagonal
+   blocks, are kept for the next calls at the same point, so a Hessian adds only the cross
+   blocks.  The key is the whole input (positions, sensors and every weight, compared
+   exactly), so a call never gets another point's answer, whichever NLP makes it. */
+typedef struct {
+  double *key;                  /* P, lam, f0, W as last given */
+  double *G, *Z, *E, *D, *R;    /* the kernel's work for that point */
+  double H, *grad, *hdiag, *hcross;
+  int *lo, *hi, *off, *pairs;
+  long *roff;
+  int stage, own, valid, np;
+} Memo;
+
+static _Thread_local Memo memo;
+
+#define CK_KEY (CK_MN + 2 * CK_N + CK_K)
+
+static int memo_alloc(Memo *c) {
+  if (c->key) return 0;
+  c->key = malloc(sizeof(double) * (size_t)CK_KEY);
+  c->G = malloc(sizeof(double) * (size_t)(2 * CK_K + 2 * (casadi_int)CK_E + CK_N * CK_K));
+  c->grad = malloc(sizeof(double) * (size_t)(CK_MN + CK_M * CK_M * (CK_N + (casadi_int)CK_NP)));
+  c->lo = malloc(sizeof(int) * (9 * (size_t)CK_N + 2 * (size_t)CK_NP + 1));
+  c->roff = malloc(sizeof(long) * CK_N);
+  if (!c->key || !c->G || !c->grad || !c->lo || !c->roff) {
+    free(c->key), free(c->G), free(c->grad), free(c->lo), free(c->roff);
+    c->key = NULL;
+    return 1;
+  }
+  c->Z = c->G + CK_K, c->E = c->Z + CK_K, c->D = c->E + CK_E, c->R = c->D + CK_E;
+  c->hdiag = c->grad + CK_MN, c->hcross = c->hdiag + CK_M * CK_M * CK_N;
+  c->hi = c->lo + 3 * CK_N, c->off = c->hi + 3 * CK_N, c->pairs = c->off + 3 * CK_N;
+  for (int j = 0; j < CK_N; j++)
+    for (int A = 0; A < 3; A++) {
+      c->lo[3 * j + A] = 0;
+      c->hi[3 * j + A] = ck_shape[A];
+    }
+  c->np = 0;
+  for (int j = 0; j < CK_N; j++)
+    for (int l = j + 1; l < CK_N; l++, c->np++) {
+      c->pairs[2 * c->np] = j;
+      c->pairs[2 * c->np + 1] = l;
+    }
+  c->valid = 0;
+  return 0;
+}
+
+/* whether the inputs are the kept point's; if not, they become it */
+static int same_point(Memo *c, const double *P, const double *W, const double *lam,
+                      const double *f0) {
+  const double *part[4] = {P, lam, f0, W};
+  const casadi_int size[4] = {CK_MN, CK_N, CK_N, CK_K};
+  int same = c->valid;
+  double *k = c->key;
+  for (int i = 0; i < 4 && same; k += size[i], i++)
+    same = memcmp(k, part[i], sizeof(double) * (size_t)size[i]) == 0;
+  if (same) return 1;
+  k = c->key;
+  for (int i = 0; i < 4; k += size[i], i++) memcpy(k, part[i], sizeof(double) * (size_t)size[i]);
+  c->valid = 1, c->stage = 0, c->own = 0;
+  return 0;
 }
 
 static int evaluate(int what, const casadi_real **arg, casadi_real **res, casadi_real *w) {
-  int *ints = malloc(sizeof(int) * (9 * (size_t)CK_N + 2 * (size_t)CK_NP + 1));
-  long *roff = malloc(sizeof(long) * CK_N);
-  if (!ints || !roff) {
-    free(ints);
-    free(roff);
-    return 1;
-  }
-  int *lo = ints, *hi = lo + 3 * CK_N, *off = hi + 3 * CK_N, *pairs = off + 3 * CK_N, stage = 0;
-  for (int j = 0; j < CK_N; j++)
-    for (int A = 0; A < 3; A++) {
-      lo[3 * j + A] = 0;
-      hi[3 * j + A] = ck_shape[A];
-    }
-  int np = 0;
-  for (int j = 0; j < CK_N; j++)
-    for (int l = j + 1; l < CK_N; l++, np++) {
-      pairs[2 * np] = j;
-      pairs[2 * np + 1] = l;
-    }
-  double *zeros = w, *G = zeros + CK_ZEROS, *Z = G + CK_K, *E = Z + CK_K, *D = E + CK_E;
-  for (casadi_int i = 0; i < CK_ZEROS; i++) zeros[i] = 0.0;
-  double *R = what == VAL ? NULL : D + CK_E;
-  double *grad = what == VAL ? NULL : R + CK_N * CK_K;
-  double *hdiag = what == VAL ? NULL : grad + CK_MN, *hcross = what == VAL ? NULL : hdiag + CK_M * CK_M * CK_N;
+  Memo *c = &memo;
+  if (memo_alloc(c)) return 1;
   const double *in[4];
-  for (int i = 0; i < 4; i++) in[i] = arg[i] ? arg[i] : zeros;
-  double H = 0.0;
-  patch_coverage(CK_M, CK_N, ck_shape, ck_ax0, ck_ax1, ck_ax2, in[1], in[0], in[2], in[3], lo, hi,
-                 what == HESS ? np : 0, pairs, what == HESS ? NULL : &H,
-                 what == GRAD ? grad : NULL, what == HESS ? hdiag : NULL,
-                 what == HESS ? hcross : NULL, G, Z, E, D, R, off, roff, &stage);
-  if (what != HESS && res[0]) res[0][0] = H;
+  for (int i = 0; i < 4; i++) {
+    if (!arg[i]) /* CasADi passes NULL for an input that is structurally zero */
+      for (casadi_int q = 0; q < CK_ZEROS; q++) w[q] = 0.0;
+    in[i] = arg[i] ? arg[i] : w;
+  }
+  same_point(c, in[0], in[1], in[2], in[3]);
+  /* the gradient's pass makes the diagonal blocks too: taken once per point */
+  int own = what != VAL && !c->own;
+  /* the value is taken with the misses, the first time at a point (the kernel then turns
+     G into the weighted misses of the derivatives) */
+  patch_coverage(CK_M, CK_N, ck_shape, ck_ax0, ck_ax1, ck_ax2, in[1], in[0], in[2], in[3],
+                 c->lo, c->hi, what == HESS ? c->np : 0, c->pairs, &c->H,
+                 own ? c->grad : NULL, own ? c->hdiag : NULL, what == HESS ? c->hcross : NULL,
+                 c->G, c->Z, c->E, c->D, c->R, c->off, c->roff, &c->stage);
+  c->own |= own;
+  if (what != HESS && res[0]) res[0][0] = c->H;
   if (what == GRAD && res[1])
-    for (int i = 0; i < CK_MN; i++) res[1][i] = grad[i];
+    for (int i = 0; i < CK_MN; i++) res[1][i] = c->grad[i];
   if (what == HESS && res[0]) {
     double *out = res[0];
     const int m = CK_M;
@@ -81,19 +127,17 @@ static int evaluate(int what, const casadi_real **arg, casadi_real **res, casadi
     for (int j = 0; j < CK_N; j++)
       for (int a = 0; a < m; a++)
         for (int b = 0; b < m; b++)
-          out[(a + m * j) + (casadi_int)CK_MN * (b + m * j)] = hdiag[m * m * j + m * a + b];
-    for (int p = 0; p < np; p++) {
-      int j = pairs[2 * p], l = pairs[2 * p + 1];
+          out[(a + m * j) + (casadi_int)CK_MN * (b + m * j)] = c->hdiag[m * m * j + m * a + b];
+    for (int p = 0; p < c->np; p++) {
+      int j = c->pairs[2 * p], l = c->pairs[2 * p + 1];
       for (int a = 0; a < m; a++)
         for (int b = 0; b < m; b++) {
-          double h = hcross[m * m * p + m * a + b]; /* d2H / dP_aj dP_bl */
+          double h = c->hcross[m * m * p + m * a + b]; /* d2H / dP_aj dP_bl */
           out[(a + m * j) + (casadi_int)CK_MN * (b + m * l)] = h;
           out[(b + m * l) + (casadi_int)CK_MN * (a + m * j)] = h;
         }
     }
   }
-  free(ints);
-  free(roff);
   return 0;
 }
 
@@ -131,7 +175,7 @@ static const char *names_in[4] = {"P", "W", "lam", "f0"};
     if (sz_arg) *sz_arg = 4;                                                                \
     if (sz_res) *sz_res = N_OUT;                                                            \
     if (sz_iw) *sz_iw = 0;                                                                  \
-    if (sz_w) *sz_w = work_size(WHAT);                                                      \
+    if (sz_w) *sz_w = CK_ZEROS; /* a zero input (CasADi passes NULL for one) */             \
     return 0;                                                                               \
   }
 

@@ -164,6 +164,33 @@ def test_kernel_functions_equal_the_generated_ones(shape: tuple[int, ...], n: in
     assert all(np.all(np.asarray(v) == 0.0) for v in call.call([]))
 
 
+@pytest.mark.skipif(not kernel_available(), reason="the kernel needs a C compiler")
+def test_kernel_functions_answer_each_call_for_its_own_point() -> None:
+    """The kernel keeps what it computed at the last point for the next calls there: in a
+    random order of calls, at points that differ in one input only (a position, one weight,
+    a sensor), every answer equals the generated functions' at that call's point."""
+    rng = np.random.default_rng(11)
+    axes = [np.sort(rng.uniform(-1.0, 1.0, k)) for k in (8, 5)]
+    n, K = 3, 40
+    kernel, reference = dense_functions(axes, n), coverage_derivatives(axes, n)
+    assert kernel is not None
+    P, W = rng.uniform(-1.0, 1.0, (2, n)), rng.uniform(0.0, 1.0, K)
+    lams, f0s = rng.uniform(0.5, 3.0, n), rng.uniform(0.5, 1.0, n)
+    points = [(P, W, lams, f0s)]
+    P2 = P.copy()
+    P2[1, 2] += 1e-6
+    W2 = W.copy()
+    W2[17] += 1e-3
+    points += [(P2, W, lams, f0s), (P, W2, lams, f0s), (P, W, lams, f0s * 0.99)]
+    for _ in range(60):
+        point = points[rng.integers(len(points))]
+        which = int(rng.integers(3))
+        got, want = kernel[which](*point), reference[which](*point)
+        got, want = (list(x) if isinstance(x, (list, tuple)) else [x] for x in (got, want))
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-11, atol=1e-14)
+
+
 def test_objectives_of_other_sensors_share_their_compiled_functions(small: pn.Scenario) -> None:
     """The derivatives depend on the grid and the fleet's size only: a fleet of other
     sensors gets the same (compiled) functions, and its own values through their inputs."""
