@@ -102,15 +102,23 @@ def _encode(value: Any, out: list[bytes]) -> None:
         for v in value:
             _encode(v, out)
         out.append(b")")
+    elif isinstance(value, Value):
+        # its own digest, kept with it: a scenario's parts are digested once, not per key
+        out.append(f"v{type(value).__name__}:{value.fingerprint};".encode())
     elif dataclasses.is_dataclass(value) and not isinstance(value, type):
-        out.append(f"d{type(value).__name__}(".encode())
-        for f in dataclasses.fields(value):
-            if f.compare:
-                _encode(f.name, out)
-                _encode(getattr(value, f.name), out)
-        out.append(b")")
+        _encode_fields(value, out)
     else:
         raise TypeError(f"cannot fingerprint a {type(value).__name__}")
+
+
+def _encode_fields(value: Any, out: list[bytes]) -> None:
+    """The encoding of a dataclass: its type's name and the fields it compares."""
+    out.append(f"d{type(value).__name__}(".encode())
+    for f in dataclasses.fields(value):
+        if f.compare:
+            _encode(f.name, out)
+            _encode(getattr(value, f.name), out)
+    out.append(b")")
 
 
 def fingerprint(*parts: Any) -> str:
@@ -132,7 +140,9 @@ class Value:
     @cached_property
     def fingerprint(self) -> str:
         """Digest of the content (see :func:`fingerprint`)."""
-        return fingerprint(self)
+        out: list[bytes] = []
+        _encode_fields(self, out)
+        return hashlib.sha256(b"".join(out)).hexdigest()
 
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):

@@ -95,6 +95,10 @@ def test_scenarios_are_equal_by_content(tmp_path) -> None:  # type: ignore[no-un
     assert c != a and d != a and len({a, c, d}) == 3
     assert a.region == b.region and a.region != a.dynamics
     assert (a == 3) is False
+    # inside other parts, a value counts by its content (its own kept digest)
+    assert fingerprint(a.region, 2, [a.dynamics]) == fingerprint(b.region, 2, [b.dynamics])
+    assert fingerprint(a.region, 2) != fingerprint(d.region, 2) or a.region == d.region
+    assert fingerprint(c, 2) != fingerprint(a, 2) and fingerprint(a, 2) != fingerprint(a, 3)
 
 
 def test_fingerprints_are_the_same_in_another_process(tmp_path) -> None:  # type: ignore[no-untyped-def]
