@@ -11,6 +11,7 @@ unchanged and no library is built: compiled code is never required.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
@@ -38,10 +39,16 @@ def cache_dir() -> Path:
 
 def compiler() -> str | None:
     """The C compiler to use, or None when compiling is off or impossible."""
-    if os.environ.get("PURSUIT_NLP_COMPILE", "1").strip().lower() in ("0", "false", "no", "off"):
+    env = os.environ
+    return _find_compiler(env.get("PURSUIT_NLP_COMPILE", "1"), env.get("CC", "cc"), env.get("PATH"))
+
+
+@functools.lru_cache(maxsize=8)
+def _find_compiler(switch: str, cc: str, path: str | None) -> str | None:
+    """The compiler for these settings (looked up once: every NLP key names it)."""
+    if switch.strip().lower() in ("0", "false", "no", "off"):
         return None
-    cc = os.environ.get("CC", "cc")
-    return shutil.which(cc) or shutil.which("gcc")
+    return shutil.which(cc, path=path) or shutil.which("gcc", path=path)
 
 
 def build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | None:
