@@ -34,7 +34,9 @@ class BufferedSolver:
             self._buffer.set_arg(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
         for i, name in enumerate(solver.name_out()):
             self._buffer.set_res(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
-        self._totals: dict[str, float] = {}
+        self._raw: dict[str, Any] | None = None  # the buffer's statistics after the last call
+        self._before: dict[str, Any] = {}  # and before it
+        self._counters: list[str] | None = None  # which of them add up over the calls
         self._stats: dict[str, Any] | None = None
 
     def evaluate(self) -> None:
@@ -42,16 +44,24 @@ class BufferedSolver:
         self._stats = None
         self._trigger()
         try:
-            stats = dict(self._buffer.stats())
+            raw = self._buffer.stats()
         except RuntimeError:
             return
+        if self._raw is not None:
+            self._before = self._raw
+        self._raw = raw
+        if self._counters is None:
+            self._counters = [
+                key
+                for key, value in raw.items()
+                if key.startswith(("t_wall_", "t_proc_", "n_call_"))
+                and isinstance(value, (int, float))
+            ]
         # the buffer's timers and call counters add up over its calls: keep this call's share
-        for key, value in stats.items():
-            if key.startswith(("t_wall_", "t_proc_", "n_call_")) and isinstance(
-                value, (int, float)
-            ):
-                stats[key] = value - self._totals.get(key, 0)
-                self._totals[key] = value
+        stats = dict(raw)
+        for key in self._counters:
+            if key in stats:
+                stats[key] = stats[key] - self._before.get(key, 0)
         self._stats = stats
 
     def stats(self) -> dict[str, Any]:
