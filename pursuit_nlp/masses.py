@@ -83,22 +83,30 @@ def gaussian_masses(
     means = np.asarray(means, dtype=float)
     covs = np.asarray(covs, dtype=float)
     covs = 0.5 * (covs + np.swapaxes(covs, 1, 2))
-    out = np.zeros((means.shape[0], quad.size))
+    G = means.shape[0]
     # densities with no mass near Q carry none (and far means would overflow the arithmetic);
     # a density that occurs twice (targets alike, steps alike) is computed once
     near = np.flatnonzero(_near(region, means, covs, tail))
     if near.size == 0:
-        return out
+        return np.zeros((G, quad.size))
     keys = np.concatenate([means[near], covs[near].reshape(near.size, -1)], axis=1)
-    unique, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    del unique
+    index: dict[bytes, int] = {}
+    inverse = np.array([index.setdefault(row.tobytes(), len(index)) for row in keys], np.intp)
+    first = np.zeros(len(index), dtype=np.intp)
+    first[inverse[::-1]] = np.arange(inverse.size - 1, -1, -1)  # each density's first row
     mu, cv = means[near[first]], covs[near[first]]
     step = max(1, batch // quad.size)
     parts = [
         _axis_by_axis(quad, region, mu[k : k + step], cv[k : k + step], tail, resolve)
         for k in range(0, mu.shape[0], step)
     ]
-    out[near] = (parts[0] if len(parts) == 1 else np.concatenate(parts))[inverse.ravel()]
+    masses = parts[0] if len(parts) == 1 else np.concatenate(parts)
+    if len(index) < near.size:
+        masses = masses[inverse]
+    if near.size == G:  # (no copy when every density is near and none repeats)
+        return masses
+    out = np.zeros((G, quad.size))
+    out[near] = masses
     return out
 
 

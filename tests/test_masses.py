@@ -134,11 +134,20 @@ def test_a_batch_gives_what_each_density_gives_alone() -> None:
     cases = [random_gaussian(rng, k, quad, REGION) for k in KINDS for _ in range(2)]
     cases += cases[:4]  # repeated densities
     means, covs = np.array([c[0] for c in cases]), np.array([c[1] for c in cases])
+    alone = [gaussian_node_masses(quad, REGION, mean, cov) for mean, cov in cases]
     together = gaussian_masses(quad, REGION, means, covs)
-    for g, (mean, cov) in enumerate(cases):
-        np.testing.assert_allclose(
-            together[g], gaussian_node_masses(quad, REGION, mean, cov), atol=1e-15
-        )
+    for g in range(len(cases)):
+        np.testing.assert_allclose(together[g], alone[g], atol=1e-15)
+    # without repeats (no gather), a few at a time, and with a density far from Q (no mass)
+    distinct = len(cases) - 4
+    np.testing.assert_allclose(
+        gaussian_masses(quad, REGION, means[:distinct], covs[:distinct]), alone[:distinct],
+        atol=1e-15,
+    )  # fmt: skip
+    far = np.concatenate([means, [[1e6, -1e6]]]), np.concatenate([covs, [np.eye(2)]])
+    small = gaussian_masses(quad, REGION, *far, batch=3 * quad.size)
+    np.testing.assert_allclose(small[:-1], np.array(alone), atol=1e-15)
+    assert np.all(small[-1] == 0.0)
 
 
 # ---------------------------------------------------------------------------
