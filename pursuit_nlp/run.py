@@ -21,6 +21,7 @@ from .planner import plan
 from .results import RunResult, check_result
 from .scenario import Scenario
 from .targets import all_target_moments
+from .weights import coverage_weights
 
 __all__ = ["solve", "versions"]
 
@@ -84,7 +85,8 @@ def solve(
     scenario = with_planner(scenario, strategy=strategy, horizon=horizon, solver=solver)
     t0 = time.perf_counter()
     objective = CoverageObjective(scenario)
-    weights = objective.weights()
+    means, covs = all_target_moments(scenario)  # for the weights and for the result
+    weights = coverage_weights(scenario, objective.quad, moments=(means, covs))
     t_weights = time.perf_counter() - t0
     p1 = plan(scenario, objective, weights, progress=progress, verbose=verbose)
     p2 = synthesize_controls(scenario, p1.states, guess=p1.inputs)
@@ -98,7 +100,6 @@ def solve(
     positions = scenario.dynamics.position(p1.states)
     values = objective.values(weights[1:], positions[1:])
     pl = scenario.planner
-    means, covs = all_target_moments(scenario)
     result = RunResult(
         scenario=scenario.name,
         strategy=pl.strategy,

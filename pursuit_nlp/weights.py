@@ -62,12 +62,17 @@ def step_weights(scenario: Scenario, quad: Quadrature, t: int) -> np.ndarray:
 
 
 def coverage_weights(
-    scenario: Scenario, quad: Quadrature | None = None, block: int = BLOCK_VALUES
+    scenario: Scenario,
+    quad: Quadrature | None = None,
+    block: int = BLOCK_VALUES,
+    moments: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Coverage weights ``W_{t,k}`` of every step ``t = 0 .. T``, shape ``(T+1, K)``; at
-    most ``block`` node masses are held at once."""
+    most ``block`` node masses are held at once.  ``moments``: the targets' moments, when
+    the caller has them already (:func:`~pursuit_nlp.targets.all_target_moments`)."""
     quad = quad or integration_grid(scenario.region, scenario.grid)
-    means, covs = all_target_moments(scenario)  # (T+1, N, m), (T+1, N, m, m)
+    # (T+1, N, m), (T+1, N, m, m)
+    means, covs = all_target_moments(scenario) if moments is None else moments
     W = _folded(scenario, quad, means, covs, block)
     return _seen(scenario, quad, _with_maps(scenario, quad, W, 0))
 
