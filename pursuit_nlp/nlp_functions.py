@@ -9,6 +9,8 @@ constraints' part of the Hessian is CasADi's.
 
 from __future__ import annotations
 
+import contextlib
+
 import casadi as ca
 
 from .objective import CoverageObjective
@@ -74,6 +76,18 @@ def objective_terms(
     return (f, f_g, grad, hess_f), compiled
 
 
+def _scalar_call(name: str, ins: list[ca.MX], outs: list[ca.MX]) -> list[ca.MX]:
+    """``outs`` as one call of an SX function of ``ins``: CasADi's virtual machine then runs
+    one instruction per scalar operation, where the MX graph had a node per matrix
+    operation and per seed of its Jacobian (about 160 nodes and 10 us a call on fig4's
+    constraints).  A graph SX cannot hold is called as it is."""
+    fn = ca.Function(name, ins, outs)
+    with contextlib.suppress(RuntimeError):
+        fn = fn.expand()
+    out = fn(*ins)
+    return list(out) if isinstance(out, (list, tuple)) else [out]
+
+
 def derivative_functions(
     x: ca.MX,
     p: ca.MX,
@@ -86,6 +100,8 @@ def derivative_functions(
     sqpmethod, the Lagrangian's Hessian), from the objective's ``terms`` (see
     :func:`objective_terms`) and ``hess_g``, the Hessian of ``lam_g . g``."""
     f, f_g, grad, hess_f = terms
+    g, jac_g = _scalar_call("nlp_constraints", [x, p], [g, ca.jacobian(g, x)])
+    (hess_g,) = _scalar_call("nlp_hess_g", [x, p, lam_g], [hess_g])
     lam_f = ca.MX.sym("lam_f")
     hess_l = lam_f * hess_f + hess_g
     lag = [x, p, lam_f, lam_g]
@@ -97,7 +113,7 @@ def derivative_functions(
         "jac_fg": ca.Function(
             "nlp_jac_fg",
             [x, p],
-            [f_g, ca.densify(grad), g, ca.jacobian(g, x)],
+            [f_g, ca.densify(grad), g, jac_g],
             ["x", "p"],
             ["f", "grad_f_x", "g", "jac_g_x"],
         ),
