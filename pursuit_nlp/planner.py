@@ -38,6 +38,7 @@ from .patch_coverage import kernel_available
 from .patch_window import PatchWindowProblem
 from .patches import patch_ranges, patch_work, reach_boxes, truncation_radius
 from .planner_options import options_of
+from .quadrature import Quadrature
 from .records import StepRecord
 from .safe_window import SafeWindowProblem
 from .safety import analyse, method, terminal_slots
@@ -117,13 +118,18 @@ def coverage_form(
         return "patches"
     if inertia or not kernel_available():
         return "dense"
+    return "patches" if _patch_share(scenario, objective.quad, length) <= PATCH_SHARE else "dense"
+
+
+@functools.lru_cache(maxsize=32)
+def _patch_share(scenario: Scenario, quad: Quadrature, length: int) -> float:
+    """The first window's patch work over the dense objective's (kept: every run of a
+    scenario asks for it)."""
     lo, hi = reach_boxes(scenario.dynamics, scenario.initial_states, scenario.region, length)
     radius = truncation_radius(scenario.lambdas, scenario.f0s)
-    axes = objective.quad.axes
-    work = sum(patch_work(*patch_ranges(axes, lo[t], hi[t], radius)) for t in range(length))
+    work = sum(patch_work(*patch_ranges(quad.axes, lo[t], hi[t], radius)) for t in range(length))
     n = scenario.n_pursuers
-    dense = length * objective.quad.size * n * (n + 1) // 2
-    return "patches" if work <= PATCH_SHARE * dense else "dense"
+    return work / (length * quad.size * n * (n + 1) // 2)
 
 
 def window_problem(
@@ -196,6 +202,7 @@ def window_problem(
     return problem
 
 
+@functools.lru_cache(maxsize=32)
 def _solved_by(planner: Planner, solver: str) -> Planner:
     """``planner`` with one solver and the options that are that solver's."""
     return replace(planner, solver=solver, options=freeze(options_of(solver, planner.options)))
