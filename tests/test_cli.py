@@ -520,10 +520,11 @@ def _signal_after(delay: float, signum: int) -> Iterator[list[int]]:
 
 
 #: Where a signal lands: (scenario changes, options, delays in seconds).  A long run with
-#: no figures is stopped while it loads, builds or plans; a short run with an animation
-#: while its figures are written into the staging folder.
+#: no figures is stopped while it loads, builds or plans (24000 steps: about 5 s with the
+#: NLP already built, so the last delay lands well before the end); a short run with an
+#: animation while its figures are written into the staging folder.
 _PHASES = {
-    "planning": ({"steps": 8000, "grid": {"cells": [12, 12]}}, ["--no-plots"], (0.02, 0.3, 1.0)),
+    "planning": ({"steps": 24000, "grid": {"cells": [12, 12]}}, ["--no-plots"], (0.02, 0.3, 1.0)),
     "writing": ({"steps": 120, "grid": {"cells": [12, 12]}}, ["--animate"], (0.8, 1.6)),
 }
 
