@@ -75,6 +75,10 @@ def kernel_available() -> bool:
     return compiler() is not None and _library() is not None
 
 
+#: At most this many doubles of work per thread for the kernel on the whole grid (1 GiB).
+DENSE_VALUES = 1 << 27
+
+
 def dense_functions(axes: Sequence[np.ndarray], n: int) -> list[ca.Function] | None:
     """``coverage_val``, ``coverage_grad`` and ``coverage_hess`` of ``(P, W, lam, f0)`` on the
     whole grid, by the kernel, as CasADi external functions; None without a compiler.
@@ -85,8 +89,11 @@ def dense_functions(axes: Sequence[np.ndarray], n: int) -> list[ca.Function] | N
     over contiguous arrays instead of CasADi's mapped call per node: about three times
     faster on the paper's grids, and called by CasADi directly, without Python in between.
     The grid and the fleet's size are compiled in (one library per shape, kept on disk).
+    Each thread that calls them keeps ``n + 5`` grids of doubles (:data:`DENSE_VALUES` at
+    most: beyond, None, and the generated functions, which need no such arrays).
     """
-    if len(axes) > 3 or n < 1:
+    sizes = [int(np.asarray(a).size) for a in axes]
+    if len(axes) > 3 or n < 1 or (n + 5) * int(np.prod(sizes)) > DENSE_VALUES:
         return None
     pad = 3 - len(axes)
     internal = [np.zeros(1)] * pad + [np.asarray(a, dtype=float).ravel() for a in axes]

@@ -191,6 +191,29 @@ def test_kernel_functions_answer_each_call_for_its_own_point() -> None:
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-11, atol=1e-14)
 
 
+@pytest.mark.skipif(not kernel_available(), reason="the kernel needs a C compiler")
+def test_a_grid_too_large_for_the_kernels_memory_gets_the_generated_functions(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Beyond the kernel's work bound there is no kernel function, and the objective takes
+    CasADi's generated ones (a grid no other test uses, so none is kept), with the values
+    of eq. 13."""
+    import pursuit_nlp.patch_coverage as pc
+
+    axes = [np.linspace(-1.0, 1.0, 6), np.linspace(-1.0, 1.0, 5)]
+    assert dense_functions(axes, 3) is not None
+    monkeypatch.setattr(pc, "DENSE_VALUES", (3 + 5) * 30 - 1)
+    assert dense_functions(axes, 3) is None
+    sc = pn.load_scenario(small_dict(grid={"cells": [7, 9]}))
+    monkeypatch.setattr(pc, "DENSE_VALUES", 10)
+    obj = CoverageObjective(sc)
+    (value, _, _), compiled = obj.derivatives()
+    assert value.name() == "coverage_val" and compiled
+    W = obj.weights()[2]
+    P = np.array([[0.3, -0.2], [-1.0, 0.5]])
+    assert float(value(P.T, W, obj.lams, obj.f0s)) == pytest.approx(obj.value(W, P), rel=1e-12)
+
+
 def test_objectives_of_other_sensors_share_their_compiled_functions(small: pn.Scenario) -> None:
     """The derivatives depend on the grid and the fleet's size only: a fleet of other
     sensors gets the same (compiled) functions, and its own values through their inputs."""
