@@ -151,8 +151,22 @@ class WindowProblem:
         g, positions = self._constraints(S, U, s_prev, (zone_a, zone_b))
         terms, compiled = objective_terms(objective, x, positions, W, lam, f0)
         lam_g = ca.MX.sym("lam_g", g.numel())
-        hess_g = ca.hessian(ca.dot(lam_g, g), x)[0]
-        nlp, funcs = derivative_functions(x, p, g, terms, lam_g, hess_g)
+        # the constraints, their Jacobian and their Hessian as SX functions, called once each
+        # in the solver's functions: CasADi's virtual machine then runs an instruction per
+        # scalar operation, not an MX node per matrix operation and Jacobian seed (fig4's
+        # nlp_jac_fg: 185 -> 34 instructions, and 10 us less a call)
+        hess_g = ca.Function("hg_window", [x, p, lam_g], [ca.hessian(ca.dot(lam_g, g), x)[0]])
+        jac_g = ca.Function("jac_g_window", [x, p], [ca.jacobian(g, x)])
+        g_fn = ca.Function("g_window", [x, p], [g])
+        nlp, funcs = derivative_functions(
+            x,
+            p,
+            g_fn.expand()(x, p),
+            terms,
+            lam_g,
+            hess_g.expand()(x, p, lam_g),
+            jac_g.expand()(x, p),
+        )
         return nlp, funcs, compiled
 
     def _constraints(

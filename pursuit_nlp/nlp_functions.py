@@ -9,8 +9,6 @@ constraints' part of the Hessian is CasADi's.
 
 from __future__ import annotations
 
-import contextlib
-
 import casadi as ca
 
 from .objective import CoverageObjective
@@ -76,18 +74,6 @@ def objective_terms(
     return (f, f_g, grad, hess_f), compiled
 
 
-def _scalar_call(name: str, ins: list[ca.MX], outs: list[ca.MX]) -> list[ca.MX]:
-    """``outs`` as one call of an SX function of ``ins``: CasADi's virtual machine then runs
-    one instruction per scalar operation, where the MX graph had a node per matrix
-    operation and per seed of its Jacobian (about 160 nodes and 10 us a call on fig4's
-    constraints).  A graph SX cannot hold is called as it is."""
-    fn = ca.Function(name, ins, outs)
-    with contextlib.suppress(RuntimeError):
-        fn = fn.expand()
-    out = fn(*ins)
-    return list(out) if isinstance(out, (list, tuple)) else [out]
-
-
 def derivative_functions(
     x: ca.MX,
     p: ca.MX,
@@ -95,13 +81,14 @@ def derivative_functions(
     terms: tuple[ca.MX, ca.MX, ca.MX, ca.MX],
     lam_g: ca.MX,
     hess_g: ca.MX,
+    jac_g: ca.MX | None = None,
 ) -> tuple[dict[str, ca.MX], dict[str, ca.Function]]:
     """The NLP and the functions its solvers take (``grad_f`` for IPOPT, ``jac_fg`` for
     sqpmethod, the Lagrangian's Hessian), from the objective's ``terms`` (see
-    :func:`objective_terms`) and ``hess_g``, the Hessian of ``lam_g . g``."""
+    :func:`objective_terms`), ``hess_g``, the Hessian of ``lam_g . g``, and ``jac_g``, the
+    constraints' Jacobian (default: CasADi's of ``g``)."""
     f, f_g, grad, hess_f = terms
-    g, jac_g = _scalar_call("nlp_constraints", [x, p], [g, ca.jacobian(g, x)])
-    (hess_g,) = _scalar_call("nlp_hess_g", [x, p, lam_g], [hess_g])
+    jac_g = ca.jacobian(g, x) if jac_g is None else jac_g
     lam_f = ca.MX.sym("lam_f")
     hess_l = lam_f * hess_f + hess_g
     lag = [x, p, lam_f, lam_g]
