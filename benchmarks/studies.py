@@ -24,6 +24,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -781,7 +782,8 @@ def scale(
     ]
 
     fig, ax = plt.subplots(figsize=(11, 4.8))
-    names = [f"{r['case']}\n{r['solver']}" for r in summary]
+    # (the case's words on two lines: on one, neighbouring labels run into each other)
+    names = [f"{textwrap.fill(r['case'], 18)}\n{r['solver']}" for r in summary]
     x = np.arange(len(summary))
     bottom = np.zeros(len(summary))
     parts = (
