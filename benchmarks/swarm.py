@@ -26,9 +26,10 @@ from .plotting import footer, plt, save
 
 __all__ = ["CASES", "section", "swarm", "swarm_dict"]
 
-#: (pursuers, cells per axis, steps, forms): ``auto`` is what a user who writes nothing gets.
+#: (pursuers, cells per axis, steps, forms): ``auto`` is what a user who writes nothing gets
+#: (at 10 pursuers the dense form, so the patches are asked for by name there).
 CASES = (
-    (10, 100, 20, ("auto", "dense")),
+    (10, 100, 20, ("patches", "dense")),
     (30, 200, 20, ("auto",)),
     (30, 200, 2, ("dense",)),
     (100, 500, 10, ("auto",)),

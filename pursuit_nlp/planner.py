@@ -58,8 +58,12 @@ __all__ = [
 ]
 
 #: ``planner.coverage: auto`` takes the patches when they visit at most this share of the
-#: nodes the dense objective visits (:func:`coverage_form`).
-PATCH_SHARE = 0.5
+#: nodes the dense objective visits (:func:`coverage_form`).  Both run the same C kernel;
+#: the dense one is called by CasADi directly, the patches through Python callbacks.  In
+#: the ``swarm`` study, 10 pursuers on 100^2 cells (share 0.46) ran faster dense (sqpmethod
+#: 0.010 against 0.012 s a step, ipopt 0.015 against 0.024 s) and 30 on 200^2 (share 0.06)
+#: faster on patches (0.09 against 0.63 s): the two cross at a share of about 0.3-0.37.
+PATCH_SHARE = 0.3
 
 #: Window problems kept for reuse, per thread (a CasADi solver is not re-entrant), oldest dropped first.
 _PROBLEMS = threading.local()
