@@ -154,19 +154,23 @@ class Guard:
         if follow is None:
             follow, name = self.certs.follow(S, cert, apply)
         applied = self._apply(S, follow, apply, replace(rec, fallback=name))
-        self._next_tail_guess(applied[-1][0], follow, good)
+        self._next_tail_guess(applied[-1][0], follow, sol if good else None)
         return applied
 
-    def _next_tail_guess(self, S: np.ndarray, plan: Certificate, good: bool) -> None:
+    def _next_tail_guess(
+        self, S: np.ndarray, plan: Certificate, sol: WindowSolution | None
+    ) -> None:
         """The next window starts from this plan moved on a step (feasible by construction);
         a one-step window first tries the same plan again from the new state, which costs
-        the solver about one iteration while the tail is not braking."""
+        the solver about one iteration while the tail is not braking.  ``sol``: the clean
+        solve whose plan it is, whose multipliers the next one starts from (None: none)."""
         self._multipliers = None
         moved = self.cert
         assert isinstance(plan, Plan) and isinstance(moved, Plan)
         self._guess, self._hold = moved.inputs, moved.hold
-        if good:
-            lam = self.problem.multipliers()
+        if sol is not None:
+            lam = sol.multipliers
+            assert lam is not None
             if self.problem.length == 1 and self.certs.checked(S, plan, 0) is not None:
                 self._guess, self._multipliers = plan.inputs, lam
                 return
@@ -246,7 +250,7 @@ class Guard:
         if cert is None:
             cert, name = certs.follow(S, self.cert, apply)
         applied = self._apply(S, cert, apply, replace(rec, fallback=name))
-        self._next_terminal_guess(cert, apply, name is None)
+        self._next_terminal_guess(cert, apply, sol if name is None else None)
         return applied
 
     def _certify(
@@ -272,10 +276,13 @@ class Guard:
                 return Plan(np.concatenate([inputs, brake.inputs]), brake.hold)
         return None
 
-    def _next_terminal_guess(self, cert: Certificate, apply: int, clean: bool) -> None:
+    def _next_terminal_guess(
+        self, cert: Certificate, apply: int, clean: WindowSolution | None
+    ) -> None:
         """The next window starts from the inputs just certified or followed, moved on and
         the last repeated (the pursuers keep much of their heading); from the multipliers of
-        a clean solve, with those of the terminal rows, which change, set to 0."""
+        ``clean``, the clean solve applied (None: none), with those of the terminal rows,
+        which change, set to 0."""
         applied = self.cert  # (moved on already)
         assert applied is not None
         inputs = applied.inputs if len(applied.inputs) else None
@@ -284,8 +291,9 @@ class Guard:
             inputs = last[None]
         self._guess = inputs
         self._multipliers = None
-        if clean:
-            lam_x, lam_g = self.problem.multipliers()
+        if clean is not None:
+            assert clean.multipliers is not None
+            lam_x, lam_g = (m.copy() for m in clean.multipliers)
             lam_g[lam_g.size - self.problem.n * self.problem.slots :] = 0.0
             lam = (lam_x, lam_g)
             self._multipliers = (

@@ -239,10 +239,6 @@ class WindowProblem:
         """The solver's statistics of the last :meth:`solve`."""
         return self._last.stats()
 
-    def multipliers(self) -> tuple[np.ndarray, np.ndarray]:
-        """The last solve's multipliers of the bounds and of the constraints (copies)."""
-        return self._last.io["lam_x"].copy(), self._last.io["lam_g"].copy()
-
     def shift_multipliers(
         self, lam_x: np.ndarray, lam_g: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:

@@ -39,12 +39,12 @@ def test_ipopt_warm_start_from_multipliers_saves_iterations(
     sensing = (fig4.lambdas, fig4.f0s)
     states = fig4_runs["greedy", "ipopt"].states
     cold_its = warm_its = 0
-    problem.solve(states[0], W[1:2], 1, _coasting_start(problem, fig4, states[0]), sensing)
+    last = problem.solve(states[0], W[1:2], 1, _coasting_start(problem, fig4, states[0]), sensing)
     for t in range(1, fig4.steps):
-        lam = problem.multipliers()
+        lam = last.multipliers
         x0 = _coasting_start(problem, fig4, states[t])
         warm = problem.solve(states[t], W[t + 1 : t + 2], 1, x0, sensing, warm=lam)
-        cold = problem.solve(states[t], W[t + 1 : t + 2], 1, x0, sensing)
+        cold = last = problem.solve(states[t], W[t + 1 : t + 2], 1, x0, sensing)
         assert warm.record.status in st.CONVERGED and cold.record.status in st.CONVERGED
         assert obj.value(W[t + 1], warm.states[0]) == pytest.approx(
             obj.value(W[t + 1], cold.states[0]), rel=1e-9
@@ -65,7 +65,8 @@ def test_sqpmethod_starts_from_the_multipliers_it_is_given(fig4: pn.Scenario) ->
     s = fig4.initial_states
     for t in range(4):
         sol = problem.solve(s, W[t + 1 : t + 2], 1, _coasting_start(problem, fig4, s), sensing)
-        lam = problem.multipliers()
+        lam = sol.multipliers
+        assert lam is not None
         assert np.sum(np.abs(lam[0]) > 1e-9) >= 4  # input bounds active at the optimum
         at = problem.pack(sol.states, sol.inputs)
         warm = problem.solve(s, W[t + 1 : t + 2], 1, at, sensing, warm=lam)
@@ -85,13 +86,17 @@ def test_a_solution_keeps_the_multipliers_of_its_own_solve(fig4: pn.Scenario) ->
     problem = WindowProblem(fig4, Planner("greedy", 1, "sqpmethod"), obj, 1)
     sensing, s = (fig4.lambdas, fig4.f0s), fig4.initial_states
     first = problem.solve(s, W[1:2], 1, _coasting_start(problem, fig4, s), sensing)
-    lam = problem.multipliers()
     assert first.multipliers is not None
+    lam = tuple(m.copy() for m in first.multipliers)
+    other = problem.solve(s, W[9:10], 1, _coasting_start(problem, fig4, s), sensing)
+    assert other.multipliers is not None and not np.array_equal(other.multipliers[0], lam[0])
     np.testing.assert_array_equal(first.multipliers[0], lam[0])
     np.testing.assert_array_equal(first.multipliers[1], lam[1])
-    problem.solve(s, W[9:10], 1, _coasting_start(problem, fig4, s), sensing)
-    assert not np.array_equal(problem.multipliers()[0], lam[0])
-    np.testing.assert_array_equal(first.multipliers[0], lam[0])
+    # and they are that solve's: solved again, the same problem gives them again
+    again = problem.solve(s, W[1:2], 1, _coasting_start(problem, fig4, s), sensing)
+    assert again.multipliers is not None
+    np.testing.assert_array_equal(again.multipliers[0], lam[0])
+    np.testing.assert_array_equal(again.multipliers[1], lam[1])
 
 
 def test_sqpmethod_answer_does_not_depend_on_the_units_of_the_weights(fig4: pn.Scenario) -> None:
