@@ -90,10 +90,13 @@ def gaussian_masses(
     if near.size == 0:
         return np.zeros((G, quad.size))
     keys = np.concatenate([means[near], covs[near].reshape(near.size, -1)], axis=1)
-    index: dict[bytes, int] = {}
-    inverse = np.array([index.setdefault(row.tobytes(), len(index)) for row in keys], np.intp)
-    first = np.zeros(len(index), dtype=np.intp)
-    first[inverse[::-1]] = np.arange(inverse.size - 1, -1, -1)  # each density's first row
+    index: dict[bytes, int] = {}  # a density's bytes -> its number
+    inverse = np.empty(near.size, dtype=np.intp)  # row -> its density's number
+    first: list[int] = []  # density -> its first row
+    for row, key in enumerate(keys):
+        inverse[row] = index.setdefault(key.tobytes(), len(index))
+        if inverse[row] == len(first):
+            first.append(row)
     mu, cv = means[near[first]], covs[near[first]]
     step = max(1, batch // quad.size)
     parts = [
@@ -101,7 +104,7 @@ def gaussian_masses(
         for k in range(0, mu.shape[0], step)
     ]
     masses = parts[0] if len(parts) == 1 else np.concatenate(parts)
-    if len(index) < near.size:
+    if len(first) < near.size:
         masses = masses[inverse]
     if near.size == G:  # (no copy when every density is near and none repeats)
         return masses
