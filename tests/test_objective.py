@@ -13,6 +13,8 @@ from factories import small_dict
 from references import central_differences, coverage_at_nodes, fine_coverage
 
 import pursuit_nlp as pn
+import pursuit_nlp.objective as objective_module
+from pursuit_nlp.compiled import compile_functions
 from pursuit_nlp.objective import (
     CoverageObjective,
     coverage_derivatives,
@@ -196,8 +198,7 @@ def test_a_grid_too_large_for_the_kernels_memory_gets_the_generated_functions(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """Beyond the kernel's work bound there is no kernel function, and the objective takes
-    CasADi's generated ones (a grid no other test uses, so none is kept), with the values
-    of eq. 13."""
+    CasADi's generated ones, with the values of eq. 13."""
     import pursuit_nlp.patch_coverage as pc
 
     axes = [np.linspace(-1.0, 1.0, 6), np.linspace(-1.0, 1.0, 5)]
@@ -206,8 +207,21 @@ def test_a_grid_too_large_for_the_kernels_memory_gets_the_generated_functions(
     assert dense_functions(axes, 3) is None
     sc = pn.load_scenario(small_dict(grid={"cells": [7, 9]}))
     monkeypatch.setattr(pc, "DENSE_VALUES", 10)
+    generated: list[list[ca.Function]] = []
+
+    def compile_and_count(funcs: list[ca.Function], prefix: str) -> tuple[list, bool]:
+        generated.append(funcs)
+        return compile_functions(funcs, prefix)
+
+    monkeypatch.setattr(objective_module, "compile_functions", compile_and_count)
+    monkeypatch.setattr(objective_module, "_DERIVATIVES", {})  # nothing kept from before
     obj = CoverageObjective(sc)
     (value, _, _), compiled = obj.derivatives()
+    assert len(generated) == 1 and [f.name() for f in generated[0]] == [
+        "coverage_val",
+        "coverage_grad",
+        "coverage_hess",
+    ]
     assert value.name() == "coverage_val" and compiled
     W = obj.weights()[2]
     P = np.array([[0.3, -0.2], [-1.0, 0.5]])

@@ -97,7 +97,9 @@ def test_scenarios_are_equal_by_content(tmp_path) -> None:  # type: ignore[no-un
     assert (a == 3) is False
     # inside other parts, a value counts by its content (its own kept digest)
     assert fingerprint(a.region, 2, [a.dynamics]) == fingerprint(b.region, 2, [b.dynamics])
-    assert fingerprint(a.region, 2) != fingerprint(d.region, 2) or a.region == d.region
+    wider = dataclasses.replace(a.region, upper=a.region.upper + 1.0)
+    assert fingerprint(a.region, 2) != fingerprint(wider, 2)
+    assert fingerprint([a.region]) != fingerprint([wider]) and a.region != wider
     assert fingerprint(c, 2) != fingerprint(a, 2) and fingerprint(a, 2) != fingerprint(a, 3)
 
 
