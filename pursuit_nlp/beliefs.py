@@ -175,12 +175,17 @@ class BeliefFilter:
         """Chapman-Kolmogorov step with the targets' dynamics (eq. 1)."""
         if not hasattr(self, "_conv"):
             self._batch()
-        new = np.empty_like(belief.masses)
         conv = self._conv
-        if conv.size:
-            new[conv] = convolve_stencils(
-                belief.masses[conv], self.quad.shape, self._spectra, self._fshape, self._R
+        if conv.size and conv.size == len(self.kernels):  # (all stencils: no gather, no scatter)
+            new = convolve_stencils(
+                belief.masses, self.quad.shape, self._spectra, self._fshape, self._R
             )
+        else:
+            new = np.empty_like(belief.masses)
+            if conv.size:
+                new[conv] = convolve_stencils(
+                    belief.masses[conv], self.quad.shape, self._spectra, self._fshape, self._R
+                )
         for i, (k, b) in enumerate(zip(self.kernels, belief.masses, strict=True)):
             if k.stencil is None:
                 new[i] = k.predict(b)
@@ -231,17 +236,27 @@ class BeliefFilter:
         of a target sum to one quadratic ``q^T M q - 2 q^T v`` (the constants drop in the
         normalisation), so the likelihoods of all of them are two matrix products.
         """
-        sc, nodes = self.scenario, self.quad.nodes
-        if not hasattr(self, "_squares"):
-            self._squares = np.einsum("ka,kb->kab", nodes, nodes).reshape(nodes.shape[0], -1)
+        sc = self.scenario
+        if not hasattr(self, "_features"):
+            nodes = self.quad.nodes
+            squares = np.einsum("ka,kb->kab", nodes, nodes).reshape(nodes.shape[0], -1)
+            self._features = np.ascontiguousarray(np.concatenate([squares, nodes], axis=1).T)
         logl = (~D).astype(float) @ np.log(np.maximum(1.0 - f, 1e-300))  # (S, K)
         k, lams = D.sum(axis=1), D @ sc.lambdas
         M = 0.5 * k[:, None, None] * self.R_inv + lams[:, None, None] * np.eye(sc.dim)
         v = 0.5 * np.where(D[..., None], z, 0.0).sum(axis=1) @ self.R_inv + D @ (
             sc.lambdas[:, None] * pos
         )
-        logl -= M.reshape(M.shape[0], -1) @ self._squares.T - 2.0 * v @ nodes.T
-        b = belief.masses[seen] * np.exp(logl - logl.max(axis=1, keepdims=True))
+        # q^T M q - 2 q^T v at every node: one product with the nodes' (q q^T, q)
+        logl -= np.concatenate([M.reshape(M.shape[0], -1), -2.0 * v], axis=1) @ self._features
+        logl -= logl.max(axis=1, keepdims=True)
+        # NumPy's exp takes a slow path below about -708 (results under 1e-307, nothing
+        # beside the maximum's 1): those nodes get 0 instead, at a tenth of the time
+        far = logl < -700.0
+        np.maximum(logl, -700.0, out=logl)
+        b = np.exp(logl, out=logl)
+        b[far] = 0.0
+        b *= belief.masses[seen]
         Z = b.sum(axis=1)
         kept = Z > 1e-300
         out.masses[seen[kept]], out.outside[seen[kept]] = b[kept] / Z[kept, None], 0.0

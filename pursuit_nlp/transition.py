@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import sparse
-from scipy.fft import irfftn, next_fast_len, rfftn
+from scipy.fft import ifftn, irfft, next_fast_len, rfftn
 
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
@@ -115,6 +115,12 @@ def convolve_stencils(
     """Node masses ``(b, K)`` convolved with the stencils of ``spectra``, cropped to the grid."""
     axes = tuple(range(1, len(shape) + 1))
     grids = masses.reshape((masses.shape[0], *shape))
-    full = irfftn(rfftn(grids, fshape, axes=axes) * spectra, fshape, axes=axes)
-    crop = (slice(None), *(slice(int(r), int(r) + n) for r, n in zip(radius, shape, strict=True)))
-    return full[crop].reshape(masses.shape[0], -1)
+    spectrum = rfftn(grids, fshape, axes=axes)
+    spectrum *= spectra
+    crop = tuple(slice(int(r), int(r) + n) for r, n in zip(radius, shape, strict=True))
+    # the inverse axis by axis, cropping the leading axes before the last one's real
+    # transform (which then runs on the grid's rows only, not the padding's)
+    if len(axes) > 1:
+        spectrum = ifftn(spectrum, axes=axes[:-1], overwrite_x=True)[(slice(None), *crop[:-1])]
+    full = irfft(spectrum, fshape[-1], axis=-1)
+    return full[..., crop[-1]].reshape(masses.shape[0], -1)

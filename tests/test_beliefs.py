@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 import pytest
 from factories import lone_target, small_dict, with_lost_person
-from scipy.signal import convolve2d
-from scipy.stats import multivariate_normal
+from scipy.signal import convolve, convolve2d
+from scipy.stats import multivariate_normal, norm
 
 import pursuit_nlp as pn
 from pursuit_nlp.beliefs import (
@@ -23,6 +23,7 @@ from pursuit_nlp.beliefs import (
 )
 from pursuit_nlp.heat_maps import map_masses, map_node_masses
 from pursuit_nlp.targets import lemma2_moments
+from pursuit_nlp.transition import convolve_stencils, stencil_spectra
 
 NO_DETECTION = Measurements(np.zeros((1, 1), dtype=bool), np.full((1, 1, 2), np.nan))
 
@@ -230,6 +231,100 @@ def test_prediction_by_fft_is_the_direct_convolution_cropped_to_q(drift: list[fl
     got = flt.predict(belief)
     np.testing.assert_allclose(got.masses[0], direct, rtol=0, atol=1e-15)
     assert got.outside[0] == pytest.approx(1.0 - direct.sum(), abs=1e-13)
+
+
+@pytest.mark.parametrize("shape", [(23,), (9, 14), (6, 7, 8)], ids=["1-D", "2-D", "3-D"])
+def test_fft_convolution_of_stencils_is_the_direct_one_in_every_dimension(
+    shape: tuple[int, ...],
+) -> None:
+    """Random nonnegative stencils of different radii, batched into one padded FFT, against
+    scipy's direct convolution cropped to the grid, in 1, 2 and 3 dimensions (the inverse
+    transform crops the leading axes before the last one's real transform)."""
+    rng = np.random.default_rng(len(shape))
+
+    class Stencil:  # what stencil_spectra reads of a TransitionKernel
+        def __init__(self, radius: np.ndarray) -> None:
+            self.radius = radius
+            self.stencil = rng.random(tuple(2 * radius + 1))
+            self.quad = type("Q", (), {"shape": shape})()
+
+    radii = [rng.integers(1, 4, size=len(shape)) for _ in range(3)]
+    kernels = [Stencil(r) for r in radii]
+    R = np.max(radii, axis=0)
+    spectra, fshape = stencil_spectra(kernels, R)  # type: ignore[arg-type]
+    masses = rng.random((3, int(np.prod(shape))))
+    got = convolve_stencils(masses, shape, spectra, fshape, R)
+    for k, b, g in zip(kernels, masses, got, strict=True):
+        full = convolve(b.reshape(shape), k.stencil, mode="full", method="direct")
+        crop = tuple(slice(int(r), int(r) + n) for r, n in zip(k.radius, shape, strict=True))
+        np.testing.assert_allclose(g, full[crop].ravel(), rtol=0, atol=1e-13)
+
+
+def test_a_precise_detection_spanning_thousands_in_logs_is_bayes_rule() -> None:
+    """A precise measurement near a corner of Q: its log-likelihood spans thousands across
+    the grid (where exp underflows, and NumPy's is slow).  The posterior is the prior times
+    the likelihood relative to its largest value, from scipy's logpdf, renormalised: to
+    1e-9 where that ratio is above exp(-700), and exactly 0 where it is below exp(-710) (the
+    filter's floor: a measurement that no mass of the prior explains to within it is
+    treated as a lost track, see the next test)."""
+    R = [[0.002, 0.0005], [0.0005, 0.001]]
+    d = lone_target([[1, 0], [0, 1]], [[1, 0], [0, 1]], [0.0, 0.0], [[0.3, 0.1], [0.1, 0.2]], 30)
+    d["tracking"] = {"measurement_cov": R}
+    d["pursuers"]["sensing"] = {"lambda": 0.5, "f0": 0.9}
+    sc = pn.load_scenario(d)
+    flt = BeliefFilter(sc)
+    q = flt.quad.nodes
+    lo, hi = sc.region.lower, sc.region.upper
+    rng = np.random.default_rng(11)
+    masses = rng.random((1, q.shape[0]))
+    masses *= 0.95 / masses.sum()
+    prior = Belief(masses, np.array([0.05]))
+    pos = sc.initial_positions
+    z = np.full((1, 1, 2), np.nan)
+    z[0, 0] = lo + 0.9 * (hi - lo)
+    post = flt.update(prior, pos, Measurements(np.array([[True]]), z))
+    log_like = -0.5 * np.sum((q - pos[0]) ** 2, axis=1) + multivariate_normal(z[0, 0], R).logpdf(q)
+    ratio = log_like - log_like.max()
+    assert ratio.min() < -1000.0  # the case this test is for
+    expect = masses[0] * np.exp(ratio)
+    expect /= expect.sum()
+    live = ratio > -700.0
+    np.testing.assert_allclose(post.masses[0][live], expect[live], rtol=1e-9)
+    assert np.all(post.masses[0][ratio < -710.0] == 0.0)
+    assert post.masses[0].sum() == pytest.approx(1.0, abs=1e-12) and post.outside[0] == 0.0
+
+
+def test_a_detection_that_no_mass_of_the_prior_explains_restarts_the_track() -> None:
+    """The prior is one node at a corner, the measurement (two detections) at the opposite
+    one, and no likelihood ratio there is above exp(-700): the belief restarts from the
+    measurements, the node masses of N(z, R / 2), their mass beyond Q booked outside."""
+    R = np.array([[0.01, 0.0], [0.0, 0.02]])
+    d = lone_target([[1, 0], [0, 1]], [[1, 0], [0, 1]], [0.0, 0.0], [[0.3, 0.1], [0.1, 0.2]], 20)
+    d["tracking"] = {"measurement_cov": R.tolist()}
+    d["pursuers"]["list"] = [{"s0": [0.0, 0.0]}, {"s0": [0.3, 0.3]}]
+    sc = pn.load_scenario(d)
+    flt = BeliefFilter(sc)
+    masses = np.zeros((1, flt.quad.size))
+    masses[0, 0] = 1.0  # the node at the lower corner
+    z = np.full((1, 2, 2), np.nan)
+    z[0, :] = sc.region.upper - 0.05  # just inside the upper corner
+    post = flt.update(
+        Belief(masses, np.zeros(1)),
+        sc.initial_positions,
+        Measurements(np.ones((1, 2), dtype=bool), z),
+    )
+    from pursuit_nlp.masses import gaussian_masses
+
+    restart = gaussian_masses(flt.quad, sc.region, z[0, 0][None], (R / 2)[None])[0]
+    np.testing.assert_array_equal(post.masses[0], restart)
+    # independently: the mass in Q is scipy's probability of the box (R is diagonal)
+    sd = np.sqrt(np.diag(R) / 2)
+    inside = np.prod(
+        norm.cdf(sc.region.upper, z[0, 0], sd) - norm.cdf(sc.region.lower, z[0, 0], sd)
+    )
+    assert post.masses[0].sum() == pytest.approx(inside, abs=1e-7)
+    assert post.outside[0] == pytest.approx(1.0 - post.masses[0].sum(), abs=1e-15)
+    assert 0.2 < post.outside[0] < 0.8  # a corner: much of N(z, R / 2) lies beyond Q
 
 
 def test_mass_that_leaves_the_region_stays_outside() -> None:
