@@ -37,16 +37,27 @@ __all__ = [
 SOURCE = Path(__file__).with_name("patch_kernel.c")
 #: CasADi's external-function interface to the kernel on the whole grid.
 EXTERNAL = Path(__file__).with_name("coverage_external.c")
-#: The kernel's loops are plain C over contiguous arrays: -O3 vectorises them.
-FLAGS = ("-O3", "-fno-math-errno")
+#: The kernel's loops are plain C over contiguous arrays: -O3 vectorises them, and with
+#: its sums free to be reordered (not the IEEE semantics of anything else: no NaN or
+#: infinity assumptions) it vectorises the reductions too, which are most of its work;
+#: the instructions of this machine's processor then widen the vectors (4 doubles with AVX2).
+#: ``benchmarks/README.md`` has the measurements.
+FLAGS = ("-O3", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math")
+#: Tried first; a compiler that refuses it (some do on some processors) builds with FLAGS.
+NATIVE = ("-march=native",)
 
 _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
 
 
+def _build(code: bytes, prefix: str) -> Path | None:
+    """The kernel's library: for this processor (:data:`NATIVE`), else portable."""
+    return build_library(code, prefix, FLAGS + NATIVE) or build_library(code, prefix, FLAGS)
+
+
 @cache
 def _library() -> ctypes.CDLL | None:
-    path = build_library(SOURCE.read_bytes(), "patch_coverage", FLAGS)
+    path = _build(SOURCE.read_bytes(), "patch_coverage")
     if path is None:
         return None
     lib = ctypes.CDLL(str(path))
@@ -103,7 +114,7 @@ def dense_functions(axes: Sequence[np.ndarray], n: int) -> list[ca.Function] | N
         # repr gives the shortest string that reads back as the same double
         lines.append(f"static const double ck_ax{A}[] = {{{', '.join(map(repr, ax.tolist()))}}};")
     code = "\n".join(lines).encode() + b"\n" + SOURCE.read_bytes() + EXTERNAL.read_bytes()
-    path = build_library(code, "coverage_kernel", FLAGS)
+    path = _build(code, "coverage_kernel")
     if path is None:
         return None
     return [ca.external(f"coverage_{name}", str(path)) for name in ("val", "grad", "hess")]
