@@ -7,12 +7,13 @@ than an SQP iteration of a one-step window.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["BufferedSolver"]
+__all__ = ["BufferedSolver", "CallStats"]
 
 
 class BufferedSolver:
@@ -36,8 +37,8 @@ class BufferedSolver:
             self._buffer.set_res(i, memoryview(self.io[name]))  # type: ignore[call-arg, arg-type]
         self._raw: dict[str, Any] | None = None  # the buffer's statistics after the last call
         self._before: dict[str, Any] = {}  # and before it
-        self._counters: list[str] | None = None  # which of them add up over the calls
-        self._stats: dict[str, Any] | None = None
+        self._counters: frozenset[str] | None = None  # which of them add up over the calls
+        self._stats: CallStats | None = None
 
     def evaluate(self) -> None:
         """Solve with the current ``io`` inputs; the outputs land in ``io``."""
@@ -51,21 +52,35 @@ class BufferedSolver:
             self._before = self._raw
         self._raw = raw
         if self._counters is None:
-            self._counters = [
+            self._counters = frozenset(
                 key
                 for key, value in raw.items()
                 if key.startswith(("t_wall_", "t_proc_", "n_call_"))
                 and isinstance(value, (int, float))
-            ]
-        # the buffer's timers and call counters add up over its calls: keep this call's share
-        stats = dict(raw)
-        for key in self._counters:
-            if key in stats:
-                stats[key] = stats[key] - self._before.get(key, 0)
-        self._stats = stats
+            )
+        self._stats = CallStats(raw, self._before, self._counters)
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> CallStats:
         """Statistics of the last :meth:`evaluate` (RuntimeError when the solver gave none)."""
         if self._stats is None:
             raise RuntimeError("no statistics for the last solve")
-        return dict(self._stats)
+        return self._stats
+
+
+class CallStats(Mapping[str, Any]):
+    """One call's share of a buffer's statistics: its timers and call counters add up over
+    the calls, so each is read as the difference to the call before (when asked for: most
+    callers read the status and the iteration count, not the thirty timers)."""
+
+    def __init__(self, raw: dict[str, Any], before: dict[str, Any], counters: frozenset[str]):
+        self._raw, self._before, self._counters = raw, before, counters
+
+    def __getitem__(self, key: str) -> Any:
+        value = self._raw[key]
+        return value - self._before.get(key, 0) if key in self._counters else value
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._raw)
+
+    def __len__(self) -> int:
+        return len(self._raw)

@@ -21,6 +21,7 @@ small barrier parameter).
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import casadi as ca
@@ -235,8 +236,8 @@ class WindowProblem:
         except RuntimeError as exc:
             raise option_error(planner.solver, options, str(exc)) from None
 
-    def stats(self) -> dict[str, Any]:
-        """The solver's statistics of the last :meth:`solve`."""
+    def stats(self) -> Mapping[str, Any]:
+        """The solver's statistics of the last :meth:`solve` (that call's timers and counts)."""
         return self._last.stats()
 
     def shift_multipliers(

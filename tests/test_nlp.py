@@ -225,3 +225,42 @@ def test_a_solver_that_throws_leaves_the_start() -> None:
     wrapped.__context__ = KeyboardInterrupt()
     with pytest.raises(KeyboardInterrupt):
         problem.run_solver(FinishedSolver(x0, wrapped), x0)
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqpmethod"])
+def test_a_buffered_solver_reports_each_calls_own_timers_and_counts(solver: str) -> None:
+    """The buffer's statistics add up over its calls; ``stats()`` gives each call's share:
+    the second of two identical solves reports the same function-call counts and
+    iterations as the first (and as a fresh solver's one solve), every key of CasADi's
+    statistics is there, and the status is that call's."""
+    import casadi as ca
+
+    from pursuit_nlp.buffered import BufferedSolver
+
+    x = ca.MX.sym("x", 2)
+    nlp = {"x": x, "f": (1 - x[0]) ** 2 + 100 * (x[1] - x[0] ** 2) ** 2}
+    opts = {"print_time": False}
+    opts |= {"ipopt.print_level": 0, "ipopt.sb": "yes"} if solver == "ipopt" else {
+        "print_header": False, "print_iteration": False, "print_status": False,
+        "qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False},
+    }  # fmt: skip
+
+    def solve_twice(make: bool) -> list[dict]:
+        buffered = BufferedSolver(ca.nlpsol("toy", solver, nlp, opts))
+        out = []
+        for _ in range(2 if make else 1):
+            buffered.io["x0"][:] = [-1.2, 1.0]
+            buffered.io["lbx"][:], buffered.io["ubx"][:] = -np.inf, np.inf  # (io starts at 0)
+            buffered.evaluate()
+            out.append(dict(buffered.stats()))
+        return out
+
+    first, second = solve_twice(True)
+    (fresh,) = solve_twice(False)
+    calls = [k for k in first if k.startswith("n_call_")]
+    assert calls and any(first[k] > 0 for k in calls)
+    for k in calls:
+        assert second[k] == first[k] == fresh[k]
+    assert second["iter_count"] == first["iter_count"] > 0 and second["success"]
+    assert set(second) == set(fresh)
+    assert all(second[k] >= 0 for k in second if k.startswith("t_wall_"))
