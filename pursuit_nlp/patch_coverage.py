@@ -38,10 +38,12 @@ SOURCE = Path(__file__).with_name("patch_kernel.c")
 #: CasADi's external-function interface to the kernel on the whole grid.
 EXTERNAL = Path(__file__).with_name("coverage_external.c")
 #: The kernel's loops are plain C over contiguous arrays: -O3 vectorises them, and with
-#: its sums free to be reordered (not the IEEE semantics of anything else: no NaN or
+#: its sums free to be reordered (nothing else of IEEE arithmetic given up: no NaN or
 #: infinity assumptions) it vectorises the reductions too, which are most of its work;
-#: the instructions of this machine's processor then widen the vectors (4 doubles with AVX2).
-#: ``benchmarks/README.md`` has the measurements.
+#: the instructions of this machine's processor then widen the vectors (4 doubles with
+#: AVX2).  On the 2-core Xeon of the benchmarks, a whole evaluation (value, gradient,
+#: Hessian blocks) of 100 pursuers on 500 x 500 cells took 10.3 ms with -O3 alone, 9.3
+#: with the reordering, 6.0 with both.
 FLAGS = ("-O3", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math")
 #: Tried first; a compiler that refuses it (some do on some processors) builds with FLAGS.
 NATIVE = ("-march=native",)
