@@ -33,19 +33,18 @@ static const int ck_shape[3] = {CK_S0, CK_S1, CK_S2};
 
 enum { VAL, GRAD, HESS };
 
-/* What one thread keeps of the last point it was asked about.  sqpmethod asks for the value
-   at a trial point, then, when the point is taken, for the gradient and the Hessian there:
-   the misses (G, Z) of the value, and the gradient pass, which also makes the diagonal
-   blocks, are kept for the next calls at the same point, so a Hessian adds only the cross
-   blocks.  The key is the whole input (positions, sensors and every weight, compared
-   exactly), so a call never gets another point's answer, whichever NLP makes it. */
+/* What one thread keeps of the last point it was asked about: the kernel's work arrays, whose
+   stage says what they hold (the misses, the gradient pass; see patch_coverage), so the
+   next calls at the same point skip what was done.  The key is the whole input (positions,
+   sensors and every weight, compared exactly), so a call never gets another point's
+   answer, whichever NLP makes it. */
 typedef struct {
   double *key;                  /* P, lam, f0, W as last given */
   double *G, *Z, *E, *D, *R;    /* the kernel's work for that point */
   double H, *grad, *hdiag, *hcross;
   int *lo, *hi, *off, *pairs;
   long *roff;
-  int stage, own, valid, np;
+  int stage, valid, np;
 } Memo;
 
 static _Thread_local Memo memo;
@@ -94,7 +93,7 @@ static int same_point(Memo *c, const double *P, const double *W, const double *l
   if (same) return 1;
   k = c->key;
   for (int i = 0; i < 4; k += size[i], i++) memcpy(k, part[i], sizeof(double) * (size_t)size[i]);
-  c->valid = 1, c->stage = 0, c->own = 0;
+  c->valid = 1, c->stage = 0;
   return 0;
 }
 
@@ -108,15 +107,12 @@ static int evaluate(int what, const casadi_real **arg, casadi_real **res, casadi
     in[i] = arg[i] ? arg[i] : w;
   }
   same_point(c, in[0], in[1], in[2], in[3]);
-  /* the gradient's pass makes the diagonal blocks too: taken once per point */
-  int own = what != VAL && !c->own;
-  /* the value is taken with the misses, the first time at a point (the kernel then turns
-     G into the weighted misses of the derivatives) */
+  /* the gradient's pass makes the diagonal blocks too (kept in grad, hdiag) */
+  int own = what != VAL;
   patch_coverage(CK_M, CK_N, ck_shape, ck_ax0, ck_ax1, ck_ax2, in[1], in[0], in[2], in[3],
                  c->lo, c->hi, what == HESS ? c->np : 0, c->pairs, &c->H,
                  own ? c->grad : NULL, own ? c->hdiag : NULL, what == HESS ? c->hcross : NULL,
                  c->G, c->Z, c->E, c->D, c->R, c->off, c->roff, &c->stage);
-  c->own |= own;
   if (what != HESS && res[0]) res[0][0] = c->H;
   if (what == GRAD && res[1])
     for (int i = 0; i < CK_MN; i++) res[1][i] = c->grad[i];

@@ -155,7 +155,6 @@ class PatchKernel:
         self._stage = np.zeros(1, dtype=np.int32)
         self._H = np.zeros(1)
         self._grad, self._hdiag = np.empty(0), np.empty(0)  # of the kept point (own pass)
-        self._own = False
         self._key: tuple | None = None
 
     def _grow(self, first: np.ndarray, last: np.ndarray) -> None:
@@ -237,13 +236,13 @@ class PatchKernel:
     ) -> None:
         """The raw call: every array contiguous (float64; int32 ranges and pairs).
 
-        The misses and odds of the last point are kept: the solvers ask for the value,
-        gradient and Hessian at one point in turn, and each skips the passes already done.
-        So are the gradient and the diagonal blocks, which one pass over the patches makes
-        together: a Hessian after the gradient at the same point adds only the overlaps.
-        What is kept is of a point (positions, ranges, sensors), of the weights' buffer and
-        of ``tag``, the window's step: the weights are not compared (they are large), so
-        the caller calls :meth:`invalidate` when it writes new ones, and a window's steps,
+        The kernel's work of the last point is kept, with its stage (the misses, the odds,
+        the gradient pass, which makes the diagonal blocks too): the solvers ask for the
+        value, gradient and Hessian at one point in turn, and each call skips what an
+        earlier one did, so a Hessian after the gradient adds only the overlaps.  What is
+        kept is of a point (positions, ranges, sensors), of the weights' buffer and of
+        ``tag``, the window's step: the weights are not compared (they are large), so the
+        caller calls :meth:`invalidate` when it writes new ones, and a window's steps,
         whose weights CasADi may pass in one buffer, each have their own tag (two steps
         with the same positions and ranges, coasting past the last step, differ in it).
         """
@@ -251,23 +250,21 @@ class PatchKernel:
         key = (P.tobytes(), first.tobytes(), last.tobytes(), lams.tobytes(), f0s.tobytes(),
                W.ctypes.data, tag)  # fmt: skip
         if key != self._key:
-            self._key, self._stage[0], self._own = key, 0, False
+            self._key, self._stage[0] = key, 0
             self._grow(first, last)
             if self._grad.size != self.m * n:
                 self._grad, self._hdiag = np.empty(self.m * n), np.empty(self.m * self.m * n)
-        own = (grad is not None or hdiag is not None) and not self._own
+        own = grad is not None or hdiag is not None  # (the pass makes both, kept for the point)
         self.lib.patch_coverage(
             self.m, n, _ptr(self.shape, _ip), *[_ptr(a) for a in self.axes],
             _ptr(W), _ptr(P), _ptr(lams), _ptr(f0s), _ptr(first, _ip), _ptr(last, _ip),
             len(pairs), _ptr(pairs, _ip),
-            # the value is always taken with the misses (stage 0), as they are kept
             _ptr(self._H), _ptr(self._grad if own else None),
             _ptr(self._hdiag if own else None), _ptr(hcross),
             _ptr(self.G), _ptr(self.Z), _ptr(self.E), _ptr(self.D), _ptr(self.R),
             _ptr(self.off, _ip), self.roff.ctypes.data_as(ctypes.POINTER(ctypes.c_long)),
             _ptr(self._stage, _ip),
         )  # fmt: skip
-        self._own = self._own or own
         if H is not None:
             H[0] = self._H[0]
         if grad is not None:

@@ -315,32 +315,39 @@ static void cross_plain(Ctx *c, int npairs, const int *pairs, double *hcross) {
 }
 
 /* Work: G, Z (K doubles each), E, D (sum of the patch ranges), R (sum of the patch sizes),
-   off (3 n ints), roff (n longs).  Outputs may be NULL when not wanted.  axes/shape/lo/hi are
-   the 3 internal axes (padded in front).  G and Z are clobbered. */
+   off (3 n ints), roff (n longs).  Outputs may be NULL when not wanted, but grad and hdiag go
+   together: they are where the gradient pass keeps its results (see KEPT).  axes/shape/lo/hi
+   are the 3 internal axes (padded in front).  G and Z are clobbered. */
 void patch_coverage(int m, int n, const int *shape, const double *ax0, const double *ax1,
                     const double *ax2, const double *W, const double *P, const double *lam,
                     const double *f0, const int *lo, const int *hi, int npairs, const int *pairs,
                     double *H, double *grad, double *hdiag, double *hcross, double *G,
                     double *Z, double *E, double *D, double *R, int *off, long *roff,
                     int *stage) {
-  /* stage (in/out), what G, Z, R hold for this P: 0 nothing (the caller resets it whenever
-     P, W, the ranges or the sensors change); 1 the misses (G products, Z counts), no zero;
-     3 the misses, some factor zero (plain path); 2 the odds (G = W G, R).  H is computed
-     only from stage 1 or 3 (the caller keeps it). */
+  /* stage (in/out), what the work arrays hold for this P: 0 nothing (the caller resets it
+     whenever P, W, the ranges or the sensors change); 1 the misses (G products, Z counts),
+     no zero; 3 the misses, some factor zero (plain path); 2 the odds (G = W G, R); plus KEPT
+     when grad and hdiag hold the gradient pass of this P.  The solvers ask for the value,
+     the gradient and the Hessian at one point in turn: each call skips what an earlier one
+     did, so a Hessian after the gradient adds only the cross blocks.  H is computed only
+     from stage 1 or 3 (the caller keeps it). */
+  enum { KEPT = 4 };
   Ctx c = {m, n, 3 - m, shape, {ax0, ax1, ax2}, W, P, lam, f0, lo, hi, G, Z, E, D, R, off, roff};
   if (*stage == 0) {
     factors(&c);
     *stage = misses(&c) ? 3 : 1;
   }
-  int zero = *stage == 3;
-  if (H && *stage != 2) *H = value(&c);
-  if (!(grad || hdiag || hcross)) return;
+  int zero = (*stage & 3) == 3;
+  if (H && (*stage & 3) != 2) *H = value(&c);
+  int own = (grad || hdiag) && !(*stage & KEPT);
+  if (!(own || hcross)) return;
   if (!zero) {
-    if (*stage == 1) { odds(&c); *stage = 2; }
-    if (grad || hdiag) own_fast(&c, grad, hdiag);
+    if (*stage == 1) { odds(&c); *stage = 2; } /* (KEPT comes after the odds) */
+    if (own) own_fast(&c, grad, hdiag);
     if (hcross) cross_fast(&c, npairs, pairs, hcross);
   } else {
-    if (grad || hdiag) own_plain(&c, grad, hdiag);
+    if (own) own_plain(&c, grad, hdiag);
     if (hcross) cross_plain(&c, npairs, pairs, hcross);
   }
+  if (own) *stage |= KEPT;
 }
