@@ -711,6 +711,9 @@ def _baseline_plot(
     log_axis(axes[1], "x")
     axes[1].axvline(1.0, color="k", lw=1)
     axes[1].axvline(5.0, color="tab:green", ls="--", lw=1, label="target for greedy: 5x")
+    axes[1].axvline(
+        10.0, color="tab:green", ls="-.", lw=1, label="for greedy auto (the default): 10x"
+    )
     axes[1].axvline(1 / 1.5, color="tab:red", ls=":", lw=1, label="target for receding-5: 1/1.5")
     axes[1].set_xlabel("SLSQP greedy (incl. weights) / ours, per pair (log; > 1: ours faster)")
     axes[1].set_title("speed-up over the baseline")
