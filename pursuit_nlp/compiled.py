@@ -3,10 +3,10 @@
 CasADi's virtual machine evaluates the coverage objective node by node; the same
 functions as generated C run several times faster.  :func:`compile_functions`
 generates C for a set of functions, compiles it with the system's C compiler into a
-cache folder keyed by a hash of the code, the flags, CasADi's version and the processor
-(so a problem of the same shape is compiled once per machine, and a cache shared by
-machines of other processors never hands one a library built for another), and returns
-the compiled functions.
+cache folder keyed by a hash of the code, the flags and CasADi's version (so a problem
+of the same shape is compiled once per machine), and returns the compiled functions.
+A library built for this machine's processor (:data:`NATIVE`) is keyed by what the
+compiler makes of it here, so a cache shared by machines never hands one another's.
 Without a compiler, or with ``PURSUIT_NLP_COMPILE=0``, the functions are returned
 unchanged and no library is built: compiled code is never required.
 """
@@ -16,7 +16,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
-import platform
 import shutil
 import subprocess
 import tempfile
@@ -24,7 +23,15 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["FLAGS", "build_library", "cache_dir", "compile_functions", "compiler", "processor"]
+__all__ = [
+    "FLAGS",
+    "NATIVE",
+    "build_library",
+    "cache_dir",
+    "compile_functions",
+    "compiler",
+    "native_target",
+]
 
 #: Compiler flags of the generated code: the vectoriser gives the speed of -O3 at close to
 #: the compile time of -O1 (``benchmarks/README.md`` has the measurements).
@@ -54,40 +61,53 @@ def _find_compiler(switch: str, cc: str, path: str | None) -> str | None:
     return shutil.which(cc, path=path) or shutil.which("gcc", path=path)
 
 
-@functools.cache
-def processor() -> str:
-    """What identifies this machine's processor to the compiler's ``-march=native``: the
-    architecture, and on Linux the model and the instruction-set flags of ``/proc/cpuinfo``."""
-    parts = [platform.machine(), platform.processor()]
+#: What ``build_library(..., native=True)`` adds: the instructions of this machine's processor.
+NATIVE = ("-march=native",)
+
+
+@functools.lru_cache(maxsize=8)
+def native_target(cc: str) -> str | None:
+    """What :data:`NATIVE` means to compiler ``cc`` on this machine: the macros it predefines
+    with it (the instruction sets, the processor's model, the compiler's version), or None
+    when it refuses the flag.  Asked once per compiler and process (about 10 ms)."""
     try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as info:
-            for line in info:
-                name = line.split(":", 1)[0].strip().lower()
-                if name in ("model name", "flags", "features", "cpu part", "cpu implementer"):
-                    parts.append(line.strip())
-                elif not line.strip() and len(parts) > 2:  # the first processor's block
-                    break
-    except OSError:
-        pass
-    return "\n".join(parts)
+        out = subprocess.run(
+            [cc, *NATIVE, "-E", "-dM", "-x", "c", os.devnull],
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return "\n".join(sorted(out.stdout.splitlines()))
 
 
-def build_library(code: bytes, prefix: str, flags: tuple[str, ...]) -> Path | None:
+def build_library(
+    code: bytes, prefix: str, flags: tuple[str, ...], native: bool = False
+) -> Path | None:
     """The shared library compiled from C source ``code``, kept in :func:`cache_dir`.
 
-    The file is keyed by a hash of the code, the flags, CasADi's version and the
-    :func:`processor`, so the same source is compiled once per machine.  Returns None
-    (nothing written) when compiling is off or impossible, or the compiler fails.
+    The file is keyed by a hash of the code, the flags and CasADi's version, so the same
+    source is compiled once per machine.  ``native``: built with :data:`NATIVE` too, and
+    keyed by what the compiler makes of it here (:func:`native_target`), so that a cache
+    shared by machines never hands one a library with instructions it lacks.  Returns None
+    (nothing written) when compiling is off or impossible, the compiler refuses
+    :data:`NATIVE` (for ``native``), or the compiler fails.
     """
     cc = compiler()
     if cc is None:
         return None
+    target = native_target(cc) if native else ""
+    if target is None:
+        return None
+    flags = (*flags, *NATIVE) if native else flags
     try:
         key = hashlib.sha256(
             code
             + " ".join(flags).encode()
             + str(getattr(ca, "__version__", "")).encode()
-            + processor().encode()
+            + target.encode()
         )
         folder = cache_dir()
         lib = folder / f"{prefix}_{key.hexdigest()[:20]}.so"

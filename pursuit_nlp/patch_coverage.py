@@ -45,16 +45,15 @@ EXTERNAL = Path(__file__).with_name("coverage_external.c")
 #: Hessian blocks) of 100 pursuers on 500 x 500 cells took 10.3 ms with -O3 alone, 9.3
 #: with the reordering, 6.0 with both.
 FLAGS = ("-O3", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math")
-#: Tried first; a compiler that refuses it (some do on some processors) builds with FLAGS.
-NATIVE = ("-march=native",)
 
 _dp = ctypes.POINTER(ctypes.c_double)
 _ip = ctypes.POINTER(ctypes.c_int)
 
 
 def _build(code: bytes, prefix: str) -> Path | None:
-    """The kernel's library: for this processor (:data:`NATIVE`), else portable."""
-    return build_library(code, prefix, FLAGS + NATIVE) or build_library(code, prefix, FLAGS)
+    """The kernel's library: for this processor, else (a compiler that refuses the flag, as
+    some do on some processors) portable."""
+    return build_library(code, prefix, FLAGS, native=True) or build_library(code, prefix, FLAGS)
 
 
 @cache
