@@ -315,8 +315,8 @@ static void cross_plain(Ctx *c, int npairs, const int *pairs, double *hcross) {
 }
 
 /* Work: G, Z (K doubles each), E, D (sum of the patch ranges), R (sum of the patch sizes),
-   off (3 n ints), roff (n longs).  Outputs may be NULL when not wanted, but grad and hdiag go
-   together: they are where the gradient pass keeps its results (see KEPT).  axes/shape/lo/hi
+   off (3 n ints), roff (n longs).  Outputs may be NULL when not wanted; grad and hdiag are
+   where the gradient pass keeps its results (see KEPT), when both are given.  axes/shape/lo/hi
    are the 3 internal axes (padded in front).  G and Z are clobbered. */
 void patch_coverage(int m, int n, const int *shape, const double *ax0, const double *ax1,
                     const double *ax2, const double *W, const double *P, const double *lam,
@@ -349,5 +349,5 @@ void patch_coverage(int m, int n, const int *shape, const double *ax0, const dou
     if (own) own_plain(&c, grad, hdiag);
     if (hcross) cross_plain(&c, npairs, pairs, hcross);
   }
-  if (own) *stage |= KEPT;
+  if (own && grad && hdiag) *stage |= KEPT; /* (a pass that made only one of them keeps nothing) */
 }
