@@ -68,9 +68,10 @@ class BufferedSolver:
 
 
 class CallStats(Mapping[str, Any]):
-    """One call's share of a buffer's statistics: its timers and call counters add up over
-    the calls, so each is read as the difference to the call before (when asked for: most
-    callers read the status and the iteration count, not the thirty timers)."""
+    """One call's share of a buffer's statistics, read-only: its timers and call counters add
+    up over the calls, so each is read as the difference to the call before (when asked
+    for: most callers read the status and the iteration count, not the thirty timers).
+    ``dict(stats)`` makes a plain copy.  It stays that call's after later calls."""
 
     def __init__(self, raw: dict[str, Any], before: dict[str, Any], counters: frozenset[str]):
         self._raw, self._before, self._counters = raw, before, counters
@@ -84,3 +85,6 @@ class CallStats(Mapping[str, Any]):
 
     def __len__(self) -> int:
         return len(self._raw)
+
+    def __repr__(self) -> str:
+        return f"CallStats({dict(self)!r})"

@@ -4,6 +4,7 @@ raised, or a signal it caught (which is raised again, as the signal)."""
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -65,7 +66,7 @@ def run_solver(solver: Any, x0: np.ndarray, solver_name: str) -> tuple[np.ndarra
     start, kept as the iterate when the solver raises.
     """
     t0 = time.perf_counter()
-    stats: dict[str, Any]
+    stats: Mapping[str, Any]
     try:
         solver.evaluate()
         x = solver.io["x"].copy()

@@ -247,12 +247,14 @@ def test_a_buffered_solver_reports_each_calls_own_timers_and_counts(solver: str)
 
     def solve_twice(make: bool) -> list[dict]:
         buffered = BufferedSolver(ca.nlpsol("toy", solver, nlp, opts))
-        out = []
+        out, views = [], []
         for _ in range(2 if make else 1):
             buffered.io["x0"][:] = [-1.2, 1.0]
             buffered.io["lbx"][:], buffered.io["ubx"][:] = -np.inf, np.inf  # (io starts at 0)
             buffered.evaluate()
-            out.append(dict(buffered.stats()))
+            views.append(buffered.stats())
+            out.append(dict(views[-1]))
+        assert [dict(v) for v in views] == out  # a view kept over later calls stays its call's
         return out
 
     first, second = solve_twice(True)
