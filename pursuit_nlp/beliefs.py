@@ -34,7 +34,8 @@ same stencil for every node and prediction is a convolution (by FFT); otherwise 
 (:class:`~pursuit_nlp.transition.TransitionKernel`).
 
 Mass outside Q: mass the kernel carries out of Q goes to the outside bin and stays
-there (absorbing: a target that leaves Q is not followed back in).  The outside bin is
+there (absorbing: a target that leaves Q is not followed back in), with the predicted
+masses below :data:`NOISE_FLOOR` of the belief (the FFT's round-off is about 1e-17 of it).  The outside bin is
 not observed: a missed detection leaves it unchanged (likelihood 1) and a detection
 gives it likelihood 0 (the measurement is explained by the mass in Q).  The belief's
 mean and covariance are those of the mass in Q, renormalised; a belief with no mass left
@@ -66,6 +67,7 @@ from .weights import aggregate_weights
 from .zones import blind_nodes
 
 __all__ = [
+    "NOISE_FLOOR",
     "Belief",
     "BeliefFilter",
     "Measurements",
@@ -112,6 +114,11 @@ class Measurements:
 
     detected: np.ndarray
     z: np.ndarray
+
+
+#: Predicted node masses below this share of their belief's mass are set to 0: the FFT's
+#: round-off is about 1e-17 of it (see :meth:`BeliefFilter.predict`).
+NOISE_FLOOR = 1e-14
 
 
 class BeliefFilter:
@@ -189,10 +196,15 @@ class BeliefFilter:
         for i, (k, b) in enumerate(zip(self.kernels, belief.masses, strict=True)):
             if k.stencil is None:
                 new[i] = k.predict(b)
-        # the FFT's round-off (1e-17) is the only way a convolution of nonnegative masses
-        # with a nonnegative stencil dips below zero
-        np.maximum(new, 0.0, out=new)
-        lost = belief.masses.sum(axis=1) - new.sum(axis=1)
+        # The FFT leaves round-off of about 1e-17 of a belief's mass at every node, of
+        # either sign, where the true masses are far smaller: a detection that no real mass
+        # of the prior explains would then be explained by that noise (a posterior decided
+        # by round-off, where the matrix kernel, exact there, restarts the track).  So
+        # masses below NOISE_FLOOR of the belief's mass are not kept (booked outside with
+        # what the kernel carries out of Q; at most NOISE_FLOOR of it per node).
+        before = belief.masses.sum(axis=1)
+        new[new < NOISE_FLOOR * before[:, None]] = 0.0
+        lost = before - new.sum(axis=1)
         return Belief(new, np.maximum(belief.outside + lost, 0.0))
 
     def update(self, belief: Belief, positions: np.ndarray, meas: Measurements) -> Belief:

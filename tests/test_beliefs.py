@@ -327,6 +327,35 @@ def test_a_detection_that_no_mass_of_the_prior_explains_restarts_the_track() -> 
     assert 0.2 < post.outside[0] < 0.8  # a corner: much of N(z, R / 2) lies beyond Q
 
 
+def test_a_detection_far_from_the_prior_is_the_same_by_fft_and_by_the_exact_matrix() -> None:
+    """A precise detection far from a narrow prior: the FFT prediction's round-off (1e-17 of
+    the mass at every node) must not explain it.  Predicted by FFT (A = I) and by the sparse
+    matrix (A a hair from I, exact where the masses are tiny), the two filters give the
+    same posterior: the track restarts from the measurement in both (it differed by 0.94
+    while the round-off was kept)."""
+    B, w_mean, w_cov = [[1, 0], [0, 1]], [0.0, 0.0], [[0.04, 0.01], [0.01, 0.02]]
+    R = [[0.002, 0.0], [0.0, 0.002]]
+    near = 1.0 - 1e-13
+    conv = pn.load_scenario(lone_target([[1, 0], [0, 1]], B, w_mean, w_cov, 30, measurement_cov=R))
+    mat = pn.load_scenario(
+        lone_target([[near, 0], [0, near]], B, w_mean, w_cov, 30, measurement_cov=R)
+    )
+    f_conv, f_mat = BeliefFilter(conv), BeliefFilter(mat)
+    assert f_conv.kernels[0].stencil is not None and f_mat.kernels[0].matrix is not None
+    a, b = f_conv.predict(f_conv.initial()), f_mat.predict(f_mat.initial())
+    np.testing.assert_allclose(a.masses, b.masses, rtol=0, atol=1e-13)
+    assert a.masses.min() >= 0.0 and a.masses.sum() + a.outside[0] == pytest.approx(1.0, abs=1e-12)
+    z = np.full((1, 1, 2), np.nan)
+    z[0, 0] = [2.5, -2.5]
+    meas = Measurements(np.array([[True]]), z)
+    post_conv = f_conv.update(a, conv.initial_positions, meas)
+    post_mat = f_mat.update(b, mat.initial_positions, meas)
+    np.testing.assert_allclose(post_conv.masses, post_mat.masses, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(post_conv.outside, post_mat.outside, rtol=0, atol=1e-12)
+    nearest = np.argmin(np.sum((f_conv.quad.nodes - z[0, 0]) ** 2, axis=1))
+    assert int(np.argmax(post_conv.masses[0])) == nearest  # restarted at the measurement
+
+
 def test_mass_that_leaves_the_region_stays_outside() -> None:
     """A target drifting out through x = 3: its mass moves to the outside bin (mass in Q
     and outside always add up to one), until nearly all of it is outside; a detection
