@@ -316,6 +316,13 @@ def coverage_at_nodes(
     )
 
 
+def outputs(f: Any, *args: Any) -> list[np.ndarray]:
+    """The outputs of CasADi function ``f`` at ``args`` as a list of arrays (CasADi returns a
+    lone output as itself and several as a tuple)."""
+    out = f(*args)
+    return [np.asarray(v) for v in (out if isinstance(out, (list, tuple)) else (out,))]
+
+
 def central_differences(f: Callable[[np.ndarray], Any], x: np.ndarray, eps: float) -> np.ndarray:
     """Central differences of ``f`` at ``x``: shape ``f(x).shape + x.shape``."""
     x = np.asarray(x, dtype=float)

@@ -6,6 +6,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from references import outputs
 
 from pursuit_nlp.compiled import build_library, compiler
 
@@ -83,8 +84,5 @@ def test_the_kernel_is_portable_when_the_compiler_refuses_the_processor_flag(
     assert portable is not None
     assert len(list((tmp_path / "portable").glob("coverage_kernel_*.so"))) == 1
     for a, b in zip(native, portable, strict=True):
-        got = [a(P, W, lam, f0), b(P, W, lam, f0)]
-        x, y = ([np.asarray(v) for v in (g if isinstance(g, tuple) else (g,))] for g in got)
-        assert len(x) == len(y)
-        for u, v in zip(x, y, strict=True):
+        for u, v in zip(outputs(a, P, W, lam, f0), outputs(b, P, W, lam, f0), strict=True):
             np.testing.assert_allclose(u, v, rtol=1e-13, atol=1e-14)

@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 import pytest
 from factories import small_dict
-from references import central_differences, coverage_at_nodes, fine_coverage
+from references import central_differences, coverage_at_nodes, fine_coverage, outputs
 
 import pursuit_nlp as pn
 import pursuit_nlp.objective as objective_module
@@ -152,11 +152,8 @@ def test_kernel_functions_equal_the_generated_ones(shape: tuple[int, ...], n: in
     cases.append((on_nodes, rng.uniform(0.0, 1.0, K), rng.uniform(0.2, 4.0, n), np.ones(n)))
     for P, W, lams, f0s in cases:
         for mine, ref in zip(kernel, reference, strict=True):
-            got = mine(P, W, lams, f0s)
-            want = ref(P, W, lams, f0s)
-            got, want = (list(x) if isinstance(x, (list, tuple)) else [x] for x in (got, want))
+            got, want = outputs(mine, P, W, lams, f0s), outputs(ref, P, W, lams, f0s)
             for a, b in zip(got, want, strict=True):
-                a, b = np.asarray(a), np.asarray(b)
                 scale = max(float(np.abs(b).max()), 1.0)
                 np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-13 * scale)
     # a zero input reaches an external function as NULL
@@ -187,10 +184,9 @@ def test_kernel_functions_answer_each_call_for_its_own_point() -> None:
     for _ in range(60):
         point = points[rng.integers(len(points))]
         which = int(rng.integers(3))
-        got, want = kernel[which](*point), reference[which](*point)
-        got, want = (list(x) if isinstance(x, (list, tuple)) else [x] for x in (got, want))
+        got, want = outputs(kernel[which], *point), outputs(reference[which], *point)
         for a, b in zip(got, want, strict=True):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-11, atol=1e-14)
+            np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-14)
 
 
 @pytest.mark.skipif(not kernel_available(), reason="the kernel needs a C compiler")
