@@ -32,6 +32,7 @@ __all__ = [
     "dense_functions",
     "hessian_sparsity",
     "kernel_available",
+    "load_kernel",
 ]
 
 SOURCE = Path(__file__).with_name("patch_kernel.c")
@@ -41,9 +42,7 @@ EXTERNAL = Path(__file__).with_name("coverage_external.c")
 #: its sums free to be reordered (nothing else of IEEE arithmetic given up: no NaN or
 #: infinity assumptions) it vectorises the reductions too, which are most of its work;
 #: the instructions of this machine's processor then widen the vectors (4 doubles with
-#: AVX2).  On the 2-core Xeon of the benchmarks, a whole evaluation (value, gradient,
-#: Hessian blocks) of 100 pursuers on 500 x 500 cells took 10.3 ms with -O3 alone, 9.3
-#: with the reordering, 6.0 with both.
+#: AVX2): ``python -m benchmarks.kernel_flags`` times a whole evaluation with each.
 FLAGS = ("-O3", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros", "-fno-trapping-math")
 
 _dp = ctypes.POINTER(ctypes.c_double)
@@ -59,8 +58,11 @@ def _build(code: bytes, prefix: str) -> Path | None:
 @cache
 def _library() -> ctypes.CDLL | None:
     path = _build(SOURCE.read_bytes(), "patch_coverage")
-    if path is None:
-        return None
+    return None if path is None else load_kernel(path)
+
+
+def load_kernel(path: Path) -> ctypes.CDLL:
+    """The kernel's library at ``path`` (built from :data:`SOURCE`), its entry point typed."""
     lib = ctypes.CDLL(str(path))
     lib.patch_coverage.restype = None
     lib.patch_coverage.argtypes = [
