@@ -35,11 +35,12 @@ same stencil for every node and prediction is a convolution (by FFT); otherwise 
 
 Mass outside Q: mass the kernel carries out of Q goes to the outside bin and stays
 there (absorbing: a target that leaves Q is not followed back in), with the predicted
-masses below :data:`NOISE_FLOOR` of the belief (the FFT's round-off is about 1e-17 of it).  The outside bin is
-not observed: a missed detection leaves it unchanged (likelihood 1) and a detection
-gives it likelihood 0 (the measurement is explained by the mass in Q).  The belief's
-mean and covariance are those of the mass in Q, renormalised; a belief with no mass left
-in Q has neither (NaN), and its tracking error is not counted.
+masses below :data:`NOISE_FLOOR` of the belief (the FFT's round-off is about 1e-17 of
+it).  The outside bin is not observed: a missed detection leaves it unchanged
+(likelihood 1) and a detection gives it likelihood 0 (the measurement is explained by
+the mass in Q).  The belief's mean and covariance are those of the mass in Q,
+renormalised; a belief with no mass left in Q has neither (NaN), and its tracking error
+is not counted.
 
 Beliefs are distributions at every step (:meth:`BeliefFilter.check`): masses >= 0 (the
 node masses are nonnegative by construction, and products, sums and normalisations keep
