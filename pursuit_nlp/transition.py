@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import sparse
-from scipy.fft import ifftn, irfft, next_fast_len, rfftn
+from scipy.fft import fftn, ifftn, irfft, next_fast_len, rfft, rfftn
 
 from .masses import gaussian_masses
 from .quadrature import Quadrature, integration_grid
@@ -115,11 +115,14 @@ def convolve_stencils(
     """Node masses ``(b, K)`` convolved with the stencils of ``spectra``, cropped to the grid."""
     axes = tuple(range(1, len(shape) + 1))
     grids = masses.reshape((masses.shape[0], *shape))
-    spectrum = rfftn(grids, fshape, axes=axes)
+    # both transforms axis by axis, so that the last axis's real transform runs on the
+    # grid's rows only, not on the padding's: forward, it comes first (before the leading
+    # axes are padded); inverse, last (after they are cropped)
+    spectrum = rfft(grids, fshape[-1], axis=-1)
+    if len(axes) > 1:
+        spectrum = fftn(spectrum, fshape[:-1], axes=axes[:-1], overwrite_x=True)
     spectrum *= spectra
     crop = tuple(slice(int(r), int(r) + n) for r, n in zip(radius, shape, strict=True))
-    # the inverse axis by axis, cropping the leading axes before the last one's real
-    # transform (which then runs on the grid's rows only, not the padding's)
     if len(axes) > 1:
         spectrum = ifftn(spectrum, axes=axes[:-1], overwrite_x=True)[(slice(None), *crop[:-1])]
     full = irfft(spectrum, fshape[-1], axis=-1)
