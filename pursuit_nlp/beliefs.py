@@ -212,74 +212,63 @@ class BeliefFilter:
         """Bayes' rule with the detections *and* the missed detections of one step.
 
         The likelihood of target ``i`` at node ``q`` is
-        ``prod_{j detects} f_j(q) N(z_ij; q, R) * prod_{j misses} (1 - f_j(q))``.
-        """
-        sc = self.scenario
-        out = belief.copy()
-        pos = np.asarray(positions, dtype=float)
-        f = sensing_on_grid(self.quad.axes, pos[None], sc.lambdas, sc.f0s)[0]  # (n, K)
-        detected = np.asarray(meas.detected, dtype=bool)
-        quiet = ~detected.any(axis=1)
-        if quiet.any():  # targets no pursuer saw share one likelihood: every sensor missed
-            b = belief.masses[quiet] * miss_probability(list(f))
-            Z = b.sum(axis=1) + belief.outside[quiet]
-            kept = Z > 0
-            rows = np.flatnonzero(quiet)[kept]
-            out.masses[rows] = b[kept] / Z[kept, None]
-            out.outside[rows] = belief.outside[rows] / Z[kept]
-        seen = np.flatnonzero(~quiet)
-        if seen.size:
-            self._detected(belief, out, seen, f, detected[seen], meas.z[seen], pos)
-        return out
-
-    def _detected(
-        self,
-        belief: Belief,
-        out: Belief,
-        seen: np.ndarray,
-        f: np.ndarray,
-        D: np.ndarray,
-        z: np.ndarray,
-        pos: np.ndarray,
-    ) -> None:
-        """Bayes' rule for the targets ``seen`` (detected by the pursuers of ``D (S, n)``).
+        ``prod_{j detects} f_j(q) N(z_ij; q, R) * prod_{j misses} (1 - f_j(q))``; of its
+        outside bin, 1 when nobody saw it and 0 when somebody did.
 
         In logs, the misses add ``log(1 - f_j(q))`` and each detection
         ``log f0_j - lambda_j |q - p_j|^2`` and its measurement's Gaussian: the detections
-        of a target sum to one quadratic ``q^T M q - 2 q^T v`` (the constants drop in the
-        normalisation), so the likelihoods of all of them are two matrix products.
+        of a target sum to one quadratic ``-(q^T M q - 2 q^T v)`` (the constants drop in
+        the normalisation, as its outside bin has likelihood 0), so the log-likelihoods of
+        all targets are one matrix product, of their coefficients with the nodes'
+        ``(log(1 - f_j), q q^T, q)``.
         """
         sc = self.scenario
+        pos = np.asarray(positions, dtype=float)
+        D = np.asarray(meas.detected, dtype=bool)  # (N, n)
+        seen = D.any(axis=1)
+        f = sensing_on_grid(self.quad.axes, pos[None], sc.lambdas, sc.f0s)[0]  # (n, K)
         if not hasattr(self, "_features"):
             nodes = self.quad.nodes
             squares = np.einsum("ka,kb->kab", nodes, nodes).reshape(nodes.shape[0], -1)
-            self._features = np.ascontiguousarray(np.concatenate([squares, nodes], axis=1).T)
-        logl = (~D).astype(float) @ np.log(np.maximum(1.0 - f, 1e-300))  # (S, K)
+            self._features = np.concatenate([squares, nodes], axis=1).T
+        n = f.shape[0]
+        basis = np.empty((n + self._features.shape[0], f.shape[1]))
+        np.log(np.maximum(1.0 - f, 1e-300), out=basis[:n])
+        basis[n:] = self._features
         k, lams = D.sum(axis=1), D @ sc.lambdas
         M = 0.5 * k[:, None, None] * self.R_inv + lams[:, None, None] * np.eye(sc.dim)
-        v = 0.5 * np.where(D[..., None], z, 0.0).sum(axis=1) @ self.R_inv + D @ (
+        v = 0.5 * np.where(D[..., None], meas.z, 0.0).sum(axis=1) @ self.R_inv + D @ (
             sc.lambdas[:, None] * pos
         )
-        # q^T M q - 2 q^T v at every node: one product with the nodes' (q q^T, q)
-        logl -= np.concatenate([M.reshape(M.shape[0], -1), -2.0 * v], axis=1) @ self._features
-        logl -= logl.max(axis=1, keepdims=True)
+        coef = np.concatenate([~D, -M.reshape(M.shape[0], -1), 2.0 * v], axis=1)
+        logl = coef @ basis  # (N, K)
+        # relative to the largest likelihood: a node's for a target seen, the outside
+        # bin's (1: log 0, no node's is larger) for one not seen
+        logl -= np.where(seen, logl.max(axis=1), 0.0)[:, None]
         # NumPy's exp takes a slow path below about -708 (results under 1e-307, nothing
         # beside the maximum's 1): those nodes get 0 instead, at a tenth of the time
         far = logl < -700.0
         np.maximum(logl, -700.0, out=logl)
         b = np.exp(logl, out=logl)
         b[far] = 0.0
-        b *= belief.masses[seen]
-        Z = b.sum(axis=1)
-        kept = Z > 1e-300
-        out.masses[seen[kept]], out.outside[seen[kept]] = b[kept] / Z[kept, None], 0.0
-        for s in np.flatnonzero(~kept):  # no mass where it was seen: restart from the measurements
-            i = seen[s]
+        b *= belief.masses
+        outside = np.where(seen, 0.0, belief.outside)
+        total = b.sum(axis=1) + outside
+        kept = total > np.where(seen, 1e-300, 0.0)
+        total[~kept] = 1.0  # (those rows are replaced below)
+        b /= total[:, None]
+        out = Belief(b, outside / total)
+        # nobody saw it and nothing is left where they did not look: as it was
+        lost = ~kept & ~seen
+        out.masses[lost], out.outside[lost] = belief.masses[lost], belief.outside[lost]
+        for i in np.flatnonzero(~kept & seen):  # no mass where it was seen: restart from there
+            z = meas.z[i, D[i]]
             init = gaussian_masses(
-                self.quad, sc.region, z[s, D[s]].mean(axis=0)[None], (self.R / k[s])[None]
-            )[0]
+                self.quad, sc.region, z.mean(axis=0)[None], (self.R / k[i])[None]
+            )
             # N(mean z, R / detections), its mass beyond Q (z may lie outside) booked there
-            out.masses[i], out.outside[i] = init, max(1.0 - init.sum(), 0.0)
+            out.masses[i], out.outside[i] = init[0], max(1.0 - init[0].sum(), 0.0)
+        return out
 
     def means(self, belief: Belief) -> np.ndarray:
         """Means ``(N, m)`` of the mass in Q (renormalised; NaN for a belief with none)."""
@@ -301,17 +290,17 @@ class BeliefFilter:
         distribution: masses >= 0, mass in Q plus outside equal to 1 (to ``tol``), and the
         ``mean`` of the mass in Q (from :meth:`means`) inside Q, or NaN when there is none."""
         region = self.scenario.region
-        mass = belief.masses.sum(axis=1)
-        total = mass + belief.outside
-        within = np.all((mean >= region.lower) & (mean <= region.upper), axis=1)
-        negative = (np.min(belief.masses, axis=1) < 0.0) | (belief.outside < 0.0)
-        if negative.any():
+        if belief.masses.min(initial=0.0) < 0.0 or belief.outside.min(initial=0.0) < 0.0:
+            negative = (np.min(belief.masses, axis=1) < 0.0) | (belief.outside < 0.0)
             i = int(np.argmax(negative))
             low = min(belief.masses[i].min(), belief.outside[i])
             raise InvariantError(f"target {i}: a negative belief mass ({low:.3g})")
+        mass = belief.masses.sum(axis=1)
+        total = mass + belief.outside
         if np.any(np.abs(total - 1.0) > tol):
             i = int(np.argmax(np.abs(total - 1.0)))
             raise InvariantError(f"target {i}: the belief sums to {total[i]!r}, not 1")
+        within = np.all((mean >= region.lower) & (mean <= region.upper), axis=1)
         astray = np.where(mass > 0.0, ~within, ~np.all(np.isnan(mean), axis=1))
         if astray.any():
             i = int(np.argmax(astray))

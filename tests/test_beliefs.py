@@ -9,7 +9,10 @@ from typing import Any
 import numpy as np
 import pytest
 from factories import lone_target, small_dict, with_lost_person
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.signal import convolve, convolve2d
+from scipy.special import logsumexp
 from scipy.stats import multivariate_normal, norm
 
 import pursuit_nlp as pn
@@ -188,6 +191,63 @@ def test_a_detection_among_misses_is_bayes_rule_node_by_node() -> None:
     miss = (1 - f[0]) * (1 - f[1]) * (1 - f[2])
     quiet = prior.masses[1] * miss / (prior.masses[1] @ miss + prior.outside[1])
     np.testing.assert_allclose(post.masses[1], quiet, rtol=1e-12, atol=1e-300)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_the_update_is_bayes_rule_for_any_detections_sensors_and_priors(seed: int) -> None:
+    """Random fleets (1-4 pursuers, each its own lambda and f0, f0 = 1 included), a random
+    measurement covariance, random priors with random outside bins, and random detection
+    patterns (nobody, some, everybody): every target's posterior is its prior times
+    prod_{j detects} f_j N(z_j; q, R) prod_{j misses} (1 - f_j), node by node from scipy's
+    log-densities, and its outside bin keeps likelihood 1 (not seen) or 0 (seen), all
+    renormalised with a log-sum-exp."""
+    rng = np.random.default_rng(seed)
+    n, N = int(rng.integers(1, 5)), 3
+    L = rng.normal(size=(2, 2)) * rng.uniform(0.02, 0.3)
+    R = L @ L.T + 1e-3 * np.eye(2)
+    d = small_dict(grid={"cells": [14, 12]}, tracking={"measurement_cov": R.tolist()})
+    d["targets"]["list"] = [dict(d["targets"]["list"][0]) for _ in range(N)]
+    d["pursuers"]["list"] = [
+        {
+            "s0": [-1.5 + j, 0.0],
+            "sensing": {
+                "lambda": float(rng.choice([0.25, 1.0, 4.0])),
+                "f0": float(rng.choice([1.0, rng.uniform(0.3, 1.0)])),
+            },
+        }
+        for j in range(n)
+    ]
+    sc = pn.load_scenario(d)
+    flt = BeliefFilter(sc)
+    K = flt.quad.size
+    raw = rng.random((N, K + 1)) ** 3
+    raw[:, -1] *= rng.choice([0.0, 1.0, 50.0], N)  # no mass, some or most of it outside
+    raw /= raw.sum(axis=1, keepdims=True)
+    prior = Belief(raw[:, :K].copy(), raw[:, K].copy())
+    pos = rng.uniform(-2.5, 2.5, (n, 2))  # (anywhere, also outside Q)
+    D = rng.random((N, n)) < rng.choice([0.0, 0.5, 1.0])
+    z = np.where(D[..., None], rng.uniform(-1.5, 1.5, (N, n, 2)), np.nan)
+    post = flt.update(prior, pos, Measurements(D, z))
+    q = flt.quad.nodes
+    logf = np.array(
+        [np.log(sc.f0s[j]) - sc.lambdas[j] * np.sum((q - pos[j]) ** 2, axis=1) for j in range(n)]
+    )
+    with np.errstate(divide="ignore"):
+        logmiss = np.log1p(-np.exp(logf))
+    for i in range(N):
+        logl = sum(
+            logf[j] + multivariate_normal(z[i, j], R).logpdf(q) if D[i, j] else logmiss[j]
+            for j in range(n)
+        )
+        with np.errstate(divide="ignore"):  # (a prior's zero outside bin: log 0)
+            logl = np.append(
+                np.log(prior.masses[i]) + logl,
+                np.log(prior.outside[i]) if not D[i].any() else -np.inf,
+            )
+        expect = np.exp(logl - logsumexp(logl))
+        np.testing.assert_allclose(post.masses[i], expect[:K], rtol=1e-8, atol=1e-250)
+        assert post.outside[i] == pytest.approx(expect[K], rel=1e-9, abs=1e-250)
 
 
 def test_prediction_by_convolution_equals_the_transition_matrix() -> None:
