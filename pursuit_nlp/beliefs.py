@@ -242,9 +242,10 @@ class BeliefFilter:
         )
         coef = np.concatenate([~D, -M.reshape(M.shape[0], -1), 2.0 * v], axis=1)
         logl = coef @ basis  # (N, K)
-        # relative to the largest likelihood: a node's for a target seen, the outside
-        # bin's (1: log 0, no node's is larger) for one not seen
-        logl -= np.where(seen, logl.max(axis=1), 0.0)[:, None]
+        # relative to the largest likelihood: a node's, or the outside bin's for a target
+        # nobody saw that has mass there (1: log 0, no node's is larger)
+        top = logl.max(axis=1)
+        logl -= np.where(~seen & (belief.outside > 0.0), 0.0, top)[:, None]
         # NumPy's exp takes a slow path below about -708 (results under 1e-307, nothing
         # beside the maximum's 1): those nodes get 0 instead, at a tenth of the time
         far = logl < -700.0
