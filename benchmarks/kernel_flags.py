@@ -10,29 +10,36 @@ with the largest relative difference of the values from the first set's:
 
 * fig4's dense objective: 3 pursuers, every patch the whole 40 x 40 grid, every pair;
 * the ``swarm`` study's 30 pursuers on 200^2 and 100 pursuers on 500^2 cells, on patches.
+
+Then the same for CasADi's generated C of fig4's objective (value, gradient, Hessian: what
+is compiled where the kernel is not, :data:`~pursuit_nlp.compiled.FLAGS`): each flag set's
+compile time (median of three) and evaluation time (median of ``--repeats``, alternating).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import tempfile
 import time
 import warnings
+from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 import pursuit_nlp as pn
 from pursuit_nlp import compiled
-from pursuit_nlp.objective import CoverageObjective
+from pursuit_nlp.objective import CoverageObjective, coverage_derivatives
 from pursuit_nlp.patch_coverage import FLAGS, SOURCE, PatchKernel, load_kernel
 from pursuit_nlp.patches import patch_ranges, truncation_radius
 
 from .harness import SCENARIOS
 from .swarm import swarm_dict
 
-__all__ = ["FLAG_SETS", "fleets", "time_flags"]
+__all__ = ["FLAG_SETS", "GENERATED_FLAG_SETS", "fleets", "time_flags", "time_generated"]
 
 #: (name, flags, for the processor)
 FLAG_SETS = (
@@ -40,6 +47,9 @@ FLAG_SETS = (
     ("+ reordered sums", FLAGS, False),
     ("+ -march=native", FLAGS, True),
 )
+
+#: flag sets of the generated code: the package's first
+GENERATED_FLAG_SETS = (compiled.FLAGS, ("-O1",), ("-O2",), ("-O3",))
 
 
 def fleets() -> list[tuple[str, dict[str, Any]]]:
@@ -133,6 +143,45 @@ def time_flags(repeats: int) -> list[dict[str, Any]]:
     return rows
 
 
+def time_generated(repeats: int) -> list[dict[str, Any]]:
+    """Compile and evaluation seconds of fig4's generated objective for each flag set."""
+    cc = compiled.compiler()
+    if cc is None:
+        return []
+    sc = pn.load_scenario(SCENARIOS / "paper_fig4.yaml")
+    obj = CoverageObjective(sc)
+    funcs = coverage_derivatives(obj.quad.axes, sc.n_pursuers)
+    args = [sc.initial_positions.T, obj.weights()[1], sc.lambdas, sc.f0s]
+    built, rows = {}, []
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator("coverage.c", {"with_header": False})
+        for f in funcs:
+            gen.add(f)
+        gen.generate(tmp + os.sep)
+        src = Path(tmp) / "coverage.c"
+        for flags in GENERATED_FLAG_SETS:
+            lib = Path(tmp) / f"lib{len(built)}.so"
+            spent = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                cmd = [cc, *flags, "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
+                subprocess.run(cmd, check=True, capture_output=True)
+                spent.append(time.perf_counter() - t0)
+            fs = [ca.external(f.name(), str(lib)) for f in funcs]
+            built[" ".join(flags)] = (fs, float(np.median(spent)))
+        times: dict[str, list[float]] = {name: [] for name in built}
+        for _ in range(repeats):
+            for name, (fs, _) in built.items():
+                t0 = time.perf_counter()
+                for f in fs:
+                    f(*args)
+                times[name].append(time.perf_counter() - t0)
+        for name, (_, compile_s) in built.items():
+            ms = 1e3 * float(np.median(times[name]))
+            rows.append({"flags": name, "compile_s": compile_s, "ms": ms})
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -143,6 +192,9 @@ def main() -> None:
     for r in time_flags(args.repeats):
         note = "refused by the compiler" if np.isnan(r["ms"]) else f"values within {r['rel']:.1e}"
         print(f"{r['fleet']:26s} {r['flags']:18s} {r['ms']:8.2f} ms  ({note})")
+    print("generated code of fig4's objective (value, gradient, Hessian):")
+    for r in time_generated(args.repeats):
+        print(f"  {r['flags']:22s} compiled in {r['compile_s']:5.2f} s, {r['ms']:6.3f} ms a call")
 
 
 if __name__ == "__main__":

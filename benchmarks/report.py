@@ -469,7 +469,7 @@ python -m benchmarks scale                  # 10 pursuers x 100^2 cells x 100 st
 python -m benchmarks swarm                  # 10-300 pursuers on 100^2-1000^2 cells (about 10 min)
 python -m benchmarks report                 # rewrite this README from results/*.json
 python -m benchmarks.solver_floor           # fixed cost of an IPOPT / sqpmethod iteration; the GIL
-python -m benchmarks.kernel_flags           # the coverage kernel's time with each set of compiler flags
+python -m benchmarks.kernel_flags           # the coverage kernel and the generated code with each set of compiler flags
 python -m benchmarks.episode_parts          # a closed-loop episode's parts against an open solve()
 python -m benchmarks.accuracy               # coverage weights against fine references; cost of more accuracy
 python -m benchmarks.heat_maps              # prior heat maps against exact and Gaussian references; cost

@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 #: Compiler flags of the generated code: the vectoriser gives the speed of -O3 at close to
-#: the compile time of -O1 (``benchmarks/README.md`` has the measurements).
+#: the compile time of -O1 (``python -m benchmarks.kernel_flags`` times both on fig4's objective).
 FLAGS = ("-O1", "-ftree-vectorize")
 
 
