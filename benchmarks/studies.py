@@ -902,6 +902,7 @@ def _where(sc: Scenario, strategy: str, solver: str, cache: dict[str, Any]) -> d
     the same inputs to read their ``stats()``."""
     from pursuit_nlp.nlp import WindowProblem
     from pursuit_nlp.objective import CoverageObjective
+    from pursuit_nlp.planner import window_problem
 
     res_run = run_solve(sc, strategy, None, solver)
     out: dict[str, Any] = {
@@ -920,6 +921,9 @@ def _where(sc: Scenario, strategy: str, solver: str, cache: dict[str, Any]) -> d
     sensing = (scp.lambdas, scp.f0s)
     weights = objective.weights()
     T = sc.steps
+    if solver == "auto":  # its windows are its first solver's (a backup solves only failures)
+        first = window_problem(scp, scp.planner, objective, 1 if strategy == "greedy" else T)
+        scp = with_planner(sc, strategy=strategy, solver=first.solver_name)
     if strategy == "greedy":
         problem = WindowProblem(scp, scp.planner, objective, 1)
         calls = []

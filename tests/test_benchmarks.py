@@ -142,3 +142,18 @@ def test_the_objective_is_close_to_a_fine_reference_at_every_step(which: str) ->
     assert set(errors) == set(steps)
     assert max(errors.values()) < 2e-4
     assert np.all(mass_errors(sc) < 1e-6)
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "full"])
+def test_the_profile_of_auto_is_that_of_its_first_solver(
+    strategy: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``auto`` windows are solved by its first solver (sqpmethod for single integrators), so
+    the profile re-solves them with that solver: the same solves and iterations as the
+    sqpmethod row (auto once failed here: a WindowProblem takes no ``auto``)."""
+    monkeypatch.setenv("PURSUIT_NLP_COMPILE", "0")
+    sc = studies.table1(2, 3, cells=6, steps=3)
+    auto = studies._where(sc, strategy, "auto", {})
+    sqp = studies._where(sc, strategy, "sqpmethod", {})
+    assert auto["solves"] == sqp["solves"] == (3 if strategy == "greedy" else 1)
+    assert auto["iterations"] == sqp["iterations"] > 0
