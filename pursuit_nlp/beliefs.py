@@ -240,7 +240,7 @@ class BeliefFilter:
         v = 0.5 * np.where(D[..., None], meas.z, 0.0).sum(axis=1) @ self.R_inv + D @ (
             sc.lambdas[:, None] * pos
         )
-        coef = np.concatenate([~D, -M.reshape(M.shape[0], -1), 2.0 * v], axis=1)
+        coef = np.concatenate([~D, -M.reshape(M.shape[0], sc.dim**2), 2.0 * v], axis=1)
         logl = coef @ basis  # (N, K)
         # relative to the largest likelihood: a node's, or the outside bin's for a target
         # nobody saw that has mass there (1: log 0, no node's is larger)
@@ -298,8 +298,9 @@ class BeliefFilter:
             raise InvariantError(f"target {i}: a negative belief mass ({low:.3g})")
         mass = belief.masses.sum(axis=1)
         total = mass + belief.outside
-        if np.any(np.abs(total - 1.0) > tol):
-            i = int(np.argmax(np.abs(total - 1.0)))
+        off = ~(np.abs(total - 1.0) <= tol)  # (a NaN mass is off too)
+        if off.any():
+            i = int(np.argmax(off))
             raise InvariantError(f"target {i}: the belief sums to {total[i]!r}, not 1")
         within = np.all((mean >= region.lower) & (mean <= region.upper), axis=1)
         astray = np.where(mass > 0.0, ~within, ~np.all(np.isnan(mean), axis=1))

@@ -24,6 +24,7 @@ from pursuit_nlp.beliefs import (
     missed_detection_factor,
     simulate_measurements,
 )
+from pursuit_nlp.exceptions import InvariantError
 from pursuit_nlp.heat_maps import map_masses, map_node_masses
 from pursuit_nlp.targets import lemma2_moments
 from pursuit_nlp.transition import convolve_stencils, stencil_spectra
@@ -193,41 +194,63 @@ def test_a_detection_among_misses_is_bayes_rule_node_by_node() -> None:
     np.testing.assert_allclose(post.masses[1], quiet, rtol=1e-12, atol=1e-300)
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 2**31 - 1))
-def test_the_update_is_bayes_rule_for_any_detections_sensors_and_priors(seed: int) -> None:
-    """Random fleets (1-4 pursuers, each its own lambda and f0, f0 = 1 included), a random
-    measurement covariance, random priors with random outside bins, and random detection
-    patterns (nobody, some, everybody): every target's posterior is its prior times
-    prod_{j detects} f_j N(z_j; q, R) prod_{j misses} (1 - f_j), node by node from scipy's
-    log-densities, and its outside bin keeps likelihood 1 (not seen) or 0 (seen), all
-    renormalised with a log-sum-exp."""
-    rng = np.random.default_rng(seed)
-    n, N = int(rng.integers(1, 5)), 3
-    L = rng.normal(size=(2, 2)) * rng.uniform(0.02, 0.3)
-    R = L @ L.T + 1e-3 * np.eye(2)
-    d = small_dict(grid={"cells": [14, 12]}, tracking={"measurement_cov": R.tolist()})
-    d["targets"]["list"] = [dict(d["targets"]["list"][0]) for _ in range(N)]
-    d["pursuers"]["list"] = [
+def _bayes_scenario(
+    m: int, rng: np.random.Generator, n: int, N: int, f0: float | None = None
+) -> pn.Scenario:
+    """``N`` alike targets and ``n`` pursuers in ``[-2, 2]^m``, each pursuer its own lambda
+    and f0 (f0 = 1 included; ``f0`` for all of them if given), and a random measurement
+    covariance."""
+    eye = np.eye(m).tolist()
+    L = rng.normal(size=(m, m)) * rng.uniform(0.02, 0.3)
+    R = L @ L.T + 1e-3 * np.eye(m)
+    pursuers = [
         {
-            "s0": [-1.5 + j, 0.0],
+            "s0": [-1.5 + j] + [0.0] * (m - 1),
             "sensing": {
                 "lambda": float(rng.choice([0.25, 1.0, 4.0])),
-                "f0": float(rng.choice([1.0, rng.uniform(0.3, 1.0)])),
+                "f0": f0 or float(rng.choice([1.0, rng.uniform(0.3, 1.0)])),
             },
         }
         for j in range(n)
     ]
-    sc = pn.load_scenario(d)
+    target = {"x0": [0.0] * m, "w_mean": [0.0] * m, "w_cov": eye}
+    return pn.load_scenario(
+        {
+            "region": {"lower": [-2.0] * m, "upper": [2.0] * m},
+            "steps": 2,
+            "grid": {"cells": [14, 12, 6][:m]},
+            "targets": {"dynamics": {"B": (0.1 * np.eye(m)).tolist()}, "list": [target] * N},
+            "pursuers": {
+                "dynamics": {"A": eye, "B": eye, "u_lower": [-1.0] * m, "u_upper": [1.0] * m},
+                "list": pursuers,
+            },
+            "tracking": {"measurement_cov": R.tolist()},
+        }
+    )
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_the_update_is_bayes_rule_for_any_detections_sensors_and_priors(seed: int) -> None:
+    """Random fleets (1-4 pursuers, each its own lambda and f0, f0 = 1 included) on 1 to 3
+    axes, a random measurement covariance, random priors with random outside bins, and
+    random detection patterns (nobody, some, everybody): every target's posterior is its
+    prior times prod_{j detects} f_j N(z_j; q, R) prod_{j misses} (1 - f_j), node by node
+    from scipy's log-densities, and its outside bin keeps likelihood 1 (not seen) or 0
+    (seen), all renormalised with a log-sum-exp."""
+    rng = np.random.default_rng(seed)
+    m, n, N = int(rng.integers(1, 4)), int(rng.integers(1, 5)), 3
+    sc = _bayes_scenario(m, rng, n, N)
+    R = sc.measurement_cov
     flt = BeliefFilter(sc)
     K = flt.quad.size
     raw = rng.random((N, K + 1)) ** 3
     raw[:, -1] *= rng.choice([0.0, 1.0, 50.0], N)  # no mass, some or most of it outside
     raw /= raw.sum(axis=1, keepdims=True)
     prior = Belief(raw[:, :K].copy(), raw[:, K].copy())
-    pos = rng.uniform(-2.5, 2.5, (n, 2))  # (anywhere, also outside Q)
+    pos = rng.uniform(-2.5, 2.5, (n, m))  # (anywhere, also outside Q)
     D = rng.random((N, n)) < rng.choice([0.0, 0.5, 1.0])
-    z = np.where(D[..., None], rng.uniform(-1.5, 1.5, (N, n, 2)), np.nan)
+    z = np.where(D[..., None], rng.uniform(-1.5, 1.5, (N, n, m)), np.nan)
     post = flt.update(prior, pos, Measurements(D, z))
     q = flt.quad.nodes
     logf = np.array(
@@ -248,6 +271,51 @@ def test_the_update_is_bayes_rule_for_any_detections_sensors_and_priors(seed: in
         expect = np.exp(logl - logsumexp(logl))
         np.testing.assert_allclose(post.masses[i], expect[:K], rtol=1e-8, atol=1e-250)
         assert post.outside[i] == pytest.approx(expect[K], rel=1e-9, abs=1e-250)
+
+
+def test_a_miss_that_the_prior_cannot_explain_leaves_the_belief_as_it_was() -> None:
+    """All the prior's mass on one node, none outside, and two sensors with f0 = 1 exactly
+    on that node that both missed: an observation of probability 0 under the prior, which
+    Bayes' rule cannot update; the belief is kept as it was (a distribution, not a row of
+    zeros), and a second target the sensors can miss is updated as usual."""
+    rng = np.random.default_rng(0)
+    sc = _bayes_scenario(2, rng, 2, 2, f0=1.0)
+    flt = BeliefFilter(sc)
+    q, K = flt.quad.nodes, flt.quad.size
+    k = K // 2 + 3
+    masses = np.zeros((2, K))
+    masses[0, k] = 1.0
+    masses[1] = rng.random(K)
+    masses[1] /= masses[1].sum()
+    prior = Belief(masses, np.zeros(2))
+    missed = Measurements(np.zeros((2, 2), dtype=bool), np.full((2, 2, 2), np.nan))
+    post = flt.update(prior, np.array([q[k], q[k]]), missed)
+    np.testing.assert_array_equal(post.masses[0], prior.masses[0])
+    assert post.outside[0] == 0.0
+    assert post.masses[1, k] == 0.0 and post.masses[1].sum() == pytest.approx(1.0, abs=1e-12)
+    flt.check(post, flt.means(post))
+
+
+def test_a_belief_with_a_nan_mass_is_not_a_distribution(small: pn.Scenario) -> None:
+    """NaN is neither negative nor off by more than the tolerance in a comparison: the
+    check must still refuse it."""
+    flt = BeliefFilter(small)
+    belief = flt.initial()
+    belief.masses[1, 5] = np.nan
+    with pytest.raises(InvariantError, match=r"target 1: the belief sums to .*nan"):
+        flt.check(belief, flt.means(belief))
+
+
+def test_an_update_of_no_targets_is_empty(small: pn.Scenario) -> None:
+    flt = BeliefFilter(small)
+    K, n = flt.quad.size, small.n_pursuers
+    none = Belief(np.zeros((0, K)), np.zeros(0))
+    post = flt.update(
+        none,
+        small.initial_positions,
+        Measurements(np.zeros((0, n), dtype=bool), np.zeros((0, n, 2))),
+    )
+    assert post.masses.shape == (0, K) and post.outside.shape == (0,)
 
 
 def test_prediction_by_convolution_equals_the_transition_matrix() -> None:
