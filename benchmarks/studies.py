@@ -903,6 +903,8 @@ def _where(sc: Scenario, strategy: str, solver: str, cache: dict[str, Any]) -> d
     from pursuit_nlp.nlp import WindowProblem
     from pursuit_nlp.objective import CoverageObjective
     from pursuit_nlp.planner import window_problem
+    from pursuit_nlp.planner_options import options_of
+    from pursuit_nlp.values import thaw
 
     res_run = run_solve(sc, strategy, None, solver)
     out: dict[str, Any] = {
@@ -923,7 +925,8 @@ def _where(sc: Scenario, strategy: str, solver: str, cache: dict[str, Any]) -> d
     T = sc.steps
     if solver == "auto":  # its windows are its first solver's (a backup solves only failures)
         first = window_problem(scp, scp.planner, objective, 1 if strategy == "greedy" else T)
-        scp = with_planner(sc, strategy=strategy, solver=first.solver_name)
+        options = options_of(first.solver_name, thaw(scp.planner.options))
+        scp = with_planner(sc, strategy=strategy, solver=first.solver_name, options=options)
     if strategy == "greedy":
         problem = WindowProblem(scp, scp.planner, objective, 1)
         calls = []

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from benchmarks import harness, report, studies
+from pursuit_nlp.loading import with_planner
 
 
 @pytest.fixture(scope="module")
@@ -152,8 +153,10 @@ def test_the_profile_of_auto_is_that_of_its_first_solver(
     the profile re-solves them with that solver: the same solves and iterations as the
     sqpmethod row (auto once failed here: a WindowProblem takes no ``auto``)."""
     monkeypatch.setenv("PURSUIT_NLP_COMPILE", "0")
-    sc = studies.table1(2, 3, cells=6, steps=3)
+    # (options of both solvers: auto's windows keep sqpmethod's only)
+    base = studies.table1(2, 3, cells=6, steps=3)
+    sc = with_planner(base, options={"ipopt.tol": 1e-8, "tol_pr": 1e-8})
     auto = studies._where(sc, strategy, "auto", {})
-    sqp = studies._where(sc, strategy, "sqpmethod", {})
+    sqp = studies._where(with_planner(base, options={"tol_pr": 1e-8}), strategy, "sqpmethod", {})
     assert auto["solves"] == sqp["solves"] == (3 if strategy == "greedy" else 1)
     assert auto["iterations"] == sqp["iterations"] > 0
