@@ -13,7 +13,8 @@ with the largest relative difference of the values from the first set's:
 
 Then the same for CasADi's generated C of fig4's objective (value, gradient, Hessian: what
 is compiled where the kernel is not, :data:`~pursuit_nlp.compiled.FLAGS`): each flag set's
-compile time (median of three) and evaluation time (median of ``--repeats``, alternating).
+compile time (median of three), the time of its value, gradient and Hessian (median of
+``--repeats``, alternating) and how far their outputs are from the first set's.
 """
 
 from __future__ import annotations
@@ -151,7 +152,8 @@ def time_generated(repeats: int) -> list[dict[str, Any]]:
     sc = pn.load_scenario(SCENARIOS / "paper_fig4.yaml")
     obj = CoverageObjective(sc)
     funcs = coverage_derivatives(obj.quad.axes, sc.n_pursuers)
-    args = [sc.initial_positions.T, obj.weights()[1], sc.lambdas, sc.f0s]
+    # (as CasADi matrices: converting the 1600 weights would cost more than a call)
+    args = [ca.DM(a) for a in (sc.initial_positions.T, obj.weights()[1], sc.lambdas, sc.f0s)]
     built, rows = {}, []
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator("coverage.c", {"with_header": False})
@@ -170,15 +172,19 @@ def time_generated(repeats: int) -> list[dict[str, Any]]:
             fs = [ca.external(f.name(), str(lib)) for f in funcs]
             built[" ".join(flags)] = (fs, float(np.median(spent)))
         times: dict[str, list[float]] = {name: [] for name in built}
+        outputs: dict[str, np.ndarray] = {}
         for _ in range(repeats):
             for name, (fs, _) in built.items():
                 t0 = time.perf_counter()
-                for f in fs:
-                    f(*args)
+                out = [f(*args) for f in fs]
                 times[name].append(time.perf_counter() - t0)
+                parts = [x for o in out for x in (o if isinstance(o, (list, tuple)) else [o])]
+                outputs[name] = np.concatenate([np.asarray(x.full()).ravel() for x in parts])
+        base = outputs[" ".join(GENERATED_FLAG_SETS[0])]
         for name, (_, compile_s) in built.items():
             ms = 1e3 * float(np.median(times[name]))
-            rows.append({"flags": name, "compile_s": compile_s, "ms": ms})
+            rel = float(np.max(np.abs(outputs[name] - base)) / np.max(np.abs(base)))
+            rows.append({"flags": name, "compile_s": compile_s, "ms": ms, "rel": rel})
     return rows
 
 
@@ -192,9 +198,12 @@ def main() -> None:
     for r in time_flags(args.repeats):
         note = "refused by the compiler" if np.isnan(r["ms"]) else f"values within {r['rel']:.1e}"
         print(f"{r['fleet']:26s} {r['flags']:18s} {r['ms']:8.2f} ms  ({note})")
-    print("generated code of fig4's objective (value, gradient, Hessian):")
+    print("CasADi's generated code of fig4's objective:")
     for r in time_generated(args.repeats):
-        print(f"  {r['flags']:22s} compiled in {r['compile_s']:5.2f} s, {r['ms']:6.3f} ms a call")
+        print(
+            f"  {r['flags']:22s} compiled in {r['compile_s']:5.2f} s; value, gradient and "
+            f"Hessian in {r['ms']:6.3f} ms (values within {r['rel']:.1e})"
+        )
 
 
 if __name__ == "__main__":

@@ -33,8 +33,8 @@ __all__ = [
     "native_target",
 ]
 
-#: Compiler flags of the generated code: the vectoriser gives the speed of -O3 at close to
-#: the compile time of -O1 (``python -m benchmarks.kernel_flags`` times both on fig4's objective).
+#: Compiler flags of the generated code: calls about as fast as -O3's at -O1's compile time, on
+#: fig4's objective (``python -m benchmarks.kernel_flags``; there the vectoriser adds little).
 FLAGS = ("-O1", "-ftree-vectorize")
 
 
