@@ -176,10 +176,9 @@ def time_generated(repeats: int) -> list[dict[str, Any]]:
         for _ in range(repeats):
             for name, (fs, _) in built.items():
                 t0 = time.perf_counter()
-                out = [f(*args) for f in fs]
+                out = [x for f in fs for x in f.call(args)]  # (call: always a list)
                 times[name].append(time.perf_counter() - t0)
-                parts = [x for o in out for x in (o if isinstance(o, (list, tuple)) else [o])]
-                outputs[name] = np.concatenate([np.asarray(x.full()).ravel() for x in parts])
+                outputs[name] = np.concatenate([x.full().ravel() for x in out])
         base = outputs[" ".join(GENERATED_FLAG_SETS[0])]
         for name, (_, compile_s) in built.items():
             ms = 1e3 * float(np.median(times[name]))
