@@ -139,6 +139,9 @@ class BeliefFilter:
         self.R = scenario.measurement_cov
         self.R_inv = np.linalg.pinv(self.R)
         self._hidden = blind_nodes(scenario.region, self.quad.nodes)
+        nodes = self.quad.nodes  # their (q q^T, q), the detections' quadratics' features
+        squares = np.einsum("ka,kb->kab", nodes, nodes).reshape(nodes.shape[0], -1)
+        self._features = np.concatenate([squares, nodes], axis=1).T
         self._initial: Belief | None = None
         cache: dict[str, TransitionKernel] = {}
         self.kernels: list[TransitionKernel] = []
@@ -219,29 +222,21 @@ class BeliefFilter:
         ``log f0_j - lambda_j |q - p_j|^2`` and its measurement's Gaussian: the detections
         of a target sum to one quadratic ``-(q^T M q - 2 q^T v)`` (the constants drop in
         the normalisation, as its outside bin has likelihood 0), so the log-likelihoods of
-        all targets are one matrix product, of their coefficients with the nodes'
-        ``(log(1 - f_j), q q^T, q)``.
+        all targets are two matrix products: of their misses with the nodes'
+        ``log(1 - f_j)``, and of their quadratics with the nodes' ``(q q^T, q)``.
         """
         sc = self.scenario
         pos = np.asarray(positions, dtype=float)
         D = np.asarray(meas.detected, dtype=bool)  # (N, n)
         seen = D.any(axis=1)
         f = sensing_on_grid(self.quad.axes, pos[None], sc.lambdas, sc.f0s)[0]  # (n, K)
-        if not hasattr(self, "_features"):
-            nodes = self.quad.nodes
-            squares = np.einsum("ka,kb->kab", nodes, nodes).reshape(nodes.shape[0], -1)
-            self._features = np.concatenate([squares, nodes], axis=1).T
-        n = f.shape[0]
-        basis = np.empty((n + self._features.shape[0], f.shape[1]))
-        np.log(np.maximum(1.0 - f, 1e-300), out=basis[:n])
-        basis[n:] = self._features
         k, lams = D.sum(axis=1), D @ sc.lambdas
         M = 0.5 * k[:, None, None] * self.R_inv + lams[:, None, None] * np.eye(sc.dim)
         v = 0.5 * np.where(D[..., None], meas.z, 0.0).sum(axis=1) @ self.R_inv + D @ (
             sc.lambdas[:, None] * pos
         )
-        coef = np.concatenate([~D, -M.reshape(M.shape[0], sc.dim**2), 2.0 * v], axis=1)
-        logl = coef @ basis  # (N, K)
+        quadratic = np.concatenate([-M.reshape(M.shape[0], sc.dim**2), 2.0 * v], axis=1)
+        logl = (~D) @ np.log(np.maximum(1.0 - f, 1e-300)) + quadratic @ self._features
         # relative to the largest likelihood: a node's, or the outside bin's for a target
         # nobody saw that has mass there (1: log 0, no node's is larger)
         top = logl.max(axis=1)
