@@ -32,6 +32,8 @@ SOLVE = [
     "full",
     "-q",
 ]
+#: A campaign that runs for several seconds on 2 workers (40 episodes were over within 2 s,
+#: a few tenths after the workers test's signal: the run could finish before it).
 SIMULATE = [
     sys.executable,
     "-m",
@@ -39,7 +41,7 @@ SIMULATE = [
     "simulate",
     str(SCENARIOS / "paper_fig4_tracking.yaml"),
     "--runs",
-    "40",
+    "400",
     "--workers",
     str(min(2, os.cpu_count() or 1)),
     "-q",
