@@ -5,7 +5,9 @@
 and prints the medians per episode of its parts: the belief filter's prediction and Bayes
 update, the solver calls (and the iterations they took), the stepper around them, the
 measurements, the beliefs' check and means, and the rest; then the median episode, the
-median ``solve()`` and their ratio (the ``campaign`` study's target is 1.2).  Another
+median ``solve()`` and their ratio (the ``campaign`` study's target is 1.2); last, what that
+target leaves for the filter beside the episode's solves, against the prediction's FFTs
+timed alone (their floor: four transforms of every belief per step).  Another
 checkout is timed by running the file with it first on the path, from outside it:
 ``cd /tmp && PYTHONPATH=<checkout> python <this repository>/benchmarks/episode_parts.py``.
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import collections
 import time
+import timeit
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -24,7 +27,9 @@ import numpy as np
 
 import pursuit_nlp as pn
 from pursuit_nlp import buffered, episodes
+from pursuit_nlp.beliefs import BeliefFilter
 from pursuit_nlp.episodes import EpisodeRunner
+from pursuit_nlp.transition import convolve_stencils
 
 __all__ = ["episode_parts"]
 
@@ -100,7 +105,23 @@ def episode_parts(n_episodes: int) -> dict[str, Any]:
     )
     rows["rest"] = list(np.subtract(rows["episode"], np.sum([rows[p] for p in parts], axis=0)))
     rows["ratio"] = list(np.divide(rows["episode"], rows["open solve"]))
-    return {k: float(np.median(v)) for k, v in rows.items()}
+    med = {k: float(np.median(v)) for k, v in rows.items()}
+    med["transforms"] = sc.steps * _transforms_s(flt)
+    # what the 1.2 target leaves for the filter and the rest: the solver calls and the
+    # stepper around them are the episode's solves, which the open solve has too
+    med["budget"] = 1.2 * med["open solve"] - med["solver calls"] - med["stepper"]
+    return med
+
+
+def _transforms_s(flt: BeliefFilter, calls: int = 500, rounds: int = 7) -> float:
+    """Median seconds of one step's FFT convolution of every belief, alone: the prediction's
+    four batched transforms (and the product of spectra between them), what no change
+    around them can remove."""
+    belief = flt.predict(flt.initial())  # (the filter's batch of spectra made on first use)
+    shape = flt.quad.shape
+    args = (belief.masses, shape, flt._spectra, flt._fshape, flt._R)
+    times = [timeit.timeit(lambda: convolve_stencils(*args), number=calls) for _ in range(rounds)]
+    return float(np.median(times)) / calls
 
 
 def main() -> None:
@@ -116,6 +137,11 @@ def main() -> None:
         extra = f"  ({med['iterations']:.0f} iterations)" if label == "solver calls" else ""
         print(f"{label:16s} {1e3 * med[label]:7.2f} ms{extra}")
     print(f"{'episode / solve':16s} {med['ratio']:7.2f}  (medians of per-pair ratios)")
+    print(
+        f"at 1.2, {1e3 * med['budget']:.2f} ms are left for the filter, the measurements and"
+        f" the rest (1.2 x open solve - solver calls - stepper); the prediction's FFTs alone"
+        f" take {1e3 * med['transforms']:.2f} ms of an episode"
+    )
 
 
 if __name__ == "__main__":
