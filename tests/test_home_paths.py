@@ -143,25 +143,49 @@ def _check_plan(sc: pn.Scenario, plan: np.ndarray, step: int) -> None:
                 assert np.all(np.abs(plan[t, i] - H.home[k]) <= H.tolerance[k] + 1e-9)
 
 
+#: Candidate starts and homes: a lattice over Q, 0.35 apart (jittered by at most 0.05 per
+#: axis, two stay more than collision_radius apart).
+_LATTICE = np.arange(-1.75, 1.76, 0.35)
+
+
+@hs.composite
+def _homed_fleet(draw: Any) -> tuple[float, list, list]:
+    """A wall, and three starts and homes at distinct lattice points at least 0.4 from it:
+    positions the reader accepts (drawn floats near 0 fell in the wall, most of the time),
+    so the test reaches the joint plan."""
+    wall = draw(hs.floats(-0.5, 0.5))
+    outside = [
+        (x, y)
+        for x in _LATTICE
+        for y in _LATTICE
+        if np.hypot(max(abs(x - wall) - 0.2, 0.0), max(abs(y) - 1.2, 0.0)) >= 0.4
+    ]
+    picks = draw(
+        hs.lists(hs.sampled_from(range(len(outside))), min_size=6, max_size=6, unique=True)
+    )
+    shift = hs.floats(-0.05, 0.05)
+    points = [[outside[i][0] + draw(shift), outside[i][1] + draw(shift)] for i in picks]
+    return wall, points[:3], points[3:]
+
+
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    starts=hs.lists(hs.tuples(hs.floats(-1.9, 1.9), hs.floats(-1.9, 1.9)), min_size=3, max_size=3),
-    homes=hs.lists(hs.tuples(hs.floats(-1.9, 1.9), hs.floats(-1.9, 1.9)), min_size=3, max_size=3),
-    wall=hs.floats(-0.5, 0.5),
-)
-def test_joint_plans_keep_every_constraint(starts, homes, wall):
-    """Three homed pursuers around a wall: a joint plan, when found, keeps the pursuers
-    apart, out of the zone, in Q, within their step boxes, and home by their steps."""
+@given(fleet=_homed_fleet())
+def test_joint_plans_keep_every_constraint(fleet):
+    """Three homed pursuers around a wall: a joint plan keeps the pursuers apart, out of the
+    zone, in Q, within their step boxes, and home by their steps."""
+    wall, starts, homes = fleet
     d = small_dict(steps=40, grid={"cells": [8, 8]})
     d["region"]["keep_out"] = [{"box": {"lower": [wall - 0.2, -1.2], "upper": [wall + 0.2, 1.2]}}]
     d["pursuers"]["list"] = [
-        {"s0": list(s), "home": list(h), "home_tolerance": 0.02}
-        for s, h in zip(starts, homes, strict=True)
+        {"s0": s, "home": h, "home_tolerance": 0.02} for s, h in zip(starts, homes, strict=True)
     ]
     try:
         sc = pn.load_scenario(d)
-    except pn.ScenarioError:
-        return  # too close, in the wall, home too far: refused when read (tested elsewhere)
+    except pn.ScenarioError as e:
+        # the one refusal left: a way home around the wall longer than the run (tested
+        # elsewhere); any other would be the reader refusing a valid fleet
+        assert "the way home needs" in str(e), e
+        return
     plan = homes_of(sc).joint_plan(0, sc.initial_positions, sc.collision_radius)
     assert plan is not None  # a start the reader accepted has one
     _check_plan(sc, plan, 0)

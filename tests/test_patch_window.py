@@ -38,7 +38,9 @@ def test_patches_plan_as_the_dense_objective_does(solver):
     base = pn.load_scenario(swarm(n=6, cells=100, steps=4, solver=solver))
     dense, H_dense = _plan(with_planner(base, coverage="dense"))
     patches, H_patch = _plan(with_planner(base, coverage="patches"))
-    assert not patches.failed_steps and len(patches.failed_steps) <= len(dense.failed_steps)
+    # both converge at every step (the warnings are silenced, so say it here): the plans
+    # compared below are both solvers' answers, not a fallback's
+    assert not dense.failed_steps and not patches.failed_steps
     np.testing.assert_allclose(H_patch, H_dense, rtol=1e-6)
     np.testing.assert_allclose(patches.states, dense.states, atol=1e-4)
 

@@ -94,29 +94,37 @@ def _nan_state(r: pn.RunResult) -> None:
     r.states[0, 1, 1] = np.nan
 
 
+def _beyond_region(sc: pn.Scenario, r: pn.RunResult) -> float:
+    """How far pursuer 0's worst moved position is above Q (what ``_outside_region`` did)."""
+    return float(np.max(r.positions[1:, 0, 1]) + 5.0 - sc.region.upper[1])
+
+
+# each tamper, the check that must flag it, and by how much: what the tamper did, read off
+# the scenario (the dynamics' A is I, so a moved state spoils its own step and the next by
+# the same 0.01; a collision is the whole collision radius, as the two share a position)
 @pytest.mark.parametrize(
-    "tamper, flagged",
+    "tamper, flagged, size",
     [
-        (_move_position, "positions"),
-        (_move_state, "dynamics"),
-        (_plan_control_beyond_bound, "input"),
-        (_control_beyond_bound, "control_input"),
-        (_outside_region, "region"),
-        (_collide, "collision"),
-        (_other_start, "initial"),
-        (_nan_position, "positions"),
-        (_nan_state, "initial"),
+        (_move_position, "positions", lambda sc, r: 0.01),
+        (_move_state, "dynamics", lambda sc, r: 0.01),
+        (_plan_control_beyond_bound, "input", lambda sc, r: 1.5 - sc.dynamics.u_upper[0]),
+        (_control_beyond_bound, "control_input", lambda sc, r: sc.dynamics.u_lower[1] + 1.5),
+        (_outside_region, "region", _beyond_region),
+        (_collide, "collision", lambda sc, r: sc.collision_radius),
+        (_other_start, "initial", lambda sc, r: 0.01),
+        (_nan_position, "positions", lambda sc, r: math.inf),
+        (_nan_state, "initial", lambda sc, r: math.inf),
     ],
 )
 def test_verify_detects_a_tampered_result(
-    small_solved: tuple[pn.Scenario, pn.RunResult], tamper: Any, flagged: str
+    small_solved: tuple[pn.Scenario, pn.RunResult], tamper: Any, flagged: str, size: Any
 ) -> None:
     sc, res = small_solved
     assert max(pn.verify(sc, res).values()) <= TOL
     bad = _tampered(res)
     tamper(bad)
     v = pn.verify(sc, bad)
-    assert v[flagged] > TOL, v
+    assert v[flagged] == pytest.approx(size(sc, res), rel=1e-9), v
     assert max(v.values()) > TOL  # also when the violation is a NaN
     assert max(pn.verify(sc, res).values()) <= TOL  # the original is untouched
 
@@ -279,7 +287,10 @@ def test_the_objective_is_recomputed_node_by_node(
     sc, res = small_solved
     assert objective_error(sc, res) <= 1e-12
     off = dataclasses.replace(res, objective=res.objective + 0.01)
-    assert objective_error(sc, off) == pytest.approx(0.01 / max(1.0, res.objective.max()), rel=0.5)
+    # each step's error relative to its own value (at least 1): the largest is the smallest
+    # step's
+    smallest = max(1.0, float(np.abs(res.objective).min()))
+    assert objective_error(sc, off) == pytest.approx(0.01 / smallest, rel=1e-8)
     nan = dataclasses.replace(res, objective=np.full_like(res.objective, np.nan))
     assert objective_error(sc, nan) == math.inf
 

@@ -77,13 +77,13 @@ def test_braking_horizon_is_the_stopping_time_of_the_fastest_state_that_can_stop
     dt: float, a: float, width: float
 ) -> None:
     """The fastest state that can stop inside [0, w] starts at one wall heading for the
-    other; N_b is the steps full braking takes it to stop, within one (bisection on the
-    closed form of :func:`braking_reach`)."""
+    other; N_b is the steps full braking takes it to stop (bisection on the closed form of
+    :func:`braking_reach`; no case is near a step's boundary, so they agree exactly)."""
     lo, hi = 0.0, 10.0
     for _ in range(60):
         v = (lo + hi) / 2
         lo, hi = (v, hi) if braking_reach(0.0, v, a, dt) <= width else (lo, v)
-    assert abs(braking_steps(_axis(dt, a, 0.0, width)) - _stopping_steps(lo, a, dt)) <= 1
+    assert braking_steps(_axis(dt, a, 0.0, width)) == _stopping_steps(lo, a, dt)
 
 
 def test_drag_shortens_the_braking_horizon() -> None:
