@@ -73,12 +73,16 @@ def _assert_stopped_cleanly(done: subprocess.CompletedProcess[str], sig: int, fo
 
 def _chaos(cmd: list[str], tmp_path: Path, cases: int, seed: int, span: float) -> None:
     rng = random.Random(seed)
+    stopped = 0
     for k in range(cases):
         sig = rng.choice(SIGNALS)
         folder = tmp_path / f"case{k}"
         folder.mkdir()
         done = _stop(cmd, folder / "out", sig, rng.uniform(0.0, span))
         _assert_stopped_cleanly(done, sig, folder)
+        stopped += done.returncode != 0
+    # (a run over before its signal passes its case: some must have been stopped)
+    assert stopped >= cases // 2, f"only {stopped} of {cases} runs were stopped"
 
 
 def test_signals_at_random_moments_of_solve_leave_nothing(tmp_path: Path) -> None:
@@ -97,8 +101,23 @@ def test_many_signals_at_random_moments_of_solve_and_simulate(tmp_path: Path) ->
 
 @pytest.mark.parametrize("sig", SIGNALS, ids=lambda s: signal.Signals(s).name)
 def test_each_signal_during_the_solves(tmp_path: Path, sig: int) -> None:
-    """Stopped well inside the NLP solves (CasADi checks for signals there itself)."""
-    done = _stop(SOLVE, tmp_path / "out", sig, 1.2)
+    """Stopped inside an NLP solve (CasADi checks for signals there itself): the signal is
+    sent when the solver's log shows its iterations' header, and the run must stop."""
+    cmd = [*SOLVE[:-1], "--verbose", "-o", str(tmp_path / "out")]  # (the log, not -q)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # each log line as it is printed
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    assert proc.stdout is not None
+    log = []
+    for line in proc.stdout:
+        log.append(line)
+        if line.startswith("iter"):
+            break
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=120)
+    done = subprocess.CompletedProcess(proc.args, proc.returncode, "".join(log) + stdout, stderr)
+    assert done.returncode == 128 + sig, (done.returncode, done.stdout[-500:])
+    # the solve itself was stopped: it printed no outcome (sqpmethod's or IPOPT's)
+    assert "MESSAGE(sqpmethod)" not in stdout and "EXIT:" not in stdout, stdout[-500:]
     _assert_stopped_cleanly(done, sig, tmp_path)
 
 
