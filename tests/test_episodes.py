@@ -46,6 +46,43 @@ def test_closed_loop_episode_is_feasible_and_reproducible(small_runner: EpisodeR
     assert np.all(np.isfinite(a.tracking_error))
 
 
+@pytest.mark.parametrize("mode", ["open", "closed"])
+def test_episode_detections_match_the_sensors_and_its_errors_its_beliefs(mode: str) -> None:
+    """Every episode's outputs recomputed from its own truth and positions: the tracking
+    error from the belief means, ``detected`` from the counts; and over 150 episodes the
+    detections agree with eq. 6 (``f0 exp(-lambda d^2)`` of pursuer and target at the same
+    step ``t``, written out here): the counts against their mean ``sum_j f_j``, and the
+    detections against ``1 - prod_j (1 - f_j)`` in five bins of that probability, each
+    within 4 standard errors.  The bins catch what a total lets cancel: the truth of the
+    step before (z of +16 and -10 in the outer bins), the positions of the step before
+    (up to +6), ``f0`` left out (-7), ``d`` for ``d^2`` (+8); the right formula stays
+    within 2."""
+    d = small_dict(steps=6, grid={"cells": [12, 12]})
+    d["pursuers"]["sensing"] = {"lambda": 2.0, "f0": 0.8}
+    # two targets crossing Q at 0.5 a step, past the pursuers: the probabilities vary
+    d["targets"]["list"][0].update(x0=[-1.5, -1.2], w_mean=[5.0, 4.0])
+    d["targets"]["list"][1].update(x0=[1.5, 1.2], w_mean=[-5.0, -4.0])
+    runner = EpisodeRunner(pn.load_scenario(d))
+    eps = [runner.run(e, mode) for e in range(150)]
+    for ep in eps:
+        error = np.linalg.norm(ep.belief_mean - ep.truth[1:], axis=-1)  # NaN with the mean
+        np.testing.assert_array_equal(ep.tracking_error, error)
+        np.testing.assert_array_equal(ep.detected, ep.detections > 0)
+    # (episodes, T, N, n): each pursuer's detection probability at each step
+    d2 = np.array(
+        [np.sum((ep.truth[1:, :, None] - ep.positions[1:, None]) ** 2, axis=-1) for ep in eps]
+    )
+    f = 0.8 * np.exp(-2.0 * d2)
+    counts = np.array([ep.detections for ep in eps])
+    z = [(counts - f.sum(axis=-1)).sum() / np.sqrt((f * (1 - f)).sum())]
+    seen = np.array([ep.detected for ep in eps]).ravel()
+    p = (1.0 - np.prod(1.0 - f, axis=-1)).ravel()
+    for b in np.array_split(np.argsort(p), 5):
+        z.append((seen[b] - p[b]).sum() / np.sqrt((p[b] * (1 - p[b])).sum()))
+    assert np.all(np.abs(z) < 4.0), z
+    assert 0.2 < seen.mean() < 0.8  # (informative: neither always nor never seen)
+
+
 def test_closed_loop_detects_more_than_open_loop_fast(fig4: pn.Scenario) -> None:
     """A small variant of the slow test: 6 paired episodes of Fig. 4 (all 30 steps: the
     closed loop's gain comes after its first detections, in the second half)."""
