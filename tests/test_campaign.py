@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -173,6 +174,49 @@ def test_metrics_of_a_campaign(scenario: pn.Scenario) -> None:
     assert 0.0 <= m["never_detected_share"] <= 1.0
     with pytest.raises(ValueError, match="workers: must be a positive integer"):
         run_campaign(scenario, 1, workers=0)
+
+
+def test_metrics_are_those_of_the_episodes(scenario: pn.Scenario) -> None:
+    """Every figure of ``metrics.json`` recomputed from the episodes here: the means with
+    NumPy; the paired difference's interval as the normal one (mean +- 1.96 sd / sqrt(n));
+    the bootstrap bands against scipy's percentile bootstrap, within a fifth of a standard
+    error of the mean (here they agree exactly; a 90 % band is a quarter off)."""
+    closed = run_campaign(scenario, 30, "closed", seed=5)
+    open_ = run_campaign(scenario, 30, "open", seed=5)
+    for c in (closed, open_):
+        m = campaign_metrics(c)
+        frac = np.array([e.detected.mean() for e in c.episodes])
+        assert m["detected_fraction_mean"] == pytest.approx(frac.mean(), rel=1e-12)
+        se = frac.std(ddof=1) / math.sqrt(frac.size)
+        ref = bootstrap((frac,), np.mean, method="percentile", n_resamples=20000, rng=1)
+        interval = ref.confidence_interval
+        np.testing.assert_allclose(m["detected_fraction_ci95"], interval, atol=0.2 * se)
+        # first detections: the 1-based step of each target's first detection, if any
+        firsts = [
+            np.flatnonzero(e.detected[:, i])[0] + 1.0
+            for e in c.episodes
+            for i in range(e.detected.shape[1])
+            if e.detected[:, i].any()
+        ]
+        pairs = sum(e.detected.shape[1] for e in c.episodes)
+        assert m["first_detection_mean"] == pytest.approx(np.mean(firsts), rel=1e-12)
+        assert m["never_detected_share"] == pytest.approx(1.0 - len(firsts) / pairs, rel=1e-12)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # (steps with no belief in Q)
+            per_step = np.nanmean(np.stack([e.tracking_error for e in c.episodes]), axis=2)
+            per_run = np.nanmean(per_step, axis=1)
+        assert m["tracking_error_mean"] == pytest.approx(np.nanmean(per_run), rel=1e-12)
+        band = m["detected_fraction_per_step"]
+        steps = np.stack([e.detected.mean(axis=1) for e in c.episodes])
+        np.testing.assert_allclose(band["mean"], steps.mean(axis=0), rtol=1e-12)
+    diff = closed.detected_fractions - open_.detected_fractions
+    half = 1.959963984540054 * diff.std(ddof=1) / math.sqrt(diff.size)
+    paired = paired_difference(closed, open_)
+    assert paired["detected_fraction_difference_mean"] == pytest.approx(diff.mean(), abs=1e-15)
+    np.testing.assert_allclose(
+        paired["detected_fraction_difference_ci95"], [diff.mean() - half, diff.mean() + half]
+    )
+    assert paired["closed_better_share"] == pytest.approx(np.mean(diff > 0), rel=1e-12)
 
 
 def test_a_campaign_is_written_whole(scenario: pn.Scenario, tmp_path: Path) -> None:
