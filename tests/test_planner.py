@@ -38,6 +38,7 @@ from references import (
     solve_strict,
     standing_still,
 )
+from scipy.optimize import minimize
 
 import pursuit_nlp as pn
 from benchmarks.baseline import slsqp_step
@@ -84,6 +85,72 @@ def test_strategies_are_ordered_and_solvers_agree(fig4_runs: dict) -> None:
         a = fig4_runs[strategy, "ipopt"].objective_total
         b = fig4_runs[strategy, "sqpmethod"].objective_total
         assert b == pytest.approx(a, rel=1e-4), strategy
+
+
+def _whole_run_slsqp(sc: pn.Scenario, W: np.ndarray, nodes: np.ndarray, start: np.ndarray):
+    """P1 over every step at once with scipy's SLSQP, written out here: positions ``(T, n, m)``
+    of single integrators (each step within ``B [u_lower, u_upper]`` of the one before, from
+    the start), inside Q and ``collision_radius`` apart, maximising eq. 13's sum of
+    ``W_t . (1 - prod_j (1 - f0 exp(-lambda |q - p_t^j|^2)))``; returns (positions, value)."""
+    T, (n, m) = sc.steps, sc.initial_positions.shape
+    p0 = sc.initial_positions
+    lam, f0 = sc.lambdas[None, None, :], sc.f0s[None, None, :]
+    lo, hi = sc.dynamics.B @ sc.dynamics.u_lower, sc.dynamics.B @ sc.dynamics.u_upper
+
+    def value(x: np.ndarray) -> float:
+        P = x.reshape(T, n, m)
+        d2 = np.sum((nodes[None, :, None, :] - P[:, None, :, :]) ** 2, axis=-1)  # (T, K, n)
+        miss = np.prod(1.0 - f0 * np.exp(-lam * d2), axis=-1)
+        return float(np.sum(W[1:] * (1.0 - miss)))
+
+    def moves(x: np.ndarray) -> np.ndarray:
+        P = np.concatenate([p0[None], x.reshape(T, n, m)])
+        step = np.diff(P, axis=0)
+        return np.concatenate([(step - lo).ravel(), (hi - step).ravel()])
+
+    def apart(x: np.ndarray) -> np.ndarray:
+        P = x.reshape(T, n, m)
+        i, j = np.triu_indices(n, 1)
+        return (np.sum((P[:, i] - P[:, j]) ** 2, axis=-1) - sc.collision_radius**2).ravel()
+
+    bounds = [(a, b) for _ in range(T * n) for a, b in zip(sc.region.lower, sc.region.upper)]
+    found = minimize(
+        lambda x: -value(x),
+        start.ravel(),
+        method="SLSQP",
+        bounds=bounds,
+        constraints=[{"type": "ineq", "fun": moves}, {"type": "ineq", "fun": apart}],
+        options={"ftol": 1e-12, "maxiter": 500},
+    )
+    assert min(moves(found.x).min(), apart(found.x).min()) >= -1e-9, found.message
+    return found.x.reshape(T, n, m), value(found.x)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_full_is_a_whole_run_optimum_scipy_cannot_improve(solver: str) -> None:
+    """``full`` on a small run is checked against P1 written out with scipy (not the
+    package's NLP): from full's own plan SLSQP gains nothing (a window whose steps were
+    paired with the wrong weights, or whose constraints were off by a step, would not be
+    an optimum of this problem), and from coasting and from a random feasible start it
+    finds nothing better than full.  Sharp sensors (lambda 2) over six steps: a run where
+    planning the steps together beats greedy (by 1.5e-5 of the total)."""
+    d = small_dict(steps=6, grid={"cells": [10, 10]})
+    d["pursuers"]["sensing"]["lambda"] = 2.0
+    sc = pn.load_scenario(d)
+    obj = CoverageObjective(sc)
+    W, nodes = obj.weights(), obj.nodes
+    res = solve_strict(sc, "full", None, solver)
+    greedy = solve_strict(sc, "greedy", None, solver)
+    assert res.objective_total > greedy.objective_total * (1 + 1e-6)
+    mine = res.positions[1:]
+    _, again = _whole_run_slsqp(sc, W, nodes, mine)
+    assert again <= res.objective_total * (1 + 1e-7), (again, res.objective_total)
+    rng = np.random.default_rng(3)
+    walk = sc.initial_positions + np.cumsum(rng.uniform(-0.1, 0.1, (sc.steps, 2, 2)), axis=0)
+    coasting = np.broadcast_to(sc.initial_positions, mine.shape)
+    for start in (coasting, walk):
+        _, best = _whole_run_slsqp(sc, W, nodes, start)
+        assert res.objective_total >= best * (1 - 1e-6), (res.objective_total, best)
 
 
 def test_objective_reported_is_eq13_on_the_grid(fig4: pn.Scenario, fig4_runs: dict) -> None:
