@@ -4,18 +4,35 @@ a pursuer at rest somewhere in Q; every refusal names its field and says why."""
 
 from __future__ import annotations
 
+import itertools
 import re
 
 import numpy as np
 import pytest
 from factories import SQUARE, inertia_example, inertial, put, small_dict
-from references import braking_reach, fails
+from references import braking_reach, fails, resimulated
 
 import pursuit_nlp as pn
+from pursuit_nlp.constraints import TOL
 from pursuit_nlp.loading import with_pursuers
 from pursuit_nlp.plans import plan_violation
 from pursuit_nlp.scenario import Pursuer
 from pursuit_nlp.starts import initial_plan
+
+
+def _assert_flies_safely(sc: pn.Scenario, plan, held: int = 100) -> None:
+    """``plan`` flown from the starts, re-simulated here one row at a time with its held
+    input ``held`` steps more: its inputs in U, every position in Q, every two pursuers
+    ``collision_radius`` apart, and at rest at the end (not the package's ``plan_violation``)."""
+    controls = plan.padded(len(plan.inputs) + held)
+    dyn = sc.dynamics
+    assert np.all(controls >= dyn.u_lower - TOL) and np.all(controls <= dyn.u_upper + TOL)
+    S = resimulated(sc, controls)
+    P = S @ np.asarray(dyn.C).T
+    assert np.all(sc.region.lower - TOL <= P) and np.all(sc.region.upper + TOL >= P)
+    for i, j in itertools.combinations(range(sc.n_pursuers), 2):
+        assert np.linalg.norm(P[:, i] - P[:, j], axis=-1).min() >= sc.collision_radius - TOL
+    np.testing.assert_allclose(S[-1, :, sc.dim :], 0.0, atol=1e-9)  # (velocities: stopped)
 
 
 def test_a_start_too_fast_to_stop_is_refused_by_how_far_it_overshoots() -> None:
@@ -41,6 +58,7 @@ def test_a_start_heading_for_the_wall_that_can_still_stop_is_accepted() -> None:
     sc = pn.load_scenario(put(inertia_example(SQUARE), "pursuers.list[0].s0", [x, 2.0, v, 0.0]))
     plan = initial_plan(sc, sc.initial_states)
     assert plan_violation(sc, sc.initial_states, plan, 100) <= 1e-6
+    _assert_flies_safely(sc, plan)
 
 
 def _pair(gap: float, speed: float) -> dict:
@@ -67,6 +85,7 @@ def test_pursuers_that_can_swerve_apart_are_accepted_with_a_plan_that_shows_it()
     sc = pn.load_scenario(_pair(1.0, 1.0))
     plan = initial_plan(sc, sc.initial_states)
     assert plan_violation(sc, sc.initial_states, plan, 100) <= 1e-6
+    _assert_flies_safely(sc, plan)
 
 
 def test_changed_pursuers_are_checked_again() -> None:

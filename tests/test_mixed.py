@@ -17,15 +17,13 @@ import pytest
 from factories import inertial, small_dict, zoned
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as hs
-from references import fails
+from references import assert_every_state_can_stop, fails
 from scipy.optimize import minimize
 
 import pursuit_nlp as pn
-from pursuit_nlp.braking import LinearModel
 from pursuit_nlp.control import synthesize_controls
 from pursuit_nlp.episodes import EpisodeRunner
 from pursuit_nlp.mixed import MixedDynamics
-from pursuit_nlp.plans import braking_plan
 
 #: A model with a third state that the position does not see (an altitude, a battery).
 THREE_STATE = {
@@ -391,13 +389,6 @@ def test_the_padded_safe_window_plans_a_uniform_fleet_with_inertia_as_the_unifor
     assert a.feasible and b.feasible
 
 
-def _can_brake(sc: pn.Scenario, i: int, s: np.ndarray) -> bool:
-    """Whether pursuer ``i`` at state ``s`` can brake to rest inside Q (its own LP, here)."""
-    model = LinearModel.of(sc.dynamics.model(i), sc.region.lower, sc.region.upper)
-    plan = braking_plan(model, s[: model.d], 80)
-    return plan is not None and plan.overshoot <= 1e-9
-
-
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     v0=hs.tuples(hs.floats(-1.5, 1.5), hs.floats(-1.5, 1.5)),
@@ -407,8 +398,9 @@ def _can_brake(sc: pn.Scenario, i: int, s: np.ndarray) -> bool:
 )
 def test_mixed_fleets_with_inertia_stay_safe(v0, speed, pull, zone):
     """Random start velocities, point-mass speeds and target drifts (pulling the pursuers
-    against the walls), with or without a zone: every step feasible, and at the end every
-    double integrator can still brake to rest inside Q (checked by its own braking LP)."""
+    against the walls), with or without a zone: every step feasible, and at every state
+    each double integrator can still brake to rest inside Q (the closed form of full
+    braking, axis by axis: not the package's braking LPs)."""
     d = with_inertia(steps=10)
     d["pursuers"]["list"][0]["s0"] = [0.5, 1.0, *v0]
     d["pursuers"]["list"][2]["dynamics"]["B"] = (speed * np.eye(2)).tolist()
@@ -425,7 +417,7 @@ def test_mixed_fleets_with_inertia_stay_safe(v0, speed, pull, zone):
         warnings.simplefilter("ignore", pn.SolverWarning)
         res = pn.solve(sc)
     assert res.feasible, res.violations
-    assert all(_can_brake(sc, i, res.states[-1, i]) for i in (0, 1))
+    assert_every_state_can_stop(sc, res.states[:, :2], 0.2, 2.0)  # (dt and a of with_inertia)
     assert res.solved_by and set(res.solved_by) == {"ipopt"}  # with inertia, IPOPT alone
 
 
