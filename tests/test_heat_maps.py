@@ -38,32 +38,26 @@ def prior(values: np.ndarray, lower: Any, upper: Any, D: Any = None) -> PriorMap
 
 
 def brute_force_masses(p: PriorMap, region: Region, grid: Grid) -> np.ndarray:
-    """Each element's mass by looping over pixels and elements (2-D): the overlap area of
-    the two rectangles over the pixel's area, times the pixel's mass."""
+    """Each node's mass by looping over pixels and the nodes' elements, axis by axis: the
+    overlap of the two boxes over the pixel's volume (products of the axes' lengths), times
+    the pixel's mass; in any dimension."""
     _, w = np.polynomial.legendre.leggauss(2)
     share = [1.0] if grid.rule == "midpoint" else list(0.5 * w)
-    edges = []
-    for a in range(2):
+    out = p.masses
+    for a in range(p.masses.ndim):
         h = (region.upper[a] - region.lower[a]) / grid.cells[a]
-        e = [
+        edges = [
             region.lower[a] + (c + sum(share[:k])) * h
             for c in range(grid.cells[a])
             for k in range(len(share))
-        ]
-        edges.append([*e, region.upper[a]])
-    px = [np.linspace(p.region.lower[a], p.region.upper[a], p.masses.shape[a] + 1) for a in (0, 1)]
-    out = np.zeros((len(edges[0]) - 1, len(edges[1]) - 1))
-    for i in range(p.masses.shape[0]):
-        for j in range(p.masses.shape[1]):
-            area = (px[0][i + 1] - px[0][i]) * (px[1][j + 1] - px[1][j])
-            for k in range(out.shape[0]):
-                dx = min(px[0][i + 1], edges[0][k + 1]) - max(px[0][i], edges[0][k])
-                if dx <= 0:
-                    continue
-                for ll in range(out.shape[1]):
-                    dy = min(px[1][j + 1], edges[1][ll + 1]) - max(px[1][j], edges[1][ll])
-                    if dy > 0:
-                        out[k, ll] += p.masses[i, j] * dx * dy / area
+        ] + [region.upper[a]]
+        px = np.linspace(p.region.lower[a], p.region.upper[a], p.masses.shape[a] + 1)
+        overlap = np.zeros((len(px) - 1, len(edges) - 1))  # (pixels, elements) on this axis
+        for i in range(len(px) - 1):
+            for k in range(len(edges) - 1):
+                length = min(px[i + 1], edges[k + 1]) - max(px[i], edges[k])
+                overlap[i, k] = max(length, 0.0) / (px[i + 1] - px[i])
+        out = np.tensordot(out, overlap, axes=([0], [0]))  # (this axis moves to the end)
     return out.ravel()
 
 
@@ -114,7 +108,7 @@ def test_nonnegative_and_mass_kept_for_random_rasters_and_regions(
     np.testing.assert_allclose(got, brute_force_masses(p, Q, grid), rtol=0, atol=1e-12)
 
 
-def test_a_map_in_three_dimensions_keeps_its_mass() -> None:
+def test_a_map_in_three_dimensions_is_the_exact_element_integrals() -> None:
     d = three_dimensional()
     sc = pn.load_scenario(d)
     rng = np.random.default_rng(0)
@@ -123,6 +117,7 @@ def test_a_map_in_three_dimensions_keeps_its_mass() -> None:
     quad = integration_grid(sc.region, sc.grid)
     got = map_node_masses(p, quad, sc.region, sc.grid)
     assert got.min() >= 0 and abs(got.sum() - 1.0) <= 1e-12
+    np.testing.assert_allclose(got, brute_force_masses(p, sc.region, sc.grid), rtol=0, atol=1e-15)
 
 
 # ---------------------------------------------------------------------------
