@@ -61,9 +61,52 @@ def test_a_plan_is_checked_over_its_steps_and_its_hold_as_step_by_step() -> None
             ).clipped(sc.dynamics)
             ok = plan_violation(sc, s0, plan, 60) <= 1e-6
             slow = _brute_violation(sc, s0, plan, 60)
-            assert ok == (slow <= 1e-6) or abs(slow - 1e-6) < 1e-6, (scale, slow)
+            assert ok == (slow <= 1e-6) or abs(slow - 1e-6) < 1e-12, (scale, slow)
             seen.add(ok)
     assert seen == {True, False}
+
+
+def test_a_plan_at_the_tolerance_is_judged_as_step_by_step() -> None:
+    """Plans disturbed just enough to cross the tolerance (the loop above only meets
+    violations of 0 or above 0.02): along a random direction the disturbance is bisected
+    until the step-by-step violation is 1e-12 either side of 1e-6.  Over the plan's
+    own steps ``plan_violation`` accepts the plan just below and refuses the one just
+    above; with 60 held steps as well it may refuse more (while holding it bounds the gaps
+    by each pursuer's drift, a safe over-estimate, and a disturbed plan no longer ends at
+    rest) but never accepts the one above."""
+    sc = pn.load_scenario(inertial(*AT_SPEED))
+    s0, base = sc.initial_states, initial_plan(sc, sc.initial_states)
+    rng = np.random.default_rng(5)
+    brackets = {0: 0, 60: 0}
+    for k in range(12):
+        hold = 60 * (k % 2)  # every other direction with the held steps too
+        d_in, d_hold = rng.normal(size=base.inputs.shape), rng.normal(size=base.hold.shape)
+
+        def disturbed(scale: float, d_in=d_in, d_hold=d_hold) -> Plan:
+            return Plan(base.inputs + scale * d_in, base.hold + scale * d_hold).clipped(sc.dynamics)
+
+        def slow(scale: float, hold=hold) -> float:
+            return _brute_violation(sc, s0, disturbed(scale), hold)
+
+        def crossing(level: float, slow=slow) -> tuple[float, float]:
+            lo, hi = 0.0, 1.0
+            for _ in range(80):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if slow(mid) <= level else (lo, mid)
+            return lo, hi
+
+        if slow(1.0) <= 2e-6:
+            continue  # (this direction never leaves: nothing to bracket)
+        # a millionth of the tolerance either side of it (the two simulations round apart
+        # by about 1e-15)
+        below, above = crossing(1e-6 - 1e-12)[0], crossing(1e-6 + 1e-12)[1]
+        if slow(above) - slow(below) > 1e-10:
+            continue  # (the violation jumps here, e.g. a new pair closing: no fine bracket)
+        assert plan_violation(sc, s0, disturbed(above), hold) > 1e-6  # never accepts it
+        if hold == 0:
+            assert plan_violation(sc, s0, disturbed(below), hold) <= 1e-6
+        brackets[hold] += 1
+    assert min(brackets.values()) >= 2, brackets
 
 
 def test_a_braking_plan_comes_to_rest_inside_its_box() -> None:
