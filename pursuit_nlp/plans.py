@@ -109,13 +109,16 @@ def _held(dynamics: PursuerDynamics, s: np.ndarray, u: np.ndarray, steps: int) -
 
 
 def plan_violation(sc: Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:
-    """The largest violation of Q, its zones and the collision radius of ``plan`` flown
-    from ``s``.
+    """How far ``plan`` flown from ``s`` violates Q, its zones and the collision radius:
+    at most :data:`~pursuit_nlp.constraints.TOL` exactly when it keeps them.
 
-    Its own steps are simulated one by one; the ``min(hold, HOLD_CHECK)`` held steps after
-    them by :func:`_held` (with half the tolerance, for the round-off between the two ways).
-    Collisions while holding are bounded by how far each pursuer drifts from where it
-    stopped.  ``inf`` for non-finite states.
+    Its own steps are simulated one by one, and their largest violation is returned when
+    it is beyond the tolerance (enough to refuse the plan); else the ``min(hold,
+    HOLD_CHECK)`` held steps after them are checked by :func:`_held` (with half the
+    tolerance, for the round-off between the two ways).  Collisions while holding are
+    bounded by how far each pursuer drifts from where it stopped: an over-estimate for a
+    plan that does not end at rest, so such a plan may be refused when it is safe, never
+    accepted when it is not.  ``inf`` for non-finite states.
     """
     dyn = sc.dynamics
     with np.errstate(all="ignore"):
