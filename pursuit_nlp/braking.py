@@ -43,6 +43,7 @@ __all__ = [
     "braking_steps",
     "components",
     "holds_everywhere",
+    "holds_in_region",
     "linprog",
     "observable_rows",
     "rest_equations",
@@ -134,8 +135,14 @@ def observable_rows(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     for _ in range(A.shape[0]):
         blocks.append(M)
         M = M @ A
+    rows = np.vstack(blocks)
+    # each row scaled to unit length (the row space is the same): the powers of a large A
+    # would otherwise hide C's own rows below the rank's tolerance (A = diag(2^31, 1, 1),
+    # C = I came out of rank 1, and its fleet was let leave Q)
     with np.errstate(all="ignore"):
-        _, sv, Vt = np.linalg.svd(np.vstack(blocks))
+        norms = np.linalg.norm(rows, axis=1)
+        rows = rows[norms > 0] / norms[norms > 0, None]
+        _, sv, Vt = np.linalg.svd(rows)
     rank = int(np.sum(sv > 1e-10 * max(1.0, float(sv[0]) if sv.size else 1.0)))
     return np.asarray(Vt[:rank])
 
@@ -351,8 +358,9 @@ def braking_steps(model: LinearModel, tol: float = 1e-3, cap: int = HORIZON_CAP)
 
     Growth is measured by the support of ``K_N`` in the directions of :func:`_directions`,
     relative to the set's width in each, for each independent part (:func:`components`);
-    ``N_b`` is the largest.  0 when every state can be held where it is (no LP when ``0`` is
-    in U).  ``cap`` bounds it when ``K_N`` only converges asymptotically: any ``N >= 1``
+    ``N_b`` is the largest; 0 when every state can be held where it is (no LP when ``0`` is
+    in U), or when the sets stop growing at once and every state in Q can be held
+    (:func:`holds_in_region`).  ``cap`` bounds it when ``K_N`` only converges asymptotically: any ``N >= 1``
     keeps the guarantee, a smaller one only restricts speeds.  Assumes a rest state exists
     (:func:`rest_problem`).
     """
@@ -364,7 +372,31 @@ def braking_steps(model: LinearModel, tol: float = 1e-3, cap: int = HORIZON_CAP)
         if rows and part.key() not in seen:  # (the axes of a square are one problem)
             seen.add(part.key())
             worst = max(worst, _part_steps(part, tol, cap))
-    return worst
+    # sets that stop growing at once mean "nothing needed" only when all of Q can be held;
+    # else (x+ = 2^31 x + u: a sliver of it) the windows need the constraints of 1 step
+    return worst if worst > 0 or holds_in_region(model) else 1
+
+
+def holds_in_region(model: LinearModel) -> bool:
+    """Whether every state whose position is in Q can be held where it is, each by an input
+    of its own: only when the positions fix the observable state, and then exactly when
+    Q's corners can be (the states that can be held, ``V ((A - I) s + B u) = 0`` for some
+    ``u`` in U, are a convex set); one LP per corner."""
+    V = observable_rows(model.A, model.C)
+    if len(V) != np.linalg.matrix_rank(model.C):
+        return False  # (a state the positions do not fix, a velocity say, must be at rest)
+    states = np.linalg.pinv(model.C)
+    step = V @ (model.A - np.eye(model.d))
+    for corner in itertools.product(*zip(model.lower, model.upper, strict=True)):
+        res = linprog(
+            np.zeros(model.r),
+            A_eq=V @ model.B,
+            b_eq=-step @ (states @ np.asarray(corner)),
+            bounds=np.c_[model.u_lower, model.u_upper],
+        )
+        if res.status != 0:
+            return False
+    return True
 
 
 def _part_steps(model: LinearModel, tol: float, cap: int) -> int:

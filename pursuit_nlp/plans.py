@@ -101,11 +101,20 @@ def _held(dynamics: PursuerDynamics, s: np.ndarray, u: np.ndarray, steps: int) -
     step = np.zeros((n, d + r, d + r))
     step[:, :d, :d], step[:, :d, d:], step[:, d:, d:] = dynamics.A, dynamics.B, np.eye(r)
     power = step.transpose(0, 2, 1)  # rows: z_(k+1) = z_k @ power, per pursuer
-    Z = (np.concatenate([s, u], axis=1)[:, None, :] @ power)[None]  # (k, n, 1, d + r)
+    z = np.concatenate([s, u], axis=1)[:, None, :]
+    Z = (z @ power)[None]  # (k, n, 1, d + r)
+    # a pursuer whose held step leaves its state where it is (to round-off) stays there: its
+    # powers would only grow that round-off, without bound for an unstable A (x+ = 3.5 x + u
+    # held by u = -2.5 x), and refuse every plan that ends at its rest
+    moved = np.abs(Z[0, :, 0, :d] - s).max(axis=1)
+    rest = moved <= 1e-12 * np.maximum(1.0, np.abs(s).max(axis=1))
     while len(Z) < steps:
         Z = np.concatenate([Z, Z @ power])
         power = power @ power
-    return dynamics.position(Z[:steps, :, 0, :d])
+    p = dynamics.position(Z[:steps, :, 0, :d])
+    if rest.any():
+        p[:, rest] = dynamics.position(s)[rest]
+    return p
 
 
 def plan_violation(sc: Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:

@@ -58,7 +58,7 @@ METHODS = ("none", "terminal", "tail")
 #: Rows of the braking set a one-step window holds per pursuer (:func:`terminal_slots`).
 ONE_STEP_SLOTS = 10
 #: Bumped when what is stored changes, so that older files are not read.
-_VERSION = "safety-2"
+_VERSION = "safety-3"
 _MEMORY: dict[str, Safety] = {}
 _LOCK = threading.Lock()
 

@@ -172,11 +172,19 @@ def _pair(sc: Scenario, i: int, j: int) -> Scenario:
     return replace(sc, pursuers=(sc.pursuers[i], sc.pursuers[j]), dynamics=sc.dynamics.part([i, j]))
 
 
+def _alone_in(sc: Scenario, i: int) -> Scenario:
+    """The scenario of pursuer ``i`` alone (for a mixed fleet, with its own model)."""
+    if not sc.dynamics.mixed:
+        return sc
+    return replace(sc, pursuers=(sc.pursuers[i],), dynamics=sc.dynamics.part([i]))
+
+
 def _gap_violation(sc: Scenario, S0: np.ndarray, plan: Plan) -> float:
     """How far a plan's closest pair comes inside the radius (region ignored)."""
     p = sc.dynamics.position(simulate(sc.dynamics, S0, plan.inputs))
     i, j = pairs(len(S0))
-    return sc.collision_radius - float(np.sqrt(((p[:, i] - p[:, j]) ** 2).sum(axis=-1)).min())
+    gaps = np.sqrt(((p[:, i] - p[:, j]) ** 2).sum(axis=-1))
+    return sc.collision_radius - float(gaps.min(initial=np.inf))
 
 
 def _conflicts(sc: Scenario, S0: np.ndarray, plan: Plan) -> list[tuple[int, int]]:
@@ -203,6 +211,14 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
     if plan_violation(sc, S0, compact, HOLD_CHECK) <= TOL:
         return compact
     _check_zones(sc, S0, compact)
+    for i in range(len(S0)):  # a plan that fails alone fails for no other pursuer
+        own = Plan(compact.inputs[:, [i]], compact.hold[[i]])
+        if plan_violation(_alone_in(sc, i), S0[[i]], own, HOLD_CHECK) > TOL:
+            # the LP said it stops inside Q, its re-simulation says not: round-off
+            raise ScenarioError(
+                f"pursuers.list[{i}].s0",
+                "the braking analysis failed numerically (rescale the model)",
+            )
     conflicts = _conflicts(sc, S0, compact)
     plan, closest = _apart(sc, S0, compact, N)
     if plan is not None:  # (checked against the zones too, by plan_violation)

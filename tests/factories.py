@@ -79,18 +79,21 @@ def one_dimensional(
 
 def three_dimensional() -> dict[str, Any]:
     """A valid 3-D scenario: the box [0, 1] x [0, 2] x [0, 3], Gauss-Legendre, one pursuer."""
-    eye = [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]
+
+    def eye() -> list[list[float]]:  # (a list of its own for each field: edits stay local)
+        return [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]
+
     return {
         "name": "box",
         "region": {"lower": [0, 0, 0], "upper": [1, 2, 3]},
         "steps": 3,
         "grid": {"cells": 8, "rule": "gauss-legendre"},
         "targets": {
-            "dynamics": {"B": eye},
-            "list": [{"x0": [0.5, 1, 1], "w_mean": [0, 0, 0], "w_cov": eye}],
+            "dynamics": {"B": eye()},
+            "list": [{"x0": [0.5, 1, 1], "w_mean": [0, 0, 0], "w_cov": eye()}],
         },
         "pursuers": {
-            "dynamics": {"A": eye, "B": eye, "u_lower": [-1, -1, -1], "u_upper": [1, 1, 1]},
+            "dynamics": {"A": eye(), "B": eye(), "u_lower": [-1, -1, -1], "u_upper": [1, 1, 1]},
             "sensing": {"lambda": 0.5},
             "list": [{"s0": [0.5, 0.5, 0.5]}],
         },

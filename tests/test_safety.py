@@ -5,11 +5,19 @@ analysis kept on disk; each against a closed form or a brute-force reference."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
-from factories import SQUARE, double_integrator, inertia_example, inertial, small_dict
-from references import braking_reach
+from factories import (
+    SQUARE,
+    double_integrator,
+    inertia_example,
+    inertial,
+    small_dict,
+    three_dimensional,
+)
+from references import assert_safe, braking_reach
 
 import pursuit_nlp as pn
 from pursuit_nlp.box_sets import separated
@@ -18,6 +26,8 @@ from pursuit_nlp.braking import (
     braking_steps,
     components,
     holds_everywhere,
+    holds_in_region,
+    observable_rows,
     rest_equations,
     rest_problem,
 )
@@ -61,6 +71,63 @@ def test_a_position_row_no_position_can_see_brakes_like_a_zero_row(blind: float)
     assert steps[0] == steps[1] > 0
     d["pursuers"]["dynamics"]["position"] = tiny.tolist()
     assert isinstance(pn.load_scenario(d), pn.Scenario)
+
+
+def _pushed(a: float, b: float = 1.0, s0: float = 0.5) -> dict:
+    """The 3-D box [0, 1] x [0, 2] x [0, 3] with one pursuer pushed along x away from the
+    origin: ``x+ = a x + b u``, ``|u| <= 1`` (held at ``x`` by ``u = (1 - a) x / b``, so only
+    where ``(a - 1) x <= b``), starting at ``x = s0``."""
+    d = three_dimensional()
+    d["pursuers"]["dynamics"]["A"] = np.diag([a, 1.0, 1.0]).tolist()
+    d["pursuers"]["dynamics"]["B"] = np.diag([b, 1.0, 1.0]).tolist()
+    d["pursuers"]["list"][0]["s0"] = [s0, 0.5, 0.5]
+    return d
+
+
+def test_an_unstable_model_that_can_hold_only_part_of_q_is_kept_there() -> None:
+    """``x+ = 3.5 x + u`` holds only ``x <= 0.4`` of [0, 1]; its braking sets stop growing at
+    once, which had read as "nothing needed": a start at 0.5 was accepted and its run left
+    Q by 3.7.  Now the start is refused, and one at 0.2 is kept in Q while the target at
+    x = 0.5 pulls it out."""
+    with pytest.raises(pn.ScenarioError, match=r"^pursuers\.list\[0\]\.s0: cannot be kept inside"):
+        pn.load_scenario(_pushed(3.5))
+    sc = pn.load_scenario(_pushed(3.5, s0=0.2))
+    model = LinearModel.of(sc.dynamics, sc.region.lower, sc.region.upper)
+    assert not holds_in_region(model) and braking_steps(model) >= 1
+    assert method(analyse(sc.dynamics, sc.region), 1) != "none"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+    assert_safe(sc, res)  # (re-simulated, in U, in Q)
+    assert res.positions[:, 0, 0].max() <= 0.4 + 1e-9  # (nowhere it cannot be held)
+
+
+def test_an_unstable_model_that_can_hold_all_of_q_needs_nothing() -> None:
+    """``x+ = 1.5 x + u`` is held anywhere in [0, 1] (``|u| = 0.5 x <= 1``): no constraints."""
+    sc = pn.load_scenario(_pushed(1.5))
+    model = LinearModel.of(sc.dynamics, sc.region.lower, sc.region.upper)
+    assert not holds_everywhere(model) and holds_in_region(model)
+    assert braking_steps(model) == 0 and method(analyse(sc.dynamics, sc.region), 1) == "none"
+
+
+def test_a_large_model_keeps_its_rank_and_is_kept_or_refused_not_crashed() -> None:
+    """``A = diag(2^31, 1, 1)`` with ``C = I``: its powers' rows (up to 2^62) had hidden C's own
+    below the rank's tolerance (rank 1, so its fleet was let leave Q): now a start at 0.5
+    is refused.  With ``B = A`` too the braking plans live at 2^31's scale: a start is
+    either kept in Q or refused in one line naming it (it had crashed the start check on
+    its one pursuer, a ValueError of an empty minimum)."""
+    assert len(observable_rows(np.diag([2.0**31, 1.0, 1.0]), np.eye(3))) == 3
+    with pytest.raises(pn.ScenarioError, match=r"^pursuers\.list\[0\]\.s0: cannot be kept"):
+        pn.load_scenario(_pushed(2.0**31))
+    for s0 in (0.5, 0.2):
+        try:
+            sc = pn.load_scenario(_pushed(2.0**31, b=2.0**31, s0=s0))
+        except pn.ScenarioError as exc:
+            assert exc.path == "pursuers.list[0].s0"
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", pn.SolverWarning)
+            assert_safe(sc, pn.solve(sc))
 
 
 def test_a_single_integrator_needs_nothing_and_no_lp() -> None:

@@ -97,11 +97,15 @@ def test_the_readme_examples_with_long_windows(
 
 def _model(kind: str, m: int, dt: float, a: float, c: float, turn: float) -> dict:
     """``pursuers.dynamics`` of a kind: a double integrator with drag ``c`` (marginally stable
-    for ``c = 0``), a single integrator with drag (stable), or a double integrator whose
-    velocity turns by ``turn`` a step (marginally stable, the axes coupled)."""
+    for ``c = 0``), a single integrator with drag (stable), a single integrator pushed away
+    from the origin at rate ``3 c`` (unstable: where ``3 c x > a`` no input holds it, and
+    beyond a little more nothing keeps it in Q), or a double integrator whose velocity
+    turns by ``turn`` a step (marginally stable, the axes coupled)."""
     eye, zero = np.eye(m), np.zeros((m, m))
     if kind == "single":
         A, B, C = (1.0 - c * dt) * eye, dt * eye, eye
+    elif kind == "unstable":
+        A, B, C = (1.0 + 3.0 * c * dt) * eye, dt * eye, eye
     else:
         V = (1.0 - c * dt) * eye
         if kind == "turning":
@@ -119,7 +123,7 @@ def _model(kind: str, m: int, dt: float, a: float, c: float, turn: float) -> dic
 
 @st.composite
 def _fleets(draw: st.DrawFn) -> tuple[dict, str]:
-    kind = draw(st.sampled_from(["double", "double", "single", "turning"]))
+    kind = draw(st.sampled_from(["double", "double", "single", "unstable", "turning"]))
     m = 2 if kind == "turning" else draw(st.sampled_from([1, 2]))
     dt, a = draw(st.floats(0.1, 0.3)), draw(st.floats(0.5, 3.0))
     c = 0.0 if kind == "double" and draw(st.booleans()) else draw(st.floats(0.0, 2.0))
@@ -128,7 +132,8 @@ def _fleets(draw: st.DrawFn) -> tuple[dict, str]:
     starts = []
     for _ in range(n):
         p = [draw(st.floats(0.1, 0.9)) * w for w in width]
-        v = [draw(st.floats(-1.0, 1.0)) * a * dt * 5 for _ in range(m)] if kind != "single" else []
+        moving = kind in ("double", "turning")
+        v = [draw(st.floats(-1.0, 1.0)) * a * dt * 5 for _ in range(m)] if moving else []
         starts.append(p + v)
     d = inertial([0.0] * m, width.tolist(), starts, steps=5, dt=dt, a=a, cells=8, radius=0.1)
     d["pursuers"]["dynamics"] = _model(kind, m, dt, a, c, draw(st.floats(0.05, 0.3)))
