@@ -136,9 +136,8 @@ def observable_rows(A: np.ndarray, C: np.ndarray) -> np.ndarray:
         blocks.append(M)
         M = M @ A
     rows = np.vstack(blocks)
-    # each row scaled to unit length (the row space is the same): the powers of a large A
-    # would otherwise hide C's own rows below the rank's tolerance (A = diag(2^31, 1, 1),
-    # C = I came out of rank 1, and its fleet was let leave Q)
+    # rows of unit length (the same row space): a large A's powers would hide C's own rows
+    # below the rank's tolerance (diag(2^31, 1, 1) with C = I came out of rank 1)
     with np.errstate(all="ignore"):
         norms = np.linalg.norm(rows, axis=1)
         rows = rows[norms > 0] / norms[norms > 0, None]
@@ -344,10 +343,15 @@ def holds_everywhere(model: LinearModel) -> bool:
         return False
     if np.all((model.u_lower <= 0.0) & (model.u_upper >= 0.0)):
         return True
+    return _holdable(model, V, np.zeros(model.d))
+
+
+def _holdable(model: LinearModel, V: np.ndarray, s: np.ndarray) -> bool:
+    """Whether some ``u`` in U holds the state ``s`` where it is: ``V ((A - I) s + B u) = 0``."""
     res = linprog(
         np.zeros(model.r),
         A_eq=V @ model.B,
-        b_eq=np.zeros(len(V)),
+        b_eq=-V @ (model.A - np.eye(model.d)) @ s,
         bounds=np.c_[model.u_lower, model.u_upper],
     )
     return bool(res.status == 0)
@@ -385,18 +389,9 @@ def holds_in_region(model: LinearModel) -> bool:
     V = observable_rows(model.A, model.C)
     if len(V) != np.linalg.matrix_rank(model.C):
         return False  # (a state the positions do not fix, a velocity say, must be at rest)
+    corners = itertools.product(*zip(model.lower, model.upper, strict=True))
     states = np.linalg.pinv(model.C)
-    step = V @ (model.A - np.eye(model.d))
-    for corner in itertools.product(*zip(model.lower, model.upper, strict=True)):
-        res = linprog(
-            np.zeros(model.r),
-            A_eq=V @ model.B,
-            b_eq=-step @ (states @ np.asarray(corner)),
-            bounds=np.c_[model.u_lower, model.u_upper],
-        )
-        if res.status != 0:
-            return False
-    return True
+    return all(_holdable(model, V, states @ np.asarray(c)) for c in corners)
 
 
 def _part_steps(model: LinearModel, tol: float, cap: int) -> int:
