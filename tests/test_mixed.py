@@ -134,14 +134,19 @@ def test_padding_changes_no_plan():
         assert np.all(ra.states[:, [0, 2], 2] == 0.0)
 
 
-_SIZES = hs.sampled_from(["point", "three", "wide"])
+_SIZES = hs.sampled_from(["point", "three", "wide", "pushed"])
 
 
 def _model(kind: str, scale: float, lo: float, hi: float, perm: int) -> dict[str, Any]:
-    """A model without inertia: a 2-D point mass, a 3-state one whose position picks two of
-    its coordinates (``perm``), or a point mass with three inputs (P2 then a QP)."""
-    if kind == "point":
-        return {"B": [[scale, 0.0], [0.0, scale]], "u_lower": [lo, lo], "u_upper": [hi, hi]}
+    """A model without inertia: a 2-D point mass, one pushed away from the origin (``x+ = (1 +
+    scale / 2) x + scale u``: held only where ``-x / 2`` is in U, so kept there), a 3-state
+    one whose position picks two of its coordinates (``perm``), or a point mass with three
+    inputs (P2 then a QP)."""
+    if kind in ("point", "pushed"):
+        model = {"B": [[scale, 0.0], [0.0, scale]], "u_lower": [lo, lo], "u_upper": [hi, hi]}
+        if kind == "pushed":
+            model["A"] = ((1.0 + 0.5 * scale) * np.eye(2)).tolist()
+        return model
     if kind == "wide":
         return {
             "B": [[scale, 0.0, scale / 2], [0.0, scale, scale / 2]],
@@ -195,7 +200,11 @@ def test_random_mixed_fleets_are_feasible_on_each_pursuers_own_model(
             s0 = s.tolist()
         items.append({"s0": s0, "dynamics": model})
     d["pursuers"]["list"] = items
-    sc = pn.load_scenario(d)
+    try:
+        sc = pn.load_scenario(d)
+    except pn.ScenarioError as exc:  # a pushed pursuer that cannot be held or kept in Q
+        assert "pushed" in kinds and re.match(r"pursuers\.(list\[\d\]\.s0|dynamics)", exc.path)
+        return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pn.SolverWarning)
         res = pn.solve(sc)
