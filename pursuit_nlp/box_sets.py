@@ -1,6 +1,6 @@
 """Braking inside boxes: the safe set of the one-step planner, as linear rows computed once.
 
-For a model whose independent parts (:func:`~pursuit_nlp.braking.components`) each move one
+For a model whose independent parts (:func:`~pursuit_nlp.linear_models.components`) each move one
 position axis with at most two observable states (single and double integrators, with or
 without drag, in 1 to 3 dimensions), the set
 
@@ -32,14 +32,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .braking import (
-    LP,
-    LinearModel,
-    braking_lp,
-    components,
-    observable_rows,
-)
+from .braking import LP, braking_lp
 from .constraints import pairs
+from .linear_models import LinearModel, components, observable_rows
 
 __all__ = ["SHRINK", "BoxSet", "box_set", "polytope", "separated"]
 

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .box_sets import BoxSet
-from .braking import LinearModel
 from .constraints import TOL
+from .linear_models import LinearModel
 from .plans import HOLD_CHECK, Plan, braking_plan, fleet_plan, plan_violation, simulate
 from .scenario import Scenario
 from .starts import initial_plan, start_horizon

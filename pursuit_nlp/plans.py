@@ -21,8 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .braking import LinearModel, braking_lp, linprog
+from .braking import braking_lp, linprog
 from .constraints import TOL, pairs
+from .linear_models import LinearModel
 from .scenario import PursuerDynamics, Scenario
 from .zones import clearance_violation
 

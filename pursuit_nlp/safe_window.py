@@ -5,7 +5,7 @@ with one of two ways to keep its plan recoverable (:func:`~pursuit_nlp.safety.me
 
 - ``tail``: ``N_b`` more steps after the window, with the same dynamics, input bounds,
   region and collision constraints, ending at rest (``E [s_end; u_r] = 0`` with the held
-  input ``u_r`` a variable in U; :func:`~pursuit_nlp.braking.rest_equations`).  The tail
+  input ``u_r`` a variable in U; :func:`~pursuit_nlp.linear_models.rest_equations`).  The tail
   carries no weight, so the objective is the window's; a window plan with a tail after it
   stays feasible when moved on a step (the tail's rest state is held once more), which is
   recursive feasibility for any linear model.  Window steps past the run's end are more

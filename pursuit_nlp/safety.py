@@ -34,8 +34,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .box_sets import BoxSet, box_set
-from .braking import LinearModel, braking_steps, holds_everywhere, rest_problem
+from .braking import braking_steps, holds_everywhere, rest_problem
 from .compiled import cache_dir
+from .linear_models import LinearModel
 from .scenario import PursuerDynamics, Region
 
 if TYPE_CHECKING:

@@ -27,9 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from .braking import LP_TOL, LinearModel
+from .braking import LP_TOL
 from .constraints import TOL, pairs
 from .exceptions import ScenarioError
+from .linear_models import LinearModel
 from .plans import HOLD_CHECK, Plan, braking_plan, fleet_plan, plan_violation, simulate
 from .safety import analyse
 from .scenario import Scenario

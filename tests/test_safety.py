@@ -21,16 +21,8 @@ from references import assert_safe, braking_reach
 
 import pursuit_nlp as pn
 from pursuit_nlp.box_sets import separated
-from pursuit_nlp.braking import (
-    LinearModel,
-    braking_steps,
-    components,
-    holds_everywhere,
-    holds_in_region,
-    observable_rows,
-    rest_equations,
-    rest_problem,
-)
+from pursuit_nlp.braking import braking_steps, holds_everywhere, holds_in_region, rest_problem
+from pursuit_nlp.linear_models import LinearModel, components, observable_rows, rest_equations
 from pursuit_nlp.safety import analyse, cache_file, method, stored, terminal_slots
 
 

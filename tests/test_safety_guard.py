@@ -13,7 +13,7 @@ from factories import inertial
 from references import assert_every_state_can_stop, assert_safe, resimulated
 
 import pursuit_nlp as pn
-from pursuit_nlp.braking import LinearModel
+from pursuit_nlp.linear_models import LinearModel
 from pursuit_nlp.objective import CoverageObjective
 from pursuit_nlp.planner import window_problem
 from pursuit_nlp.plans import Plan, braking_plan, plan_violation, simulate
