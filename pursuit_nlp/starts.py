@@ -165,19 +165,13 @@ def _apart(sc: Scenario, S0: np.ndarray, compact: Plan, N: int) -> tuple[Plan | 
     return best, closest
 
 
-def _pair(sc: Scenario, i: int, j: int) -> Scenario:
-    """The scenario of pursuers ``i`` and ``j`` alone (for a mixed fleet, with their own
-    models padded as the fleet's; any other fleet's model takes any number of pursuers)."""
+def _some(sc: Scenario, who: list[int]) -> Scenario:
+    """The scenario of the pursuers ``who`` alone (for a mixed fleet, with their own models
+    padded as the fleet's; any other fleet's model takes any number of pursuers)."""
     if not sc.dynamics.mixed:
         return sc
-    return replace(sc, pursuers=(sc.pursuers[i], sc.pursuers[j]), dynamics=sc.dynamics.part([i, j]))
-
-
-def _alone_in(sc: Scenario, i: int) -> Scenario:
-    """The scenario of pursuer ``i`` alone (for a mixed fleet, with its own model)."""
-    if not sc.dynamics.mixed:
-        return sc
-    return replace(sc, pursuers=(sc.pursuers[i],), dynamics=sc.dynamics.part([i]))
+    pursuers = tuple(sc.pursuers[k] for k in who)
+    return replace(sc, pursuers=pursuers, dynamics=sc.dynamics.part(who))
 
 
 def _gap_violation(sc: Scenario, S0: np.ndarray, plan: Plan) -> float:
@@ -212,10 +206,11 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
     if plan_violation(sc, S0, compact, HOLD_CHECK) <= TOL:
         return compact
     _check_zones(sc, S0, compact)
-    for i in range(len(S0)):  # a plan that fails alone fails for no other pursuer
+    for i in range(len(S0)):
         own = Plan(compact.inputs[:, [i]], compact.hold[[i]])
-        if plan_violation(_alone_in(sc, i), S0[[i]], own, HOLD_CHECK) > TOL:
-            # the LP said it stops inside Q, its re-simulation says not: round-off
+        if plan_violation(_some(sc, [i]), S0[[i]], own, HOLD_CHECK) > TOL:
+            # not a collision (it fails with nobody else there): its LP said it stops
+            # inside Q, its re-simulation says not, which is round-off
             raise ScenarioError(
                 f"pursuers.list[{i}].s0",
                 "the braking analysis failed numerically (rescale the model)",
@@ -230,7 +225,7 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
         if len(S0) > 2:  # (with two pursuers the fleet was the pair)
             pair = np.array([S0[i], S0[j]])
             sub = Plan(compact.inputs[:, [i, j]], compact.hold[[i, j]])
-            found, closest = _apart(_pair(sc, i, j), pair, sub, N)
+            found, closest = _apart(_some(sc, [i, j]), pair, sub, N)
         if found is None:
             raise ScenarioError(
                 f"pursuers.list[{j}].s0",
