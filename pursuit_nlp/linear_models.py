@@ -81,14 +81,14 @@ def observable_rows(A: np.ndarray, C: np.ndarray) -> np.ndarray:
         blocks.append(M)
         M = M @ A
     rows = np.vstack(blocks)
-    # rows of unit length (the same row space): a large A's powers would hide C's own rows
-    # below the rank's tolerance (diag(2^31, 1, 1) with C = I came out of rank 1)
+    # rows of unit length (the same row space), so that a large A's powers do not hide C's
+    # own rows below the rank's tolerance (diag(2^31, 1, 1) with C = I came out of rank 1);
+    # rows below 1e-10 are blind as before, not scaled up (a position row of 1e-300)
     with np.errstate(all="ignore"):
         norms = np.linalg.norm(rows, axis=1)
-        rows = rows[norms > 0] / norms[norms > 0, None]
-        _, sv, Vt = np.linalg.svd(rows)
-    rank = int(np.sum(sv > 1e-10 * max(1.0, float(sv[0]) if sv.size else 1.0)))
-    return np.asarray(Vt[:rank])
+        seen = norms > 1e-10
+        _, sv, Vt = np.linalg.svd(rows[seen] / norms[seen, None])
+    return np.asarray(Vt[: int(np.sum(sv > 1e-10))])
 
 
 def rest_equations(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
