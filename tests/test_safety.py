@@ -48,7 +48,7 @@ def _stopping_steps(v: float, a: float, dt: float) -> int:
 # Rest states and the braking horizon
 
 
-@pytest.mark.parametrize("blind", [5e-324, 1e-300])
+@pytest.mark.parametrize("blind", [5e-324, 1e-300, 1e-150, 1e-12])
 def test_a_position_row_no_position_can_see_brakes_like_a_zero_row(blind: float) -> None:
     """A position entry that is nonzero but below any rank test (found by the mutation
     property test: it crashed the braking analysis) leaves its axis out, as a zero does."""
