@@ -91,18 +91,22 @@ class Certifier:
         plan = plan.clipped(self.sc.dynamics)
         return plan if plan_violation(self.sc, S, plan, hold) <= TOL else None
 
-    def brake(self, S: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> Plan | None:
+    def brake(
+        self, S: np.ndarray, lo: np.ndarray, hi: np.ndarray, strict: bool = True
+    ) -> Plan | None:
         """Each pursuer's compact braking plan inside its box (one LP each), checked as a
-        fleet; None when there is none."""
+        fleet; None when there is none.  Not ``strict``: the least bad plans, unchecked
+        (None only when an LP fails)."""
         plans = []
         for i, s in enumerate(S):
             own = self.sc.dynamics.model(i)
             model = LinearModel.of(own, lo[i], hi[i])
             plan = braking_plan(model, s[: own.state_dim], start_horizon(self.steps))
-            if plan is None or plan.overshoot > 0:
+            if plan is None or (strict and plan.overshoot > 0):
                 return None
             plans.append(plan)
-        return self.checked(S, fleet_plan(self.sc.dynamics, plans))
+        fleet = fleet_plan(self.sc.dynamics, plans)
+        return self.checked(S, fleet) if strict else fleet
 
     def end(
         self, S: np.ndarray, cert: Certificate, steps: int, redraw: bool
@@ -122,20 +126,24 @@ class Certifier:
         found = self.sets.boxes(e, self.gap)
         return e, Boxes(*found) if found is not None else known
 
-    def explicit(self, S: np.ndarray, chain: Chain) -> Plan | None:
-        """A chain as a plan: its steps, then braking plans inside its boxes."""
+    def explicit(self, S: np.ndarray, chain: Chain, strict: bool = True) -> Plan | None:
+        """A chain as a plan: its steps, then braking plans inside its boxes (else Q);
+        checked, or not ``strict``: the least bad such plan, unchecked."""
         dyn, boxes = self.sc.dynamics, chain.boxes
         e = simulate(dyn, S, chain.inputs)[-1] if len(chain.inputs) else S
-        brake = self.brake(e, boxes.lo, boxes.hi) or self.brake(e, *self.q)
+        brake = self.brake(e, boxes.lo, boxes.hi, strict) or self.brake(e, *self.q, strict)
         if brake is None:
             return None
-        return self.checked(S, Plan(np.concatenate([chain.inputs, brake.inputs]), brake.hold))
+        plan = Plan(np.concatenate([chain.inputs, brake.inputs]), brake.hold)
+        return self.checked(S, plan) if strict else plan.clipped(dyn)
 
     def follow(self, S: np.ndarray, cert: Certificate, steps: int) -> tuple[Certificate, str]:
         """What the fleet follows for ``steps`` steps when no new step is certified, and its
         fallback name: the certificate's own steps (a plan checked again, and braked afresh if
         its hold has drifted; a chain's braking plans inside its boxes once its steps run
-        out); ``none_feasible`` with the old certificate if nothing checks."""
+        out); ``none_feasible`` with the old certificate if nothing checks (a chain: its
+        steps, then the least bad braking plans, unchecked; coasting would be the worst a
+        fleet with inertia could do).  Only round-off beyond the tolerance leads there."""
         if isinstance(cert, Chain) and len(cert.inputs) >= steps:
             return cert, "previous_plan"
         if isinstance(cert, Chain):
@@ -143,5 +151,7 @@ class Certifier:
         else:
             plan = self.checked(S, cert) or self.brake(S, *self.q)
         if plan is None:
+            if isinstance(cert, Chain):
+                return self.explicit(S, cert, strict=False) or cert, "none_feasible"
             return cert, "none_feasible"
         return plan, "previous_plan"

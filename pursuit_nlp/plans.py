@@ -23,7 +23,7 @@ import numpy as np
 
 from .braking import braking_lp, linprog
 from .constraints import TOL, pairs
-from .linear_models import LinearModel
+from .linear_models import LinearModel, rest_equations
 from .scenario import PursuerDynamics, Scenario
 from .zones import clearance_violation
 
@@ -230,4 +230,23 @@ def braking_plan(model: LinearModel, s0: np.ndarray, N: int) -> BrakingPlan | No
         return None
     z = res.x
     inputs = np.clip(z[lp.inputs].reshape(N, model.r), model.u_lower, model.u_upper)
-    return BrakingPlan(inputs, np.clip(z[lp.hold], model.u_lower, model.u_upper), overshoot)
+    hold = np.clip(z[lp.hold], model.u_lower, model.u_upper)
+    return BrakingPlan(inputs, _exact_hold(model, s0, inputs, hold), overshoot)
+
+
+def _exact_hold(
+    model: LinearModel, s0: np.ndarray, inputs: np.ndarray, hold: np.ndarray
+) -> np.ndarray:
+    """The input that holds where ``inputs`` flown from ``s0`` end, solved exactly when
+    it lies in U, else the LP's ``hold``: the LP keeps its rest rows only to its tolerance
+    (1e-9 or so), and held for ever such a hold drifts, without bound for an unstable
+    ``A`` (``x+ = 1.3 x + 0.2 u`` held near ``u = -2`` from ``x = 4/3 - 3e-10``)."""
+    s = s0
+    for u in inputs:
+        s = model.A @ s + model.B @ u
+    E = rest_equations(model.A, model.B, model.C)
+    d = model.d
+    exact = np.linalg.lstsq(E[:, d:], -E[:, :d] @ s, rcond=None)[0]
+    clipped = np.clip(exact, model.u_lower, model.u_upper)
+    residual = np.abs(E @ np.r_[s, clipped]).max(initial=0.0)
+    return clipped if residual <= np.abs(E @ np.r_[s, hold]).max(initial=0.0) else hold

@@ -201,3 +201,81 @@ def test_sqpmethods_regularised_twin_takes_over_where_eigenvalue_clipping_gives_
         res = pn.solve(sc)
     assert_safe(sc, res)
     assert "no_status" not in res.solver_status and "Solve_Succeeded" in res.solver_status
+
+
+def _edge(solver: str = "sqpmethod") -> dict:
+    """One pursuer on [0, 2] pushed outward, ``x+ = 1.3046875 x + 0.203125 u``, ``|u| <= 2``:
+    held at ``x`` by ``u = -1.5 x``, so only up to ``x = 4/3``; a target at 1 drifting out
+    draws it to that edge (Hypothesis's case, 5 greedy steps)."""
+    return {
+        "name": "edge",
+        "region": {"lower": [0.0], "upper": [2.0]},
+        "steps": 5,
+        "grid": {"cells": [8]},
+        "targets": {
+            "dynamics": {"A": [[1.0]], "B": [[0.1]]},
+            "list": [{"x0": [1.0], "w_mean": [3.0], "w_cov": [[0.05]]}],
+        },
+        "pursuers": {
+            "dynamics": {
+                "A": [[1.3046875]],
+                "B": [[0.203125]],
+                "u_lower": [-2.0],
+                "u_upper": [2.0],
+                "position": [[1.0]],
+            },
+            "sensing": {"lambda": 2.0},
+            "collision_radius": 0.1,
+            "list": [{"s0": [1.0]}],
+        },
+        "planner": {"strategy": "greedy", "solver": solver},
+    }
+
+
+def test_a_braking_plan_holds_exactly_where_it_ends() -> None:
+    """From 3e-10 inside the edge the LP's own held input was -2, within its tolerance of the
+    -1.9999999995 that holds there: held, that drifts by 1e-10 a step, times 1.3 each step,
+    out of Q within 70 steps.  The plan's hold is now solved from where its inputs end."""
+    sc = pn.load_scenario(_edge())
+    model = LinearModel.of(sc.dynamics, sc.region.lower, sc.region.upper)
+    x = 4 / 3 - 3e-10
+    plan = braking_plan(model, np.array([x]), 2)
+    assert plan is not None and plan.overshoot == 0.0
+    s = x
+    for u in plan.inputs[:, 0]:
+        s = 1.3046875 * s + 0.203125 * u
+    assert abs(0.3046875 * s + 0.203125 * plan.hold[0]) <= 1e-15  # at rest
+    held = Plan(plan.inputs[:, None], plan.hold[None])
+    assert plan_violation(sc, np.array([[x]]), held, 1024) <= 1e-12
+
+
+@pytest.mark.parametrize("solver", ["sqpmethod", "ipopt"])
+def test_a_pursuer_drawn_to_the_edge_of_where_it_can_be_held_stays_inside(solver: str) -> None:
+    """sqpmethod's step ends on the edge; the next step's braking plan did not check (its
+    hold drifted) and the fleet coasted, 0.96 out of Q by the end (the case Hypothesis
+    found).  Now every step is certified and the pursuer stays at most at the edge."""
+    sc = pn.load_scenario(_edge(solver))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+    P = assert_safe(sc, res)
+    assert P.max() <= 4 / 3 + 1e-9
+    assert "none_feasible" not in res.fallback
+
+
+def test_when_nothing_checks_a_fleet_brakes_as_best_it_can_instead_of_coasting(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With the LP's own hold put back (round-off that no certificate survives), nothing
+    checks at the edge: the fleet then flies the least bad braking plan, not the coasting
+    input (which had carried it 0.96 out of Q)."""
+    import pursuit_nlp.plans as plans
+
+    monkeypatch.setattr(plans, "_exact_hold", lambda model, s0, inputs, hold: hold)
+    sc = pn.load_scenario(_edge())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pn.SolverWarning)
+        res = pn.solve(sc)
+    assert "none_feasible" in res.fallback  # (the path this test is about is taken)
+    P = assert_safe(sc, res)
+    assert P.max() <= 4 / 3 + 1e-6
