@@ -11,7 +11,7 @@ of this is :mod:`pursuit_nlp.braking`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -68,6 +68,11 @@ class LinearModel:
             self.lower[rows],
             self.upper[rows],
         )
+
+    def inner(self, share: float) -> LinearModel:
+        """The model with U shrunk by ``share`` of its width on every side."""
+        cut = share * (self.u_upper - self.u_lower)
+        return replace(self, u_lower=self.u_lower + cut, u_upper=self.u_upper - cut)
 
 
 def observable_rows(A: np.ndarray, C: np.ndarray) -> np.ndarray:

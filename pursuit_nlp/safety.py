@@ -59,7 +59,7 @@ METHODS = ("none", "terminal", "tail")
 #: Rows of the braking set a one-step window holds per pursuer (:func:`terminal_slots`).
 ONE_STEP_SLOTS = 10
 #: Bumped when what is stored changes, so that older files are not read.
-_VERSION = "safety-3"
+_VERSION = "safety-4"
 _MEMORY: dict[str, Safety] = {}
 _LOCK = threading.Lock()
 

@@ -20,7 +20,7 @@ from factories import (
 from references import assert_safe, braking_reach
 
 import pursuit_nlp as pn
-from pursuit_nlp.box_sets import separated
+from pursuit_nlp.box_sets import box_set, separated
 from pursuit_nlp.braking import braking_steps, holds_everywhere, holds_in_region, rest_problem
 from pursuit_nlp.linear_models import LinearModel, components, observable_rows, rest_equations
 from pursuit_nlp.safety import analyse, cache_file, method, stored, terminal_slots
@@ -92,6 +92,46 @@ def test_an_unstable_model_that_can_hold_only_part_of_q_is_kept_there() -> None:
         res = pn.solve(sc)
     assert_safe(sc, res)  # (re-simulated, in U, in Q)
     assert res.positions[:, 0, 0].max() <= 0.4 + 1e-9  # (nowhere it cannot be held)
+
+
+def test_box_rows_of_an_unstable_model_stop_short_of_where_it_can_be_held() -> None:
+    """``x+ = a x + b u``, ``|u| <= 2`` on [0, 2] is held only up to ``x = 2 b / (a - 1)``
+    (closed form); past it nothing holds it and it drifts out of Q.  The rows' largest ``x``
+    is inside that edge by a margin far above the LPs' tolerance, and no more than about
+    the inputs' shrink (1e-6 of U's width: 2e-6 of the edge).  Computed with U itself, 7 of
+    these 20 edges were let past, by up to 9e-10 (the rows' rounding)."""
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        a, edge = rng.uniform(1.05, 3.0), rng.uniform(0.3, 1.9)
+        b = edge * (a - 1) / 2
+        model = LinearModel(
+            np.array([[a]]), np.array([[b]]), np.array([-2.0]), np.array([2.0]), np.eye(1),
+            np.zeros(1), np.array([2.0]),
+        )  # fmt: skip
+        sets = box_set(model, braking_steps(model))
+        rhs = sets.rhs(np.zeros((1, 1)), np.full((1, 1), 2.0))[0]
+        up = sets.Gs[:, 0] > 1e-12
+        reach = float((rhs[up] / sets.Gs[up, 0]).min())
+        assert edge * (1 - 3e-6) <= reach <= edge * (1 - 1e-6), (a, edge, reach)
+
+
+def test_a_model_that_rests_only_on_the_edge_of_u_keeps_its_box_rows() -> None:
+    """A double integrator that can only push forwards (``0 <= u <= 1``) rests only with
+    ``u = 0``, on U's edge: with U shrunk it cannot rest at all, so its rows are U's own (the
+    one-step window keeps them) and still contain the states that can brake, not those that
+    cannot."""
+    dt = 0.1
+    model = LinearModel(
+        np.array([[1.0, dt], [0.0, 1.0]]), np.array([[dt * dt / 2], [dt]]), np.array([0.0]),
+        np.array([1.0]), np.array([[1.0, 0.0]]), np.zeros(1), np.array([4.0]),
+    )  # fmt: skip
+    N = braking_steps(model)
+    assert rest_problem(model.inner(1e-6)) is not None and rest_problem(model) is None
+    sets = box_set(model, N)
+    assert sets is not None
+    rhs = sets.rhs(np.zeros((1, 1)), np.full((1, 1), 4.0))
+    assert sets.inside(np.array([[2.0, -0.5]]), rhs)  # (brakes by pushing, stops at 0.75)
+    assert not sets.inside(np.array([[2.0, 0.1]]), rhs)  # (can never stop)
 
 
 def test_an_unstable_model_that_can_hold_all_of_q_needs_nothing() -> None:

@@ -13,6 +13,7 @@ from factories import inertial
 from references import assert_every_state_can_stop, assert_safe, resimulated
 
 import pursuit_nlp as pn
+from pursuit_nlp.certificates import Certifier
 from pursuit_nlp.linear_models import LinearModel
 from pursuit_nlp.objective import CoverageObjective
 from pursuit_nlp.planner import window_problem
@@ -266,16 +267,15 @@ def test_a_pursuer_drawn_to_the_edge_of_where_it_can_be_held_stays_inside(solver
 def test_when_nothing_checks_a_fleet_brakes_as_best_it_can_instead_of_coasting(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """With the LP's own hold put back (round-off that no certificate survives), nothing
-    checks at the edge: the fleet then flies the least bad braking plan, not the coasting
-    input (which had carried it 0.96 out of Q)."""
-    import pursuit_nlp.plans as plans
-
-    monkeypatch.setattr(plans, "_exact_hold", lambda model, s0, inputs, hold: hold)
+    """Round-off beyond the tolerance can leave no certificate that checks (the edge above
+    did, before braking plans held exactly).  With every check refused, the fleet flies the
+    least bad braking plans, which hold the pursuer where it can be held; the coasting input
+    it flew before carries ``x+ = 1.3 x`` out of Q within 3 steps."""
+    monkeypatch.setattr(Certifier, "checked", lambda self, S, plan, hold=0: None)
     sc = pn.load_scenario(_edge())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pn.SolverWarning)
         res = pn.solve(sc)
-    assert "none_feasible" in res.fallback  # (the path this test is about is taken)
+    assert set(res.fallback) == {"none_feasible"}  # (the path this test is about, each step)
     P = assert_safe(sc, res)
-    assert P.max() <= 4 / 3 + 1e-6
+    assert P.max() <= 4 / 3
