@@ -6,6 +6,7 @@ A, B and its controls, and, for double integrators, against full braking in clos
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
@@ -158,6 +159,47 @@ def test_property_random_fleets_never_leave_the_region_or_collide(fleet: tuple[d
     if kind == "double" and d["pursuers"]["dynamics"]["A"][-1][-1] == 1.0:
         a, dt = d["pursuers"]["dynamics"]["u_upper"][0], d["pursuers"]["dynamics"]["B"][-1][-1]
         assert_every_state_can_stop(sc, res.states, dt, a)
+
+
+@st.composite
+def _edges(draw: st.DrawFn) -> tuple[dict, float]:
+    """Pursuers on [0, 2] pushed outward, ``x+ = a x + b u``, ``|u| <= 2``: held only up to
+    ``x = 2 b / (a - 1)`` (the edge, drawn), their targets drifting past it."""
+    a, edge = draw(st.floats(1.02, 3.0)), draw(st.floats(0.3, 1.9))
+    n = draw(st.sampled_from([1, 2]))
+    starts = [[draw(st.floats(0.05, 0.45)) * edge + 0.5 * edge * i] for i in range(n)]
+    d = inertial([0.0], [2.0], starts, steps=20, cells=8, radius=0.05, pull=[0.5])
+    d["pursuers"]["dynamics"] = {
+        "A": [[a]],
+        "B": [[edge * (a - 1) / 2]],
+        "u_lower": [-2.0],
+        "u_upper": [2.0],
+        "position": [[1.0]],
+    }
+    d["planner"] = draw(
+        st.sampled_from([{"strategy": "greedy"}, {"strategy": "receding", "horizon": 2}])
+    )
+    d["planner"]["solver"] = draw(st.sampled_from(["ipopt", "sqpmethod"]))
+    return d, edge
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=_edges())
+def test_property_unstable_pursuers_drawn_to_their_edge_never_pass_it(
+    case: tuple[dict, float],
+) -> None:
+    """Past the edge nothing can hold a pursuer again and it drifts out of Q, ever faster: a
+    run may reach the edge, never pass it (the closed form, not the package's sets)."""
+    d, edge = case
+    try:
+        sc = pn.load_scenario(d)
+    except pn.ScenarioError as exc:  # pursuers too close at the start
+        assert re.match(r"pursuers\.list\[\d\]\.s0", exc.path)
+        assume(False)
+    res = _solve(sc)
+    P = assert_safe(sc, res)
+    assert P.max() <= edge * (1 + 1e-12)
+    assert "none_feasible" not in res.fallback
 
 
 # ---------------------------------------------------------------------------
