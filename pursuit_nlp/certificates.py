@@ -25,7 +25,7 @@ import numpy as np
 from .box_sets import BoxSet
 from .constraints import TOL
 from .linear_models import LinearModel
-from .plans import HOLD_CHECK, Plan, braking_plan, fleet_plan, plan_violation, simulate
+from .plans import HOLD_CHECK, Plan, braking_plan, fleet_plan, plan_violation, settled, simulate
 from .scenario import Scenario
 from .starts import initial_plan, start_horizon
 
@@ -88,7 +88,7 @@ class Certifier:
     def checked(self, S: np.ndarray, plan: Plan, hold: int = HOLD_CHECK) -> Plan | None:
         """``plan`` with its inputs clipped into U when, flown from ``S``, it keeps every
         constraint over its steps and ``hold`` held steps; else None."""
-        plan = plan.clipped(self.sc.dynamics)
+        plan = settled(self.sc.dynamics, S, plan)
         return plan if plan_violation(self.sc, S, plan, hold) <= TOL else None
 
     def brake(

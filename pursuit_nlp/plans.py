@@ -23,7 +23,7 @@ import numpy as np
 
 from .braking import braking_lp, linprog
 from .constraints import TOL, pairs
-from .linear_models import LinearModel, rest_equations
+from .linear_models import LinearModel
 from .scenario import PursuerDynamics, Scenario
 from .zones import clearance_violation
 
@@ -34,11 +34,15 @@ __all__ = [
     "braking_plan",
     "fleet_plan",
     "plan_violation",
+    "settled",
     "simulate",
 ]
 
 #: Held steps after a plan's own steps that its check covers (or to the end of the run).
 HOLD_CHECK = 1024
+#: A held step that moves a state by at most this (relative to its size) holds it at rest:
+#: what round-off leaves of an exact rest.
+REST_TOL = 1e-12
 
 
 @dataclass
@@ -79,6 +83,32 @@ def simulate(dynamics: PursuerDynamics, s: np.ndarray, inputs: np.ndarray) -> np
     return out
 
 
+def settled(dynamics: PursuerDynamics, s: np.ndarray, plan: Plan) -> Plan:
+    """``plan`` as the pursuers fly it from ``s``: its inputs clipped into U, and each held
+    input the one that holds where those inputs end, solved from its rest rows (least
+    squares, clipped into U) where that holds it at rest (to :data:`REST_TOL`) and the
+    plan's own does not (a plan that does not end at rest keeps its own).  The LPs and
+    NLPs keep rest only to their tolerance (1e-9 or so), and held for ever such an input
+    drifts, without bound for an unstable ``A`` (``x+ = 1.3 x + 0.2 u`` held by ``u = -2``
+    from ``x = 4/3 - 3e-10``, where ``-1.9999999995`` holds): its plan would be refused."""
+    plan = plan.clipped(dynamics)
+    n, d = s.shape[0], dynamics.state_dim
+    end = simulate(dynamics, s, plan.inputs)[-1] if len(plan.inputs) else s
+    rows = [dynamics.rest_equations(i) for i in range(n if dynamics.mixed else 1)]
+    E = np.zeros((len(rows), max(len(r) for r in rows), rows[0].shape[1]))
+    for i, r in enumerate(rows):  # (a mixed fleet's models have their own numbers of rows)
+        E[i, : len(r)] = r
+    pinv = np.linalg.pinv(E[..., d:])  # (one per model: a fleet of one model has one)
+    E, pinv = np.broadcast_to(E, (n, *E.shape[1:])), np.broadcast_to(pinv, (n, *pinv.shape[1:]))
+    off = np.einsum("ikd,id->ik", E[..., :d], end)
+    exact = np.clip(-np.einsum("irk,ik->ir", pinv, off), dynamics.u_lower, dynamics.u_upper)
+    drift = [
+        np.abs(off + np.einsum("ikr,ir->ik", E[..., d:], u)).max(axis=1) for u in (exact, plan.hold)
+    ]
+    rest = drift[0] <= REST_TOL * np.maximum(1.0, np.abs(end).max(axis=1))
+    return Plan(plan.inputs, np.where((rest & (drift[0] < drift[1]))[:, None], exact, plan.hold))
+
+
 def _step_violation(sc: Scenario, p: np.ndarray) -> float:
     """The largest violation of Q, of its keep-out zones and of the collision radius by
     positions ``(..., n, m)``."""
@@ -108,7 +138,7 @@ def _held(dynamics: PursuerDynamics, s: np.ndarray, u: np.ndarray, steps: int) -
     # powers would only grow that round-off, without bound for an unstable A (x+ = 3.5 x + u
     # held by u = -2.5 x), and refuse every plan that ends at its rest
     moved = np.abs(Z[0, :, 0, :d] - s).max(axis=1)
-    rest = moved <= 1e-12 * np.maximum(1.0, np.abs(s).max(axis=1))
+    rest = moved <= REST_TOL * np.maximum(1.0, np.abs(s).max(axis=1))
     while len(Z) < steps:
         Z = np.concatenate([Z, Z @ power])
         power = power @ power
@@ -230,23 +260,4 @@ def braking_plan(model: LinearModel, s0: np.ndarray, N: int) -> BrakingPlan | No
         return None
     z = res.x
     inputs = np.clip(z[lp.inputs].reshape(N, model.r), model.u_lower, model.u_upper)
-    hold = np.clip(z[lp.hold], model.u_lower, model.u_upper)
-    return BrakingPlan(inputs, _exact_hold(model, s0, inputs, hold), overshoot)
-
-
-def _exact_hold(
-    model: LinearModel, s0: np.ndarray, inputs: np.ndarray, hold: np.ndarray
-) -> np.ndarray:
-    """The input that holds where ``inputs`` flown from ``s0`` end, solved exactly when
-    it lies in U, else the LP's ``hold``: the LP keeps its rest rows only to its tolerance
-    (1e-9 or so), and held for ever such a hold drifts, without bound for an unstable
-    ``A`` (``x+ = 1.3 x + 0.2 u`` held near ``u = -2`` from ``x = 4/3 - 3e-10``)."""
-    s = s0
-    for u in inputs:
-        s = model.A @ s + model.B @ u
-    E = rest_equations(model.A, model.B, model.C)
-    d = model.d
-    exact = np.linalg.lstsq(E[:, d:], -E[:, :d] @ s, rcond=None)[0]
-    clipped = np.clip(exact, model.u_lower, model.u_upper)
-    residual = np.abs(E @ np.r_[s, clipped]).max(initial=0.0)
-    return clipped if residual <= np.abs(E @ np.r_[s, hold]).max(initial=0.0) else hold
+    return BrakingPlan(inputs, np.clip(z[lp.hold], model.u_lower, model.u_upper), overshoot)

@@ -31,7 +31,7 @@ from .braking import LP_TOL
 from .constraints import TOL, pairs
 from .exceptions import ScenarioError
 from .linear_models import LinearModel
-from .plans import HOLD_CHECK, Plan, braking_plan, fleet_plan, plan_violation, simulate
+from .plans import HOLD_CHECK, Plan, braking_plan, fleet_plan, plan_violation, settled, simulate
 from .safety import analyse
 from .scenario import Scenario
 from .values import fingerprint
@@ -71,7 +71,7 @@ def _alone(sc: Scenario, S0: np.ndarray, N: int) -> Plan:
         if plan.overshoot > LP_TOL * scale:
             raise ScenarioError(f"pursuers.list[{i}].s0", _overshoot(model, s0, N, plan.overshoot))
         plans.append(plan)
-    return fleet_plan(sc.dynamics, plans)
+    return settled(sc.dynamics, S0, fleet_plan(sc.dynamics, plans))
 
 
 def _overshoot(model: LinearModel, s0: np.ndarray, N: int, over: float) -> str:
@@ -157,7 +157,7 @@ def _apart(sc: Scenario, S0: np.ndarray, compact: Plan, N: int) -> tuple[Plan | 
         x = np.asarray(solver(x0=x0, **bounds)["x"]).ravel()
         base = N * k * dyn.state_dim
         inputs = x[base : base + N * k * r].reshape(N, k, r)
-        plan = Plan(inputs, x[base + N * k * r : -1].reshape(k, r)).clipped(dyn)
+        plan = settled(dyn, S0, Plan(inputs, x[base + N * k * r : -1].reshape(k, r)))
         closest = max(closest, sc.collision_radius - _gap_violation(sc, S0, plan))
         if plan_violation(sc, S0, plan, HOLD_CHECK) <= TOL:
             best = plan

@@ -17,7 +17,7 @@ from pursuit_nlp.certificates import Certifier
 from pursuit_nlp.linear_models import LinearModel
 from pursuit_nlp.objective import CoverageObjective
 from pursuit_nlp.planner import window_problem
-from pursuit_nlp.plans import Plan, braking_plan, plan_violation, simulate
+from pursuit_nlp.plans import Plan, braking_plan, plan_violation, settled, simulate
 from pursuit_nlp.safe_window import MARGIN, SafeWindowProblem
 from pursuit_nlp.scenario import Planner
 from pursuit_nlp.starts import initial_plan
@@ -233,21 +233,30 @@ def _edge(solver: str = "sqpmethod") -> dict:
     }
 
 
-def test_a_braking_plan_holds_exactly_where_it_ends() -> None:
-    """From 3e-10 inside the edge the LP's own held input was -2, within its tolerance of the
-    -1.9999999995 that holds there: held, that drifts by 1e-10 a step, times 1.3 each step,
-    out of Q within 70 steps.  The plan's hold is now solved from where its inputs end."""
+def test_a_plan_is_held_exactly_where_it_ends() -> None:
+    """From 3e-10 inside the edge the braking LP's held input is -2, within its tolerance of
+    the -1.9999999995 that holds there: held, that drifts by 1e-10 a step, times 1.3 each
+    step, and the plan is refused.  Settled, the plan holds where its inputs end (to
+    round-off) and checks; a mixed fleet's pursuers are each held by their own model."""
     sc = pn.load_scenario(_edge())
     model = LinearModel.of(sc.dynamics, sc.region.lower, sc.region.upper)
     x = 4 / 3 - 3e-10
-    plan = braking_plan(model, np.array([x]), 2)
-    assert plan is not None and plan.overshoot == 0.0
+    lp = braking_plan(model, np.array([x]), 2)
+    assert lp is not None and lp.overshoot == 0.0
+    raw = Plan(lp.inputs[:, None], lp.hold[None])
+    assert plan_violation(sc, np.array([[x]]), raw, 1024) > 1e-3
+    plan = settled(sc.dynamics, np.array([[x]]), raw)
     s = x
-    for u in plan.inputs[:, 0]:
+    for u in plan.inputs[:, 0, 0]:
         s = 1.3046875 * s + 0.203125 * u
-    assert abs(0.3046875 * s + 0.203125 * plan.hold[0]) <= 1e-15  # at rest
-    held = Plan(plan.inputs[:, None], plan.hold[None])
-    assert plan_violation(sc, np.array([[x]]), held, 1024) <= 1e-12
+    assert abs(0.3046875 * s + 0.203125 * plan.hold[0, 0]) <= 1e-15  # at rest
+    assert plan_violation(sc, np.array([[x]]), plan, 1024) <= 1e-12
+    d = _edge()
+    d["pursuers"]["list"].append({"s0": [1.9], "dynamics": {"A": [[1.0]], "B": [[0.5]]}})
+    mixed = pn.load_scenario(d)
+    S = np.array([[x], [1.9]])
+    two = settled(mixed.dynamics, S, Plan(np.zeros((0, 2, 1)), np.array([[-2.0], [0.3]])))
+    np.testing.assert_allclose(two.hold, [[-1.5 * x], [0.0]], rtol=0, atol=1e-15)
 
 
 @pytest.mark.parametrize("solver", ["sqpmethod", "ipopt"])
