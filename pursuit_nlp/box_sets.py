@@ -12,7 +12,8 @@ discovery with an LP oracle (beneath-beyond: the hull of support points, each fa
 confirmed by one LP or refined by the point it missed; :func:`polytope`) and kept as rows
 ``Gs s + Gl l + Gu u <= g``: the hull of LP solutions, inside ``P`` up to the LP's
 tolerance, and within ``1e-7`` of it.  ``P`` is that of U shrunk a little
-(:data:`INPUT_SHRINK`), so that the tolerance never carries a state out of the true set.
+(:func:`~pursuit_nlp.braking.held_inputs`), so that the tolerance never carries a state out
+of the true set.
 
 Why boxes: give every pursuer a box, every two boxes ``collision_radius`` apart along some
 axis, and every pursuer a state in its box's set.  Then every pursuer can stop inside its
@@ -33,22 +34,16 @@ from functools import cached_property
 
 import numpy as np
 
-from .braking import LP, braking_lp
+from .braking import LP, braking_lp, held_inputs
 from .constraints import pairs
 from .linear_models import LinearModel, components, observable_rows
 
-__all__ = ["INPUT_SHRINK", "SHRINK", "BoxSet", "box_set", "polytope", "separated"]
+__all__ = ["SHRINK", "BoxSet", "box_set", "polytope", "separated"]
 
 #: The solver is handed the rows of boxes shrunk by up to this much (relative to Q's
 #: largest side) and a step is accepted against the boxes themselves: the solver's own
 #: tolerance then never carries a state out of the set.
 SHRINK = 1e-6
-#: The rows are those of the inputs' box shrunk by this share of its width on every side:
-#: a state a hair outside them (the LP's tolerance, the rows' rounding) still brakes with
-#: inputs in U, and its held input lies strictly inside U.  Without it, a state on the edge
-#: of where an unstable model can be held (``x+ = 1.3 x + 0.2 u`` at ``u = -2``) could be
-#: let past it, from where nothing holds it and it drifts out of Q, ever faster.
-INPUT_SHRINK = 1e-6
 #: Largest dimension of a part's lifted set that :func:`box_set` computes.
 MAX_PART_DIM = 4
 
@@ -279,18 +274,6 @@ def separated(lo: np.ndarray, hi: np.ndarray, gap: float) -> bool:
     return bool(np.all(apart.any(axis=1)))
 
 
-def _margined_rows(part: LinearModel, N: int) -> tuple[np.ndarray, ...] | None:
-    """A part's rows with U shrunk (:data:`INPUT_SHRINK`), else with U itself (a part that
-    can rest only with an input on U's edge, ``u >= 0`` braking a double integrator), else
-    None."""
-    for model in (part.inner(INPUT_SHRINK), part):
-        try:
-            return _part_rows(model, N)
-        except ValueError:
-            continue
-    return None
-
-
 def box_set(model: LinearModel, N: int) -> BoxSet | None:
     """The :class:`BoxSet` of a model with braking horizon ``N``, or None when the model
     does not split into parts of one position axis and at most two observable states, or a
@@ -306,10 +289,10 @@ def box_set(model: LinearModel, N: int) -> BoxSet | None:
         if len(axes) != 1 or len(observable_rows(part.A, part.C)) + 2 > MAX_PART_DIM:
             return None
         if part.key() not in known:  # (the axes of a square are one problem)
-            found = _margined_rows(part, N)
-            if found is None:
+            try:
+                known[part.key()] = _part_rows(held_inputs(part), N)
+            except ValueError:
                 return None
-            known[part.key()] = found
         Gs, Gb, g = known[part.key()]
         full = np.zeros((len(g), model.d + 2 * model.m))
         full[:, states] = Gs

@@ -40,9 +40,11 @@ from .linear_models import LinearModel, components, observable_rows, rest_equati
 
 __all__ = [
     "HORIZON_CAP",
+    "INPUT_SHRINK",
     "LP_TOL",
     "braking_lp",
     "braking_steps",
+    "held_inputs",
     "holds_everywhere",
     "holds_in_region",
     "linprog",
@@ -53,6 +55,14 @@ __all__ = [
 LP_TOL = 1e-7
 #: Longest braking horizon computed (when ``K_N`` only converges asymptotically).
 HORIZON_CAP = 60
+#: A certificate's held input (after the braking tail, and in the braking sets of boxes)
+#: is kept in U shrunk by this share of its width on every side (:func:`held_inputs`).
+#: A state a hair past what the solvers were asked for (their tolerance, the sets'
+#: rounding) then still brakes with inputs in U, and its held input lies strictly inside
+#: U.  Without it a state on the edge of where an unstable model can be held
+#: (``x+ = 1.3 x + 0.2 u`` at ``u = -2``) could be let past it, from where nothing holds it
+#: and it drifts out of Q, ever faster.
+INPUT_SHRINK = 1e-6
 
 
 def linprog(c: np.ndarray, **kw: Any) -> Any:
@@ -152,6 +162,14 @@ def braking_lp(model: LinearModel, N: int) -> LP:
         slice(ns, ns + nu),
         slice(ns + nu, ns + nu + r),
     )
+
+
+def held_inputs(model: LinearModel) -> LinearModel:
+    """The model with U shrunk by :data:`INPUT_SHRINK`, or itself when that one cannot rest
+    anywhere in Q (a model that rests only with an input on U's edge: a double integrator
+    with ``0 <= u <= 1``)."""
+    inner = model.inner(INPUT_SHRINK)
+    return inner if rest_problem(inner) is None else model
 
 
 def rest_problem(model: LinearModel) -> str | None:

@@ -4,10 +4,11 @@
 with one of two ways to keep its plan recoverable (:func:`~pursuit_nlp.safety.method`):
 
 - ``tail``: ``N_b`` more steps after the window, with the same dynamics, input bounds,
-  region and collision constraints, ending at rest (``E [s_end; u_r] = 0`` with the held
-  input ``u_r`` a variable in U; :func:`~pursuit_nlp.linear_models.rest_equations`).  The tail
-  carries no weight, so the objective is the window's; a window plan with a tail after it
-  stays feasible when moved on a step (the tail's rest state is held once more), which is
+  region and collision constraints, ending at rest (``E [s_end; u_r] = 0``,
+  :func:`~pursuit_nlp.linear_models.rest_equations`, with the held input ``u_r`` a variable
+  in U shrunk a little, :func:`~pursuit_nlp.braking.held_inputs`).  The tail carries no
+  weight, so the objective is the window's; a window plan with a tail after it stays
+  feasible when moved on a step (the tail's rest state is held once more), which is
   recursive feasibility for any linear model.  Window steps past the run's end are more
   tail (constrained, free inputs, no weight).
 - ``terminal``: the one-step problem with ``slots`` linear rows ``G s_1 <= b`` per pursuer
@@ -27,7 +28,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from .braking import held_inputs
 from .buffered import BufferedSolver
+from .linear_models import LinearModel
 from .nlp import WindowProblem
 from .nlp_functions import derivative_functions, objective_terms
 from .objective import CoverageObjective
@@ -49,6 +52,17 @@ def selection_columns(C: np.ndarray) -> list[int] | None:
             return None
         cols.append(int(nz[0]))
     return cols if len(set(cols)) == len(cols) else None
+
+
+def _held_bounds(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds ``(n, r)`` of the held inputs after a braking tail: each pursuer's U as
+    :func:`~pursuit_nlp.braking.held_inputs` shrinks it (a mixed fleet's padding as it is)."""
+    dyn, region, n = scenario.dynamics, scenario.region, scenario.n_pursuers
+    lo, hi = (np.broadcast_to(b, (n, dyn.input_dim)).copy() for b in (dyn.u_lower, dyn.u_upper))
+    for md, who in dyn.groups(n):
+        model = held_inputs(LinearModel.of(md, region.lower, region.upper))
+        lo[who, : model.r], hi[who, : model.r] = model.u_lower, model.u_upper
+    return lo, hi
 
 
 class SafeWindowProblem(WindowProblem):
@@ -79,6 +93,7 @@ class SafeWindowProblem(WindowProblem):
         picks = [selection_columns(C) for _, _, C in each]  # a mixed fleet's: each pursuer's
         self.columns = picks[0] if all(p == picks[0] for p in picks) else None
         self.rest = [dyn.rest_equations(i) for i in range(scenario.n_pursuers)]  # after the tail
+        self._held = _held_bounds(scenario) if self.tail else None
         self._rows: tuple[np.ndarray, np.ndarray] | None = None
         self._sqp = planner.solver == "sqpmethod"
         self._regular: BufferedSolver | None = None
@@ -191,6 +206,8 @@ class SafeWindowProblem(WindowProblem):
             np.tile(np.broadcast_to(b, (n, self.r)).ravel(), steps_u)
             for b in (dyn.u_lower, dyn.u_upper)
         )
+        if self._held is not None:  # (the held input after the tail)
+            u_lo[-n * self.r :], u_hi[-n * self.r :] = (b.ravel() for b in self._held)
         lbg, ubg = [], []
         for t in range(T):
             mu = float(margin[t, 0])
