@@ -139,15 +139,17 @@ def standing_still(sc: pn.Scenario) -> float:
 
 def resimulated(sc: pn.Scenario, controls: np.ndarray) -> np.ndarray:
     """The states ``(T+1, n, d)`` from the scenario's starts under ``controls`` ``(T, n, r)``,
-    one pursuer, one step and one matrix row at a time (no vectorised shortcut)."""
+    one pursuer, one step and one matrix row at a time (no vectorised shortcut; a mixed
+    fleet's padded ``A`` and ``B`` are per pursuer)."""
     A, B = np.asarray(sc.dynamics.A), np.asarray(sc.dynamics.B)
     T, n = controls.shape[:2]
-    out = np.empty((T + 1, n, A.shape[0]))
+    A, B = (np.broadcast_to(M, (n, *M.shape[-2:])) for M in (A, B))
+    out = np.empty((T + 1, n, A.shape[-1]))
     out[0] = sc.initial_states
     for t in range(T):
         for i in range(n):
-            for row in range(A.shape[0]):
-                out[t + 1, i, row] = A[row] @ out[t, i] + B[row] @ controls[t, i]
+            for row in range(A.shape[-1]):
+                out[t + 1, i, row] = A[i, row] @ out[t, i] + B[i, row] @ controls[t, i]
     return out
 
 
@@ -160,7 +162,8 @@ def assert_safe(sc: pn.Scenario, res: pn.RunResult, controls: str = "plan_contro
     np.testing.assert_allclose(res.states, S, rtol=0, atol=1e-9)
     dyn = sc.dynamics
     assert np.all(dyn.u_lower - TOL <= U) and np.all(dyn.u_upper + TOL >= U)
-    P = S @ np.asarray(dyn.C).T
+    C = np.broadcast_to(np.asarray(dyn.C), (sc.n_pursuers, *np.shape(dyn.C)[-2:]))
+    P = np.einsum("imd,tid->tim", C, S)
     outside = np.maximum(sc.region.lower - P, P - sc.region.upper).max()
     assert outside <= TOL, f"a pursuer is {outside:.3g} outside Q"
     for i, j in itertools.combinations(range(sc.n_pursuers), 2):

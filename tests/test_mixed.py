@@ -382,19 +382,22 @@ def with_inertia(steps: int = 12, **changes: Any) -> dict[str, Any]:
 def test_the_padded_safe_window_plans_a_uniform_fleet_with_inertia_as_the_uniform_one(monkeypatch):
     """Double integrators given per pursuer (a MixedDynamics of identical models) go through
     the mixed paths of the braking tail, the braking plans and the starts: the same plan as
-    the uniform fleet's with the same method (a tail: the mixed fleet has no box sets)."""
+    the uniform fleet's with the same method (a tail: the mixed fleet has no box sets).
+    Solved to a tight tolerance: at IPOPT's default the padded path's round-off (1e-16 in a
+    held input) leads to other iterates, 1e-6 apart, and a few steps on to another local
+    optimum (states 1.4 apart by step 12)."""
     import pursuit_nlp.planner as planner
 
     d = with_inertia()
     d["pursuers"]["list"][2] = {"s0": [3.0, 1.0, 0.0, 0.0]}
+    d["planner"] = {"options": {"ipopt.tol": 1e-12}}
     sc = pn.load_scenario(d)
     twin = dataclasses.replace(sc, dynamics=MixedDynamics((sc.dynamics,) * 3), name="twin")
     monkeypatch.setattr(planner, "method", lambda safety, length: "tail")
     a = pn.solve(sc, solver="ipopt", strategy="receding", horizon=3)
     b = pn.solve(twin, solver="ipopt", strategy="receding", horizon=3)
-    # (to the solver's tolerance: the padded path's products round differently)
-    np.testing.assert_allclose(b.objective, a.objective, rtol=1e-6)
-    np.testing.assert_allclose(b.states, a.states, atol=1e-5)
+    np.testing.assert_allclose(b.objective, a.objective, rtol=1e-8)
+    np.testing.assert_allclose(b.states, a.states, atol=1e-8)
     assert a.feasible and b.feasible
 
 

@@ -162,35 +162,48 @@ def test_property_random_fleets_never_leave_the_region_or_collide(fleet: tuple[d
 
 
 @st.composite
-def _edges(draw: st.DrawFn) -> tuple[dict, float]:
+def _edges(draw: st.DrawFn) -> tuple[dict, float, int]:
     """Pursuers on [0, 2] pushed outward, ``x+ = a x + b u``, ``|u| <= 2``: held only up to
-    ``x = 2 b / (a - 1)`` (the edge, drawn), their targets drifting past it."""
+    ``x = 2 b / (a - 1)`` (the edge, drawn), their targets drifting past it; or one such
+    pursuer in a mixed fleet with a single integrator (the braking tail's path, not the
+    box rows').  Also returns how many pursuers are pushed."""
     a, edge = draw(st.floats(1.02, 3.0)), draw(st.floats(0.3, 1.9))
-    n = draw(st.sampled_from([1, 2]))
-    starts = [[draw(st.floats(0.05, 0.45)) * edge + 0.5 * edge * i] for i in range(n)]
-    d = inertial([0.0], [2.0], starts, steps=20, cells=8, radius=0.05, pull=[0.5])
-    d["pursuers"]["dynamics"] = {
-        "A": [[a]],
-        "B": [[edge * (a - 1) / 2]],
-        "u_lower": [-2.0],
-        "u_upper": [2.0],
-        "position": [[1.0]],
-    }
+    mixed = draw(st.booleans())
+    pushed = 1 if mixed else draw(st.sampled_from([1, 2]))
+    starts = [[draw(st.floats(0.05, 0.45)) * edge + 0.5 * edge * i] for i in range(pushed)]
+    d = inertial([0.0], [2.0], starts + [[1.97]] * mixed, steps=20, cells=8, radius=0.02)
+    for tg in d["targets"]["list"]:
+        tg["w_mean"] = [0.5]
+    model = {"A": [[a]], "B": [[edge * (a - 1) / 2]], "u_lower": [-2.0], "u_upper": [2.0]}
+    d["pursuers"]["dynamics"] = {**model, "position": [[1.0]]}
+    if mixed:
+        d["pursuers"]["list"][0]["dynamics"] = model
+        d["pursuers"]["dynamics"] = {
+            "A": [[1.0]],
+            "B": [[0.1]],
+            "u_lower": [-1.0],
+            "u_upper": [1.0],
+        }
     d["planner"] = draw(
         st.sampled_from([{"strategy": "greedy"}, {"strategy": "receding", "horizon": 2}])
     )
     d["planner"]["solver"] = draw(st.sampled_from(["ipopt", "sqpmethod"]))
-    return d, edge
+    return d, edge, pushed
 
 
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=16, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(case=_edges())
 def test_property_unstable_pursuers_drawn_to_their_edge_never_pass_it(
-    case: tuple[dict, float],
+    case: tuple[dict, float, int],
 ) -> None:
     """Past the edge nothing can hold a pursuer again and it drifts out of Q, ever faster: a
-    run may reach the edge, never pass it (the closed form, not the package's sets)."""
-    d, edge = case
+    run may reach the edge, never pass it (the closed form, not the package's sets).  With
+    a braking tail most steps are the solver's, not the certificate followed for want of
+    one that checks (a tail that ends at rest by IPOPT's held input, to its tolerance, had
+    been refused at every step and the pursuer left standing).  (IPOPT's steps onto the
+    box rows' edge are refused, by its tolerance, and the certificate followed: that costs
+    coverage at the edge, and is not asserted on.)"""
+    d, edge, pushed = case
     try:
         sc = pn.load_scenario(d)
     except pn.ScenarioError as exc:  # pursuers too close at the start
@@ -198,8 +211,10 @@ def test_property_unstable_pursuers_drawn_to_their_edge_never_pass_it(
         assume(False)
     res = _solve(sc)
     P = assert_safe(sc, res)
-    assert P.max() <= edge * (1 + 1e-12)
+    assert P[:, :pushed].max() <= edge * (1 + 1e-12)
     assert "none_feasible" not in res.fallback
+    if d["pursuers"]["list"][0].get("dynamics"):  # (mixed: the tail's path)
+        assert res.fallback.count("previous_plan") <= len(res.fallback) // 2, res.fallback
 
 
 # ---------------------------------------------------------------------------
