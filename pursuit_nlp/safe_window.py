@@ -96,6 +96,12 @@ class SafeWindowProblem(WindowProblem):
         self._held = _held_bounds(scenario) if self.tail else None
         self._rows: tuple[np.ndarray, np.ndarray] | None = None
         self._sqp = planner.solver == "sqpmethod"
+        # IPOPT relaxes every bound by this (times max(1, |bound|)) before it starts, and
+        # its answers sit on the relaxed ones: handed rows tightened by as much, its steps
+        # keep the rows themselves (a step onto the edge of where an unstable model can be
+        # held, 1e-8 past the rows, was refused, and refused again at every step after)
+        relax = dict(planner.options).get("ipopt.bound_relax_factor", 1e-8)
+        self._relax = 0.0 if planner.solver != "ipopt" else float(relax)
         self._regular: BufferedSolver | None = None
         self._use_regular = False
         super().__init__(scenario, planner, objective, length, verbose)
@@ -208,6 +214,7 @@ class SafeWindowProblem(WindowProblem):
         )
         if self._held is not None:  # (the held input after the tail)
             u_lo[-n * self.r :], u_hi[-n * self.r :] = (b.ravel() for b in self._held)
+        u_lo, u_hi = self._unrelaxed(u_lo, u_hi)
         lbg, ubg = [], []
         for t in range(T):
             mu = float(margin[t, 0])
@@ -227,6 +234,20 @@ class SafeWindowProblem(WindowProblem):
         ubx = np.concatenate([s_hi.ravel(), u_hi])
         return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
 
+    def _unrelaxed(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds tightened by what IPOPT relaxes them by, where that leaves them apart (its
+        inputs then stay in U: clipped back into it, an input 2e-8 past it had carried the
+        state past the rows); as they are for sqpmethod."""
+        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        if not self._relax:
+            return lo, hi
+        cut_lo, cut_hi = (
+            np.where(np.isfinite(b), self._relax * np.maximum(1.0, np.abs(b)), 0.0)
+            for b in (lo, hi)
+        )  # (an infinite bound is not relaxed)
+        wide = hi - lo > 4 * (cut_lo + cut_hi)
+        return np.where(wide, lo + cut_lo, lo), np.where(wide, hi - cut_hi, hi)
+
     def pick_solver(self, warm: tuple[np.ndarray, np.ndarray] | None) -> BufferedSolver:
         """The regularising twin when :meth:`solve` was asked for it, else as the base class."""
         if self._use_regular and self._regular is not None:
@@ -245,7 +266,7 @@ class SafeWindowProblem(WindowProblem):
             return
         G, b = self._rows
         io["p"][io["p"].size - G.size :] = np.concatenate([Gi.ravel(order="F") for Gi in G])
-        io["ubg"][io["ubg"].size - b.size :] = b.ravel()
+        io["ubg"][io["ubg"].size - b.size :] = self._unrelaxed(-np.inf, b)[1].ravel()
 
     def solve(
         self,
