@@ -38,12 +38,16 @@ from .braking import LP, braking_lp, held_inputs
 from .constraints import pairs
 from .linear_models import LinearModel, components, observable_rows
 
-__all__ = ["SHRINK", "BoxSet", "box_set", "polytope", "separated"]
+__all__ = ["ROUND_OFF", "SHRINK", "BoxSet", "box_set", "polytope", "separated"]
 
 #: The solver is handed the rows of boxes shrunk by up to this much (relative to Q's
 #: largest side) and a step is accepted against the boxes themselves: the solver's own
 #: tolerance then never carries a state out of the set.
 SHRINK = 1e-6
+#: How far past its rows a state still counts as inside, relative to their bounds: the
+#: round-off of the step that led there (sqpmethod's steps land on a row to 1e-16).  The
+#: rows lie inside the exact sets by far more (:data:`~pursuit_nlp.braking.INPUT_SHRINK`).
+ROUND_OFF = 1e-12
 #: Largest dimension of a part's lifted set that :func:`box_set` computes.
 MAX_PART_DIM = 4
 
@@ -174,9 +178,14 @@ class BoxSet:
         delta = np.clip(room, 0.0, self.margin)
         return rhs - delta[:, None] * shrink
 
-    def inside(self, S: np.ndarray, rhs: np.ndarray, tol: float = 0.0) -> bool:
+    def violated(self, S: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """The rows ``(n, F)`` that the states ``S`` ``(n, d)`` break, beyond round-off
+        (:data:`ROUND_OFF`), with bounds ``rhs`` ``(n, F)``."""
+        return S @ self.Gs.T - rhs > ROUND_OFF * np.maximum(1.0, np.abs(rhs))
+
+    def inside(self, S: np.ndarray, rhs: np.ndarray) -> bool:
         """Whether every state of ``S`` ``(n, d)`` satisfies its rows ``rhs`` ``(n, F)``."""
-        return bool(np.all(rhs + tol >= S @ self.Gs.T))
+        return not self.violated(S, rhs).any()
 
     def boxes(self, S: np.ndarray, gap: float) -> tuple[np.ndarray, np.ndarray] | None:
         """Boxes ``(lo, hi)`` certifying the states ``S``, or None when none are found.

@@ -203,7 +203,7 @@ class Guard:
             iters, secs = iters + sol.record.iterations, secs + sol.record.solve_s
             inputs = np.clip(sol.inputs[:L], dyn.u_lower, dyn.u_upper)
             last = simulate(dyn, S, inputs)[-1]
-            over = last @ sets.Gs.T - rows[1] > 0
+            over = sets.violated(last, rows[1])
             if sol.record.status not in st.CONVERGED:
                 if k + 1 == len(starts):
                     break

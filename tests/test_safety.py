@@ -306,7 +306,7 @@ def test_a_window_from_a_state_inside_keeps_feasible_rows(square) -> None:  # ty
     for s in ([[2.0, 2.0, 0.0, 0.0]], [[3.9, 2.0, 0.4, 0.0]], [[4.0, 4.0, 0.0, 0.0]]):
         S = np.array(s)
         if sets.inside(S, sets.rhs(lo, hi)):
-            assert sets.inside(S, sets.shrunk(S, lo, hi), 1e-12)
+            assert sets.inside(S, sets.shrunk(S, lo, hi))
 
 
 # ---------------------------------------------------------------------------

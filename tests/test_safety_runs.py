@@ -197,12 +197,11 @@ def test_property_unstable_pursuers_drawn_to_their_edge_never_pass_it(
     case: tuple[dict, float, int],
 ) -> None:
     """Past the edge nothing can hold a pursuer again and it drifts out of Q, ever faster: a
-    run may reach the edge, never pass it (the closed form, not the package's sets).  With
-    a braking tail most steps are the solver's, not the certificate followed for want of
-    one that checks (a tail that ends at rest by IPOPT's held input, to its tolerance, had
-    been refused at every step and the pursuer left standing).  (IPOPT's steps onto the
-    box rows' edge are refused, by its tolerance, and the certificate followed: that costs
-    coverage at the edge, and is not asserted on.)"""
+    run may reach the edge, never pass it (the closed form, not the package's sets).  And
+    most steps are the solver's, not the certificate followed for want of one that checks:
+    a tail that ends at rest by the NLP's held input (at rest to its tolerance) had been
+    refused at every step, and so had IPOPT's steps onto the box rows' edge (1e-8 past
+    them, its relaxed bounds), the pursuer left standing short of the edge."""
     d, edge, pushed = case
     try:
         sc = pn.load_scenario(d)
@@ -213,8 +212,7 @@ def test_property_unstable_pursuers_drawn_to_their_edge_never_pass_it(
     P = assert_safe(sc, res)
     assert P[:, :pushed].max() <= edge * (1 + 1e-12)
     assert "none_feasible" not in res.fallback
-    if d["pursuers"]["list"][0].get("dynamics"):  # (mixed: the tail's path)
-        assert res.fallback.count("previous_plan") <= len(res.fallback) // 2, res.fallback
+    assert res.fallback.count("previous_plan") <= len(res.fallback) // 2, res.fallback
 
 
 # ---------------------------------------------------------------------------
