@@ -88,7 +88,8 @@ class Certifier:
     def checked(self, S: np.ndarray, plan: Plan, hold: int = HOLD_CHECK) -> Plan | None:
         """``plan`` with its inputs clipped into U when, flown from ``S``, it keeps every
         constraint over its steps and ``hold`` held steps; else None."""
-        plan = settled(self.sc.dynamics, S, plan)
+        dyn = self.sc.dynamics
+        plan = settled(dyn, S, plan) if hold > 0 else plan.clipped(dyn)  # (no hold, no settling)
         return plan if plan_violation(self.sc, S, plan, hold) <= TOL else None
 
     def brake(

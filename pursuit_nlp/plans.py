@@ -16,6 +16,7 @@ steps it applies are the ones checked.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -83,6 +84,20 @@ def simulate(dynamics: PursuerDynamics, s: np.ndarray, inputs: np.ndarray) -> np
     return out
 
 
+@functools.lru_cache(maxsize=32)
+def _rest_solver(dynamics: PursuerDynamics, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each of ``n`` pursuers' rest rows ``E`` ``(n, k, d + r)`` (zero rows padding a mixed
+    fleet's models to the most rows) and the pseudo-inverse ``(n, r, k)`` of their input
+    columns: worked out once per model (a fleet of one model has one, broadcast)."""
+    d = dynamics.state_dim
+    rows = [dynamics.rest_equations(i) for i in range(n if dynamics.mixed else 1)]
+    E = np.zeros((len(rows), max(len(r) for r in rows), rows[0].shape[1]))
+    for i, r in enumerate(rows):
+        E[i, : len(r)] = r
+    pinv = np.linalg.pinv(E[..., d:])
+    return np.broadcast_to(E, (n, *E.shape[1:])), np.broadcast_to(pinv, (n, *pinv.shape[1:]))
+
+
 def settled(dynamics: PursuerDynamics, s: np.ndarray, plan: Plan) -> Plan:
     """``plan`` as the pursuers fly it from ``s``: its inputs clipped into U, and each held
     input the one that holds where those inputs end, solved from its rest rows (least
@@ -94,12 +109,7 @@ def settled(dynamics: PursuerDynamics, s: np.ndarray, plan: Plan) -> Plan:
     plan = plan.clipped(dynamics)
     n, d = s.shape[0], dynamics.state_dim
     end = simulate(dynamics, s, plan.inputs)[-1] if len(plan.inputs) else s
-    rows = [dynamics.rest_equations(i) for i in range(n if dynamics.mixed else 1)]
-    E = np.zeros((len(rows), max(len(r) for r in rows), rows[0].shape[1]))
-    for i, r in enumerate(rows):  # (a mixed fleet's models have their own numbers of rows)
-        E[i, : len(r)] = r
-    pinv = np.linalg.pinv(E[..., d:])  # (one per model: a fleet of one model has one)
-    E, pinv = np.broadcast_to(E, (n, *E.shape[1:])), np.broadcast_to(pinv, (n, *pinv.shape[1:]))
+    E, pinv = _rest_solver(dynamics, n)
     off = np.einsum("ikd,id->ik", E[..., :d], end)
     exact = np.clip(-np.einsum("irk,ik->ir", pinv, off), dynamics.u_lower, dynamics.u_upper)
     drift = [
