@@ -86,8 +86,9 @@ class Certifier:
         return initial_plan(self.sc, S)
 
     def checked(self, S: np.ndarray, plan: Plan, hold: int = HOLD_CHECK) -> Plan | None:
-        """``plan`` with its inputs clipped into U when, flown from ``S``, it keeps every
-        constraint over its steps and ``hold`` held steps; else None."""
+        """``plan`` as flown (:func:`~pursuit_nlp.plans.settled`: its inputs clipped into U,
+        held exactly where it ends) when, from ``S``, it keeps every constraint over its
+        steps and ``hold`` held steps; else None."""
         dyn = self.sc.dynamics
         plan = settled(dyn, S, plan) if hold > 0 else plan.clipped(dyn)  # (no hold, no settling)
         return plan if plan_violation(self.sc, S, plan, hold) <= TOL else None
