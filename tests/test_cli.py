@@ -519,6 +519,11 @@ def _signal_after(delay: float, signum: int) -> Iterator[list[int]]:
         signal.signal(signum, old)
 
 
+#: A signal that lands while Python runs a weakref callback or a finaliser has its
+#: interrupt printed as "Exception ignored" there (pytest warns of it); the run's next step
+#: raises it again (``raise_pending``), which is what these tests check.
+_LANDS_ANYWHERE = pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+
 #: Where a signal lands: (scenario changes, options, delays in seconds).  A long run with
 #: no figures is stopped while it loads, builds or plans (24000 steps: about 5 s with the
 #: NLP already built, so the last delay lands well before the end); a short run with an
@@ -529,6 +534,7 @@ _PHASES = {
 }
 
 
+@_LANDS_ANYWHERE
 @pytest.mark.parametrize(
     ("phase", "delay"), [(p, d) for p, (_, _, delays) in _PHASES.items() for d in delays]
 )
@@ -575,6 +581,7 @@ def test_a_signal_a_library_turned_into_its_own_error_still_exits_130(
     assert files_in(tmp_path) == ["tiny.yaml"]
 
 
+@_LANDS_ANYWHERE
 def test_sigterm_stops_solve_like_ctrl_c(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -594,6 +601,7 @@ def test_sigterm_stops_solve_like_ctrl_c(
     assert files_in(tmp_path) == ["old", "tiny.yaml"]
 
 
+@_LANDS_ANYWHERE
 def test_a_signal_stops_simulate_with_nothing_written(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
