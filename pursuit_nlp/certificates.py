@@ -90,8 +90,12 @@ class Certifier:
         held exactly where it ends) when, from ``S``, it keeps every constraint over its
         steps and ``hold`` held steps; else None."""
         dyn = self.sc.dynamics
-        plan = settled(dyn, S, plan) if hold > 0 else plan.clipped(dyn)  # (no hold, no settling)
-        return plan if plan_violation(self.sc, S, plan, hold) <= TOL else None
+        plan = plan.clipped(dyn)
+        with np.errstate(all="ignore"):  # (flown once: settled and checked on the same states)
+            states = simulate(dyn, S, plan.inputs)
+        if hold > 0:  # (no held steps, no held input to settle)
+            plan = settled(dyn, S, plan, states)
+        return plan if plan_violation(self.sc, S, plan, hold, states) <= TOL else None
 
     def brake(
         self, S: np.ndarray, lo: np.ndarray, hi: np.ndarray, strict: bool = True

@@ -98,17 +98,22 @@ def _rest_solver(dynamics: PursuerDynamics, n: int) -> tuple[np.ndarray, np.ndar
     return np.broadcast_to(E, (n, *E.shape[1:])), np.broadcast_to(pinv, (n, *pinv.shape[1:]))
 
 
-def settled(dynamics: PursuerDynamics, s: np.ndarray, plan: Plan) -> Plan:
+def settled(
+    dynamics: PursuerDynamics, s: np.ndarray, plan: Plan, states: np.ndarray | None = None
+) -> Plan:
     """``plan`` as the pursuers fly it from ``s``: its inputs clipped into U, and each held
     input the one that holds where those inputs end, solved from its rest rows (least
     squares, clipped into U) where that holds it at rest (to :data:`REST_TOL`) and the
     plan's own does not (a plan that does not end at rest keeps its own).  The LPs and
     NLPs keep rest only to their tolerance (1e-9 or so), and held for ever such an input
     drifts, without bound for an unstable ``A`` (``x+ = 1.3 x + 0.2 u`` held by ``u = -2``
-    from ``x = 4/3 - 3e-10``, where ``-1.9999999995`` holds): its plan would be refused."""
+    from ``x = 4/3 - 3e-10``, where ``-1.9999999995`` holds): its plan would be refused.
+    ``states``: the clipped plan's states from ``s``, when the caller has them."""
     plan = plan.clipped(dynamics)
     n, d = s.shape[0], dynamics.state_dim
-    end = simulate(dynamics, s, plan.inputs)[-1] if len(plan.inputs) else s
+    if states is None:
+        states = simulate(dynamics, s, plan.inputs)
+    end = states[-1] if len(states) else s
     E, pinv = _rest_solver(dynamics, n)
     off = np.einsum("ikd,id->ik", E[..., :d], end)
     exact = np.clip(-np.einsum("irk,ik->ir", pinv, off), dynamics.u_lower, dynamics.u_upper)
@@ -158,7 +163,9 @@ def _held(dynamics: PursuerDynamics, s: np.ndarray, u: np.ndarray, steps: int) -
     return p
 
 
-def plan_violation(sc: Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:
+def plan_violation(
+    sc: Scenario, s: np.ndarray, plan: Plan, hold: int, states: np.ndarray | None = None
+) -> float:
     """How far ``plan`` flown from ``s`` violates Q, its zones and the collision radius:
     at most :data:`~pursuit_nlp.constraints.TOL` exactly when it keeps them.
 
@@ -168,11 +175,12 @@ def plan_violation(sc: Scenario, s: np.ndarray, plan: Plan, hold: int) -> float:
     tolerance, for the round-off between the two ways).  Collisions while holding are
     bounded by how far each pursuer drifts from where it stopped: an over-estimate for a
     plan that does not end at rest, so such a plan may be refused when it is safe, never
-    accepted when it is not.  ``inf`` for non-finite states.
+    accepted when it is not.  ``inf`` for non-finite states.  ``states``: the plan's states
+    from ``s`` (:func:`simulate`), when the caller has them.
     """
     dyn = sc.dynamics
     with np.errstate(all="ignore"):
-        states = simulate(dyn, s, plan.inputs)
+        states = simulate(dyn, s, plan.inputs) if states is None else states
         worst = _step_violation(sc, dyn.position(states)) if len(states) else 0.0
         steps = min(hold, HOLD_CHECK)
         if steps <= 0 or worst > TOL:
