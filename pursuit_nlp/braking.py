@@ -264,9 +264,9 @@ def braking_steps(model: LinearModel, tol: float = 1e-3, cap: int = HORIZON_CAP)
     relative to the set's width in each, for each independent part (:func:`components`);
     ``N_b`` is the largest; 0 when every state can be held where it is (no LP when ``0`` is
     in U), or when the sets stop growing at once and every state in Q can be held
-    (:func:`holds_in_region`).  ``cap`` bounds it when ``K_N`` only converges asymptotically: any ``N >= 1``
-    keeps the guarantee, a smaller one only restricts speeds.  Assumes a rest state exists
-    (:func:`rest_problem`).
+    (:func:`holds_in_region`).  ``cap`` bounds it when ``K_N`` only converges
+    asymptotically: any ``N >= 1`` keeps the guarantee, a smaller one only restricts
+    speeds.  Assumes a rest state exists (:func:`rest_problem`).
     """
     if holds_everywhere(model):
         return 0

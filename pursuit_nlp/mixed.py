@@ -117,9 +117,9 @@ class MixedDynamics(Value):
         return self.A[i], self.B[i], self.C[i]
 
     def rest_equations(self, i: int) -> np.ndarray:
-        """Pursuer ``i``'s rows of rest (:func:`~pursuit_nlp.linear_models.rest_equations` of its
-        own model) on the padded ``[s; u]``: none for the padding, which the dynamics
-        already hold at zero (rows for it would only repeat them)."""
+        """Pursuer ``i``'s rows of rest (:func:`~pursuit_nlp.linear_models.rest_equations`
+        of its own model) on the padded ``[s; u]``: none for the padding, which the
+        dynamics already hold at zero (rows for it would only repeat them)."""
         from .linear_models import rest_equations
 
         md, d = self.models[i], self.state_dim

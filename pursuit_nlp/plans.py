@@ -68,6 +68,10 @@ class Plan:
             [self.inputs[:length], np.broadcast_to(self.hold, (extra, *self.hold.shape))]
         )
 
+    def of(self, who: list[int]) -> Plan:
+        """The plan of the pursuers ``who`` alone."""
+        return Plan(self.inputs[:, who], self.hold[who])
+
     def clipped(self, dynamics: PursuerDynamics) -> Plan:
         """The plan with its inputs clipped into U (what the pursuers can do)."""
         lo, hi = dynamics.u_lower, dynamics.u_upper

@@ -229,7 +229,8 @@ class PursuerDynamics(Value):
         return self.A, self.B, self.C
 
     def rest_equations(self, i: int) -> np.ndarray:
-        """Pursuer ``i``'s rows of rest on ``[s; u]`` (:func:`~pursuit_nlp.linear_models.rest_equations`)."""
+        """Pursuer ``i``'s rows of rest on ``[s; u]``
+        (:func:`~pursuit_nlp.linear_models.rest_equations`)."""
         from .linear_models import rest_equations
 
         return rest_equations(self.A, self.B, self.C)

@@ -207,8 +207,7 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
         return compact
     _check_zones(sc, S0, compact)
     for i in range(len(S0)):
-        own = Plan(compact.inputs[:, [i]], compact.hold[[i]])
-        if plan_violation(_some(sc, [i]), S0[[i]], own, HOLD_CHECK) > TOL:
+        if plan_violation(_some(sc, [i]), S0[[i]], compact.of([i]), HOLD_CHECK) > TOL:
             # not a collision (it fails with nobody else there): its LP said it stops
             # inside Q, its re-simulation says not, which is round-off
             raise ScenarioError(
@@ -224,8 +223,7 @@ def _fleet_plan(sc: Scenario, S0: np.ndarray, steps: int) -> Plan:
         found = None
         if len(S0) > 2:  # (with two pursuers the fleet was the pair)
             pair = np.array([S0[i], S0[j]])
-            sub = Plan(compact.inputs[:, [i, j]], compact.hold[[i, j]])
-            found, closest = _apart(_some(sc, [i, j]), pair, sub, N)
+            found, closest = _apart(_some(sc, [i, j]), pair, compact.of([i, j]), N)
         if found is None:
             raise ScenarioError(
                 f"pursuers.list[{j}].s0",
